@@ -1,0 +1,1 @@
+"""Pure core: config, errors, types. Standard library and numpy only."""

@@ -1,0 +1,1 @@
+"""Evaluation harness: data sets laid out like shared/data/stereo, metrics, baselines."""

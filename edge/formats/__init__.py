@@ -1,0 +1,1 @@
+"""File formats: PFM disparity maps, images, colour maps."""

@@ -1,0 +1,1 @@
+"""Synthetic underwater rig: bubbles, pattern, caustics, attenuation."""

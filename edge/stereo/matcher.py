@@ -1,0 +1,262 @@
+"""StereoMatcher: census + 8-path SGM in a workspace allocated once.
+
+    m = StereoMatcher(shape=(480, 640), max_disp=128)        # allocates everything here
+    disp = m.compute(left, right)                            # float32 (H, W), NaN invalid
+
+``compute`` returns the matcher's own output buffer (overwritten by the next call; pass
+``out=`` to keep results) and allocates nothing that grows with the image.
+
+Memory budget. The aggregated cost S is int16 (rows, W, D), the one large buffer. The image
+is cut into horizontal strips processed in parallel, one worker per core, each with its own
+S of ``strip rows + 2 * overlap`` rows; ``workspace_mb`` bounds the sum over workers. The
+overlap lets the vertical and diagonal paths settle before the rows that are kept, so the
+strip seams are nearly invisible (tests bound the difference to the one-strip result).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from edge.stereo.census import census_transform
+from edge.stereo.postprocess import fill_invalid, remove_speckles, to_grey_into
+from edge.stereo.sgm import COST_CENSUS, sgm_strips
+from edge.stereo.wta import lr_check
+
+
+@dataclass(frozen=True, slots=True)
+class SGMParams:
+    """Matching parameters. Costs are census Hamming distances (0..63 for 9x7).
+
+    The defaults are the best of a coordinate search on shared/data/stereo
+    (``bench/sweep_ours.py``, mean bad-2.0 with ``fill``), the same procedure that picks
+    OpenCV's settings in ``bench/sweep_opencv.py``.
+    """
+
+    p1: int = 10
+    p2: int = 100
+    p2_gamma: float = 8.0  # grey levels: P2 falls halfway to P1 at this step; 0 = constant P2
+    uniqueness: int = 5  # percent; 0 disables the uniqueness test
+    subpixel: bool = True
+    lr_max_diff: float = 1.0  # px; negative disables the left-right check
+    speckle_size: int = 50  # px; 0 disables speckle removal
+    speckle_range: float = 1.0  # px: neighbours closer than this join a speckle region
+    fill: bool = False  # fill invalid pixels from the background side of each row (dense output)
+    census_window: tuple[int, int] = (9, 7)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.p1 < self.p2 < 4000:
+            raise ValueError(f"need 0 < p1 < p2 < 4000, got p1={self.p1}, p2={self.p2}")
+        if self.p2_gamma < 0:
+            raise ValueError(f"p2_gamma must be >= 0, got {self.p2_gamma}")
+        if not 0 <= self.uniqueness < 100:
+            raise ValueError(f"uniqueness must be in [0, 100), got {self.uniqueness}")
+        if self.speckle_size < 0:
+            raise ValueError(f"speckle_size must be >= 0, got {self.speckle_size}")
+
+    def p2_lut(self) -> np.ndarray:
+        """int16 (256,): P2 for each absolute intensity step along a path."""
+        step = np.arange(256, dtype=np.float64)
+        if self.p2_gamma == 0:
+            lut = np.full(256, float(self.p2))
+        else:
+            lut = self.p1 + (self.p2 - self.p1) * self.p2_gamma / (self.p2_gamma + step)
+        return np.maximum(np.rint(lut), self.p1 + 1).astype(np.int16)
+
+
+def plan_strips(
+    height: int,
+    row_bytes: int,
+    n_workers: int,
+    budget_bytes: int,
+    overlap: int,
+    tile_rows: int | None = None,
+) -> tuple[np.ndarray, int, int]:
+    """Cut ``height`` rows into strips -> (strips int64 (n, 4) of (r0, r1, o0, o1), rows per
+    workspace, workers used).
+
+    Rows o0..o1 of a strip are kept; r0..r1 adds up to ``overlap`` rows on each side. The
+    number of strips is a multiple of the workers (balanced load), the smallest whose
+    workspaces (``workers x rows x row_bytes``) fit the budget.
+    """
+    if height < 1 or n_workers < 1 or overlap < 0:
+        raise ValueError("height and n_workers must be >= 1, overlap >= 0")
+    m = 1
+    while True:
+        n = min(height, n_workers * m) if tile_rows is None else math.ceil(height / tile_rows)
+        core = math.ceil(height / n)
+        n = math.ceil(height / core)
+        rows = min(height, core + (2 * overlap if n > 1 else 0))
+        workers = min(n_workers, n)
+        if tile_rows is not None or workers * rows * row_bytes <= budget_bytes:
+            break
+        if n >= height:
+            need = workers * min(height, 1 + 2 * overlap) * row_bytes
+            raise ValueError(
+                f"workspace budget {budget_bytes / 2**20:.0f} MB is too small: "
+                f"{need / 2**20:.0f} MB needed for one-row strips"
+            )
+        m += 1
+    strips = np.empty((n, 4), np.int64)
+    for i in range(n):
+        o0 = i * core
+        o1 = min(height, o0 + core)
+        strips[i] = (max(0, o0 - overlap), min(height, o1 + overlap), o0, o1)
+    rows = int((strips[:, 1] - strips[:, 0]).max())
+    return strips, rows, workers
+
+
+class StereoMatcher:
+    """Census + SGM matcher for one image size and disparity range, in fixed memory.
+
+    shape: (H, W) of the rectified pair; disparities ``min_disp .. max_disp - 1`` are searched
+    (D = max_disp - min_disp values, OpenCV's numDisparities). paths: 8 or 4.
+    workspace_mb bounds the aggregation buffers; n_workers defaults to Numba's thread count;
+    tile_rows forces a strip height (tests).
+    """
+
+    def __init__(
+        self,
+        shape: tuple[int, int],
+        max_disp: int,
+        min_disp: int = 0,
+        paths: int = 8,
+        params: SGMParams | None = None,
+        *,
+        workspace_mb: float = 192.0,
+        n_workers: int | None = None,
+        overlap: int = 24,
+        tile_rows: int | None = None,
+    ) -> None:
+        H, W = (int(shape[0]), int(shape[1]))
+        if H < 1 or W < 2:
+            raise ValueError(f"shape must be (H >= 1, W >= 2), got {shape}")
+        D = int(max_disp) - int(min_disp)
+        if D < 1:
+            raise ValueError(f"max_disp ({max_disp}) must exceed min_disp ({min_disp})")
+        if D > W:
+            raise ValueError(f"disparity range {D} exceeds the image width {W}")
+        if paths not in (4, 8):
+            raise ValueError(f"paths must be 4 or 8, got {paths}")
+        self.shape = (H, W)
+        self.min_disp = int(min_disp)
+        self.max_disp = int(max_disp)
+        self.n_disp = D
+        self.paths = paths
+        self.params = params or SGMParams()
+        workers = n_workers or numba.get_num_threads()
+        self.strips, rows, self.n_workers = plan_strips(
+            H, W * D * 2, workers, int(workspace_mb * 2**20), overlap, tile_rows
+        )
+        cw, ch = self.params.census_window
+        self._cost_out = cw * ch
+        self._p2lut = self.params.p2_lut()
+        nw = self.n_workers
+        # --- the workspace: everything compute() touches, allocated once ---
+        self._S = np.empty((nw, rows, W, D), np.int16)
+        self._crow = np.empty((nw, W, D), np.uint8)
+        self._T = np.empty((nw, 1, W, D), np.int16)
+        self._P = np.empty((nw, 6 * (W + 2) + 2, D + 2), np.int16)
+        self._Mv = np.empty((nw, 6 * (W + 2) + 2), np.int16)
+        self._rcost = np.empty((nw, W), np.int32)
+        self._grey = np.empty((2, H, W), np.uint8)
+        self._census = np.empty((2, H, W), np.uint64)
+        self._range = np.zeros((2, H, W), np.int32)
+        self._disp = np.empty((H, W), np.float32)
+        self._disp_r = np.empty((H, W), np.float32)
+        self._labels = np.empty((H, W), np.int32)
+        self._queue = np.empty(H * W, np.int32)
+        self._no_volume = np.zeros((1, 1, 1), np.uint8)
+
+    @property
+    def workspace_bytes(self) -> int:
+        """Bytes held by the matcher's buffers."""
+        return sum(
+            a.nbytes
+            for a in (
+                self._S,
+                self._crow,
+                self._P,
+                self._Mv,
+                self._rcost,
+                self._grey,
+                self._census,
+                self._range,
+                self._disp,
+                self._disp_r,
+                self._labels,
+                self._queue,
+            )
+        )
+
+    @property
+    def right_disparity(self) -> np.ndarray:
+        """float32 (H, W): integer right-view disparities of the last call (NaN unknown)."""
+        return self._disp_r
+
+    def _as_grey(self, img: np.ndarray, slot: int, name: str) -> np.ndarray:
+        if not isinstance(img, np.ndarray) or img.dtype != np.uint8:
+            raise ValueError(f"{name} image must be a uint8 ndarray")
+        if (
+            img.shape[:2] != self.shape
+            or img.ndim not in (2, 3)
+            or (img.ndim == 3 and img.shape[2] != 3)
+        ):
+            H, W = self.shape
+            raise ValueError(f"{name} image must be ({H}, {W}) or ({H}, {W}, 3), got {img.shape}")
+        g = self._grey[slot]
+        if img.ndim == 3:
+            to_grey_into(np.ascontiguousarray(img), g)
+        else:
+            np.copyto(g, img)
+        return g
+
+    def compute(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        disp_range: tuple[np.ndarray, np.ndarray] | None = None,
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Rectified uint8 pair (grey or RGB) -> float32 (H, W) left disparity, NaN invalid.
+
+        disp_range: optional (lo, hi) integer maps (H, W) of the allowed disparities per pixel
+        (inclusive, absolute values); empty ranges (lo > hi) give NaN. Returns ``out`` if
+        given, else the matcher's buffer, valid until the next call.
+        """
+        gl = self._as_grey(left, 0, "left")
+        gr = self._as_grey(right, 1, "right")
+        use_range = disp_range is not None
+        if disp_range is not None:
+            lo, hi = disp_range
+            for name, m in (("lo", lo), ("hi", hi)):
+                if np.shape(m) != self.shape:
+                    raise ValueError(
+                        f"disp_range {name} map must be {self.shape}, got {np.shape(m)}"
+                    )
+            np.copyto(self._range[0], lo, casting="unsafe")
+            np.copyto(self._range[1], hi, casting="unsafe")
+        cl = census_transform(gl, self.params.census_window, self._census[0])
+        cr = census_transform(gr, self.params.census_window, self._census[1])
+        p = self.params
+        sgm_strips(
+            COST_CENSUS, cl, cr, self._no_volume, gl, self.strips, self.min_disp,
+            self.paths == 8, p.p1, self._p2lut, p.uniqueness, p.subpixel, use_range,
+            self._range[0], self._range[1], self._cost_out, False,
+            self._S, self._T, self._crow, self._P, self._Mv, self._rcost, self._disp, self._disp_r,
+        )  # fmt: skip
+        if p.lr_max_diff >= 0:
+            lr_check(self._disp, self._disp_r, np.float32(p.lr_max_diff))
+        if p.speckle_size > 0:
+            remove_speckles(
+                self._disp, p.speckle_size, np.float32(p.speckle_range), self._labels, self._queue
+            )
+        if p.fill:
+            fill_invalid(self._disp)
+        if out is None:
+            return self._disp
+        np.copyto(out, self._disp)
+        return out

@@ -1,0 +1,88 @@
+"""Winner-take-all with subpixel refinement and uniqueness; right-view disparities; LR check."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+INVALID = np.float32(np.nan)
+_NONE = 2147483647
+
+
+@njit(cache=True, boundscheck=False, fastmath=True)
+def wta_row(
+    T, min_disp, uniq, lo_row, hi_row, use_range, subpixel, out_l, rcost, out_r
+):  # pragma: no cover
+    """Winner-take-all for one row T (int16 (W, D)) of aggregated costs.
+
+    Writes out_l float32 (W,): left disparity with parabola subpixel refinement, NaN when
+    the range is empty or the winner is not unique (some cost more than one step away from
+    the best is within ``uniq`` percent of it, as OpenCV); out_r float32 (W,): the integer
+    right-view disparity taken from the same costs, NaN where no left pixel maps. rcost
+    int32 (W,) is scratch. Cost and index are packed in one int32 (cost * 65536 + k) so a
+    plain min finds the first best, and unsigned indices skip Numba's wraparound test: both
+    let LLVM vectorise the loops.
+    """
+    W = T.shape[0]
+    D = T.shape[1]
+    for x in range(W):
+        rcost[x] = _NONE
+    for x in range(W):
+        lo = 0
+        hi = D - 1
+        if use_range:
+            lo = max(lo, lo_row[x] - min_disp)
+            hi = min(hi, hi_row[x] - min_disp)
+        if lo > hi:
+            out_l[x] = INVALID
+            continue
+        packed = np.int32(_NONE)
+        for k in range(lo, hi + 1):
+            uk = np.uint64(k)
+            packed = min(packed, np.int32(np.int32(T[x, uk]) * np.int32(65536) + np.int32(k)))
+        bk = packed & 0xFFFF
+        best = packed >> 16
+        # right view: the best left match of each right pixel xr = x - min_disp - k
+        base = x - min_disp
+        for k in range(lo, min(hi, base) + 1):
+            xr = np.uint64(base - k)
+            v = np.int32(np.int32(T[x, np.uint64(k)]) * np.int32(65536) + np.int32(k))
+            rcost[xr] = min(rcost[xr], v)
+        if uniq > 0:
+            # one select loop over the whole range (two loops around bk measured 2x slower)
+            second = np.int32(32767)
+            for k in range(lo, hi + 1):
+                v = np.int32(T[x, np.uint64(k)])
+                second = min(second, v if (k - bk) * (k - bk) > 1 else np.int32(32767))
+            if second * (100 - uniq) < best * 100:
+                out_l[x] = INVALID
+                continue
+        d = np.float32(bk)
+        if subpixel and lo < bk < hi:
+            cm = np.float32(T[x, bk - 1])
+            cp = np.float32(T[x, bk + 1])
+            denom = cm + cp - np.float32(2.0) * np.float32(best)
+            if denom > 0:
+                d += (cm - cp) / (np.float32(2.0) * denom)
+        out_l[x] = d + np.float32(min_disp)
+    for x in range(W):
+        v = rcost[x]
+        out_r[x] = INVALID if v == _NONE else np.float32(min_disp + (v & 0xFFFF))
+
+
+@njit(cache=True, parallel=True, boundscheck=False)
+def lr_check(disp_l, disp_r, max_diff):  # pragma: no cover
+    """In place: NaN where the right view's disparity at x - round(d) differs from the left
+    one by more than ``max_diff`` px (float32 (H, W) both)."""
+    H, W = disp_l.shape
+    for y in prange(H):
+        for x in range(W):
+            d = disp_l[y, x]
+            if np.isnan(d):
+                continue
+            xr = x - int(np.floor(d + np.float32(0.5)))
+            if xr < 0 or xr >= W:
+                continue
+            dr = disp_r[y, xr]
+            if np.isnan(dr) or abs(dr - d) > max_diff:
+                disp_l[y, x] = INVALID

@@ -1,0 +1,1 @@
+"""Talking to other firmware (MAVLink autopilot, serial projector). Never imports edge."""
