@@ -1,16 +1,25 @@
-"""Tune OpenCV StereoSGBM ("hh" and "sgbm") on clean scenes; write edge/eval/opencv_params.json.
+"""Tune OpenCV StereoSGBM ("hh" and "sgbm") on clean or bubbly scenes; write opencv_params.json.
 
 One setting per mode: the one with the lowest mean bad-2.0 over all scenes (unweighted mean of
 per-scene fractions; no per-scene oracle). The grid is too big to search exhaustively for
 MODE_HH, so this is a greedy coordinate descent: from a documented-recipe start point, try every
 value of one parameter (the others fixed), keep the best, go on to the next parameter, and
-repeat for ``--rounds`` rounds. Every (mode, setting) is evaluated once and cached.
+repeat for up to ``--rounds`` rounds (stopping early after a round that changed nothing: the
+setting is then a fixed point and further rounds would repeat it). Every (mode, setting) is
+evaluated once and cached.
+
+With ``--bubbles`` the objective is the mean over scenes of the mean bad-2.0 over the 8 bubble
+conditions, with exactly the overlays of ``evaluate(..., bubbles=True)`` (same
+``condition_seed``, ``--seed`` 0 by default, and ``overlay_bubbles`` on the scene's images
+before they are made grey). The search starts from the clean winner of each mode and the results
+go to the file's ``"bubbles"`` section, which ``best_params(mode, bubbles=True)`` reads.
 
 Scenes are scored in ``--workers`` spawned processes with one OpenCV thread each (results do
 not depend on the worker count). The JSON is merged (other modes kept) and replaced atomically
 under a directory lock, so sweeps of different modes may run at the same time.
 
     .venv/bin/python bench/sweep_opencv.py [--data-dir ../shared/data/stereo] [--modes hh sgbm]
+    .venv/bin/python bench/sweep_opencv.py --bubbles --rounds 2   # after the clean sweep
 """
 
 from __future__ import annotations
@@ -40,9 +49,16 @@ if str(REPO) not in sys.path:  # run as a plain script from anywhere
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from edge.eval.baselines import PARAMS_FILE, Mode, OpenCVParams, opencv_disparity  # noqa: E402
+from edge.eval.baselines import (  # noqa: E402
+    PARAMS_FILE,
+    Mode,
+    OpenCVParams,
+    best_params,
+    opencv_disparity,
+)
 from edge.eval.datasets import find_scenes, load_scene, scene_name  # noqa: E402
 from edge.eval.metrics import score  # noqa: E402
+from edge.eval.runner import condition_seed  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
 
 START = OpenCVParams(
@@ -81,27 +97,75 @@ AXES: list[tuple[str, list[dict[str, Any]]]] = [
     ("pre_filter_cap", [{"pre_filter_cap": c} for c in (15, 31, 63)]),
     ("pad_left", [{"pad_left": p} for p in (True, False)]),
 ]
+# Bubble sweep only: bubbles may favour larger windows / stronger smoothing, so the grid edges
+# of those two axes are pushed out (the clean grid above is left as it was).
+BUBBLE_EXTRA: dict[str, list[dict[str, Any]]] = {
+    "block_size": [{"block_size": b} for b in (13, 15)],
+    "p1_scale/p2_scale": [{"p1_scale": a, "p2_scale": b} for a, b in ((16, 128), (32, 256))],
+}
+
+
+def axes(bubbles: bool) -> list[tuple[str, list[dict[str, Any]]]]:
+    """AXES, with BUBBLE_EXTRA appended to its axes when ``bubbles``."""
+    if not bubbles:
+        return AXES
+    return [(name, values + BUBBLE_EXTRA.get(name, [])) for name, values in AXES]
+
 
 # --- worker side -------------------------------------------------------------------------
 
-_SCENES: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, int]] = []
+Pair = tuple[np.ndarray, np.ndarray]  # grey left, grey right
+# per scene: (name, pairs, gt, max_disp); pairs = [clean] or one per bubble condition
+_SCENES: list[tuple[str, list[Pair], np.ndarray, int]] = []
+ScoreRow = tuple[float, float, float, float, tuple[float, ...]]
 
 
-def _init_worker(paths: list[str]) -> None:
+def condition_names() -> list[str]:
+    from edge.sim.bubbles import PAPER_CONDITIONS
+
+    return [str(c.name) for c in PAPER_CONDITIONS]
+
+
+def _init_worker(paths: list[str], bubbles: bool = False, seed: int = 0) -> None:
     cv2.setNumThreads(1)
     for p in paths:
         sc = load_scene(p)
-        _SCENES.append((sc.name, to_grey(sc.left), to_grey(sc.right), sc.gt, sc.max_disp))
+        if not bubbles:
+            pairs = [(to_grey(sc.left), to_grey(sc.right))]
+        else:  # exactly as edge.eval.runner.evaluate(..., bubbles=True)
+            from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles
+
+            pairs = []
+            for k, cond in enumerate(PAPER_CONDITIONS):
+                s = condition_seed(seed, sc.name, k)
+                lb, rb, _cov = overlay_bubbles(
+                    sc.left, sc.right, cond, scene_max_disp=sc.gt_max, seed=s
+                )
+                pairs.append((to_grey(lb), to_grey(rb)))
+        _SCENES.append((sc.name, pairs, sc.gt, sc.max_disp))
 
 
-def _score_one(mode: Mode, params: dict[str, Any], i: int) -> tuple[float, float, float, float]:
-    """-> (bad_1, bad_2, density, seconds) of scene ``i``."""
-    _name, gl, gr, gt, max_disp = _SCENES[i]
-    t0 = time.perf_counter()
-    disp = opencv_disparity(gl, gr, max_disp, mode, OpenCVParams(**params))
-    dt = time.perf_counter() - t0
-    s = score(disp, gt)
-    return s.bad_1, s.bad_2, s.density, dt
+def _score_one(mode: Mode, params: dict[str, Any], i: int) -> ScoreRow:
+    """-> (bad_1, bad_2, density, seconds, per-condition bad_2) of scene ``i``: the means over
+    its conditions (one, clean, without bubbles), matcher seconds summed over them."""
+    _name, pairs, gt, max_disp = _SCENES[i]
+    p = OpenCVParams(**params)
+    rows = []
+    for gl, gr in pairs:
+        t0 = time.perf_counter()
+        disp = opencv_disparity(gl, gr, max_disp, mode, p)
+        dt = time.perf_counter() - t0
+        s = score(disp, gt)
+        rows.append((s.bad_1, s.bad_2, s.density, dt))
+    a = np.array(rows, dtype=np.float64)
+    per_cond = tuple(float(v) for v in a[:, 1]) if len(pairs) > 1 else ()
+    return (
+        float(a[:, 0].mean()),
+        float(a[:, 1].mean()),
+        float(a[:, 2].mean()),
+        a[:, 3].sum(),
+        per_cond,
+    )
 
 
 # --- search ------------------------------------------------------------------------------
@@ -114,7 +178,8 @@ class Result:
     mean_bad_1: float
     mean_bad_2: float
     mean_density: float
-    seconds: float  # summed matcher time over scenes
+    seconds: float  # summed matcher time over scenes (and conditions)
+    per_condition_bad_2: list[float]  # mean over scenes per bubble condition; [] when clean
 
 
 class Sweep:
@@ -133,23 +198,39 @@ class Sweep:
             [i for _, i in jobs],
             chunksize=1,
         )
-        rows: dict[OpenCVParams, list[tuple[float, float, float, float]]] = {c: [] for c in todo}
+        rows: dict[OpenCVParams, list[ScoreRow]] = {c: [] for c in todo}
         for (c, _), r in zip(jobs, out, strict=True):
             rows[c].append(r)
         for c, rs in rows.items():
-            a = np.array(rs, dtype=np.float64)
+            a = np.array([r[:4] for r in rs], dtype=np.float64)
+            per_cond = np.array([r[4] for r in rs], dtype=np.float64)  # (scenes, conditions)
             self.cache[c] = Result(
-                c, a[:, 1].tolist(), a[:, 0].mean(), a[:, 1].mean(), a[:, 2].mean(), a[:, 3].sum()
+                c,
+                a[:, 1].tolist(),
+                a[:, 0].mean(),
+                a[:, 1].mean(),
+                a[:, 2].mean(),
+                a[:, 3].sum(),
+                per_cond.mean(axis=0).tolist() if per_cond.size else [],
             )
         return [self.cache[c] for c in cands]
 
 
-def coordinate_descent(sweep: Sweep, rounds: int, log: Any) -> tuple[Result, list[dict[str, Any]]]:
-    current = sweep.evaluate([START])[0]
-    log(f"{sweep.mode} start {_short(START)}: bad2 {100 * current.mean_bad_2:.3f}%")
+def coordinate_descent(
+    sweep: Sweep,
+    rounds: int,
+    log: Any,
+    start: OpenCVParams = START,
+    grid: list[tuple[str, list[dict[str, Any]]]] = AXES,
+) -> tuple[Result, list[dict[str, Any]]]:
+    """Up to ``rounds`` rounds over ``grid`` from ``start``; stops after a round without
+    change."""
+    current = sweep.evaluate([start])[0]
+    log(f"{sweep.mode} start {_short(start)}: bad2 {100 * current.mean_bad_2:.3f}%")
     trace: list[dict[str, Any]] = []
     for rnd in range(1, rounds + 1):
-        for axis, values in AXES:
+        round_start = current.params
+        for axis, values in grid:
             cands = [dataclasses.replace(current.params, **v) for v in values]
             t0 = time.perf_counter()
             results = sweep.evaluate(cands)
@@ -168,6 +249,10 @@ def coordinate_descent(sweep: Sweep, rounds: int, log: Any) -> tuple[Result, lis
                 f"bad2 {100 * best.mean_bad_2:.3f}%{' (changed)' if changed else ''} "
                 f"[{time.perf_counter() - t0:.1f}s, {len(sweep.cache)} settings evaluated]"
             )
+        if current.params == round_start:
+            if rnd < rounds:
+                log(f"{sweep.mode} round {rnd} changed nothing: converged, skipping the rest")
+            break
     return current, trace
 
 
@@ -189,15 +274,25 @@ def _dir_lock(folder: Path) -> Iterator[None]:
         os.close(fd)
 
 
-def write_json(out: Path, common: dict[str, Any], modes: dict[str, Any]) -> None:
-    """Merge ``modes`` into ``out`` (keeping other modes) and replace it atomically."""
+def write_json(
+    out: Path, common: dict[str, Any], modes: dict[str, Any], section: str | None = None
+) -> None:
+    """Merge ``modes`` into ``out`` (keeping other modes) and replace it atomically.
+
+    ``section=None``: ``common`` and ``modes`` go to the top level (clean sweep); else into
+    ``doc[section]`` (e.g. ``"bubbles"``), leaving the top level alone."""
     with _dir_lock(out.parent):
         doc: dict[str, Any] = {}
         if out.is_file():
             with contextlib.suppress(ValueError):
                 doc = json.loads(out.read_text(encoding="utf-8"))
-        merged = {**doc.get("modes", {}), **modes}
-        doc = {**doc, **common, "modes": merged}
+        if section is None:
+            merged = {**doc.get("modes", {}), **modes}
+            doc = {**doc, **common, "modes": merged}
+        else:
+            sub = doc.get(section, {})
+            merged = {**sub.get("modes", {}), **modes}
+            doc = {**doc, section: {**sub, **common, "modes": merged}}
         fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".opencv_params.", suffix=".tmp")
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             json.dump(doc, f, indent=1)
@@ -214,6 +309,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--out", type=Path, default=PARAMS_FILE)
     ap.add_argument("--limit", type=int, default=None, help="first N scenes only (smoke test)")
+    ap.add_argument(
+        "--bubbles",
+        action="store_true",
+        help="tune under the 8 bubble overlays of evaluate(bubbles=True), starting from the "
+        'clean winners; writes the "bubbles" section',
+    )
+    ap.add_argument("--seed", type=int, default=0, help="bubble run seed (as evaluate's seed)")
     args = ap.parse_args(argv)
 
     def log(msg: str) -> None:
@@ -221,12 +323,23 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     paths = [str(p) for p in find_scenes(args.data_dir)][: args.limit]
     names = [scene_name(p) for p in paths]
-    log(f"{len(paths)} scenes in {args.data_dir}, {args.workers} workers, opencv {cv2.__version__}")
+    log(
+        f"{len(paths)} scenes in {args.data_dir}, {args.workers} workers, opencv {cv2.__version__}"
+        + (f", bubbles (seed {args.seed})" if args.bubbles else "")
+    )
+    images = (
+        "mean over the 8 bubble conditions of edge.sim.bubbles.PAPER_CONDITIONS (overlays as in "
+        f"evaluate(bubbles=True, seed={args.seed}), scored against the clean GT)"
+        if args.bubbles
+        else "clean images"
+    )
+    start_text = "the clean winner of each mode" if args.bubbles else "START (documented recipe)"
     common = {
         "objective": "mean over scenes of bad-2.0 (|d - gt| > 2 px or invalid, GT-valid pixels), "
-        "clean images, grey input, minDisparity 0, numDisparities = scene max_disp",
-        "search": f"coordinate descent, {args.rounds} rounds, axes in order: "
-        + ", ".join(a for a, _ in AXES),
+        f"{images}, grey input, minDisparity 0, numDisparities = scene max_disp",
+        "search": f"coordinate descent from {start_text}, up to {args.rounds} rounds (stop after "
+        "a round without change), axes in order: "
+        + ", ".join(f"{a} {[tuple(v.values()) for v in vs]}" for a, vs in axes(args.bubbles)),
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "opencv_version": cv2.__version__,
         "numpy_version": np.__version__,
@@ -236,17 +349,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         "n_scenes": len(paths),
         "scenes": names,
     }
+    if args.bubbles:
+        common |= {"seed": args.seed, "conditions": condition_names()}
     modes: dict[str, Any] = {}
     with ProcessPoolExecutor(
         args.workers,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_init_worker,
-        initargs=(paths,),
+        initargs=(paths, args.bubbles, args.seed),
     ) as pool:
         for mode in args.modes:
             t0 = time.perf_counter()
             sweep = Sweep(pool, names, mode)
-            best, trace = coordinate_descent(sweep, args.rounds, log)
+            start = best_params(mode, args.out) if args.bubbles else START
+            best, trace = coordinate_descent(sweep, args.rounds, log, start, axes(args.bubbles))
             wall = time.perf_counter() - t0
             ranked = sorted(sweep.cache.values(), key=lambda r: r.mean_bad_2)
             modes[mode] = {
@@ -258,8 +374,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     n: round(v, 6) for n, v in zip(names, best.per_scene_bad_2, strict=True)
                 },
                 "start": {
-                    "params": START.to_json(),
-                    "mean_bad_2": round(sweep.cache[START].mean_bad_2, 6),
+                    "params": start.to_json(),
+                    "mean_bad_2": round(sweep.cache[start].mean_bad_2, 6),
                 },
                 "runner_up": [
                     {"params": r.params.to_json(), "mean_bad_2": round(r.mean_bad_2, 6)}
@@ -274,7 +390,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{mode} best {_short(best.params)}: bad2 {100 * best.mean_bad_2:.3f}% "
                 f"({len(sweep.cache)} settings, {wall:.0f}s)"
             )
-            write_json(args.out, common, {mode: modes[mode]})
+            if args.bubbles:
+                cond = dict(zip(condition_names(), best.per_condition_bad_2, strict=True))
+                modes[mode]["per_condition_bad_2"] = {k: round(v, 6) for k, v in cond.items()}
+                modes[mode]["start"]["per_condition_bad_2"] = {
+                    k: round(v, 6)
+                    for k, v in zip(cond, sweep.cache[start].per_condition_bad_2, strict=True)
+                }
+            write_json(args.out, common, {mode: modes[mode]}, "bubbles" if args.bubbles else None)
     log(f"wrote {args.out}")
     return 0
 

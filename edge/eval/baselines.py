@@ -2,7 +2,8 @@
 
 Both get the scene's search range ``max_disp`` (numDisparities, a multiple of 16) and
 minDisparity 0. The tuned settings live in ``opencv_params.json`` next to this module,
-written by ``bench/sweep_opencv.py``; ``best_params`` falls back to ``DEFAULT_PARAMS``.
+written by ``bench/sweep_opencv.py`` (clean images under ``"modes"``, with the bubble overlays
+under ``"bubbles"/"modes"``); ``best_params`` falls back to ``DEFAULT_PARAMS``.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -128,17 +129,36 @@ def opencv_disparity(
     return disp
 
 
-def best_params(mode: Mode, path: Path = PARAMS_FILE) -> OpenCVParams:
+ParamsSource = Literal["bubbles", "clean", "default"]
+
+
+def best_params(mode: Mode, path: Path = PARAMS_FILE, *, bubbles: bool = False) -> OpenCVParams:
     """The swept settings for ``mode`` from ``opencv_params.json``; DEFAULT_PARAMS when the
-    file or the mode's entry is absent. A present but malformed file raises FormatError."""
+    file or the mode's entry is absent. A present but malformed file raises FormatError.
+
+    ``bubbles=True`` picks the settings tuned under the bubble overlays (the file's
+    ``"bubbles"`` section) and falls back to the clean-tuned ones, then to DEFAULT_PARAMS;
+    :func:`tuned_params` also says which of the three was used."""
+    return tuned_params(mode, path, bubbles=bubbles)[0]
+
+
+def tuned_params(
+    mode: Mode, path: Path = PARAMS_FILE, *, bubbles: bool = False
+) -> tuple[OpenCVParams, ParamsSource]:
+    """Like :func:`best_params`, plus where the settings came from: ``"bubbles"`` (tuned with
+    bubble overlays), ``"clean"`` (tuned on clean images) or ``"default"``."""
     if not path.is_file():
-        return DEFAULT_PARAMS
+        return DEFAULT_PARAMS, "default"
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-        entry = doc.get("modes", {}).get(mode)
-        if entry is None:
-            return DEFAULT_PARAMS
-        return OpenCVParams.from_json(entry["params"])
+        sections: list[tuple[ParamsSource, dict[str, Any]]] = [("clean", doc)]
+        if bubbles:
+            sections.insert(0, ("bubbles", doc.get("bubbles", {})))
+        for source, section in sections:
+            entry = section.get("modes", {}).get(mode)
+            if entry is not None:
+                return OpenCVParams.from_json(entry["params"]), source
+        return DEFAULT_PARAMS, "default"
     except (OSError, ValueError, AttributeError, KeyError, TypeError, ConfigError) as exc:
         raise FormatError(str(path), f"bad OpenCV params for mode {mode!r} ({exc})") from exc
 

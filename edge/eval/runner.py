@@ -3,7 +3,8 @@
 Methods come from ``METHODS`` (name -> factory). Every method receives grey uint8 (H, W)
 images and the scene's ``max_disp`` and returns float32 (H, W) disparity in px, NaN invalid.
 With ``bubbles=True`` each scene is run under the 8 bubble conditions of ``edge.sim.bubbles``
-and scored against the clean GT.
+and scored against the clean GT; methods listed in ``BUBBLE_METHODS`` (the OpenCV baselines,
+with their bubble-tuned settings) are then built from that factory instead.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import cv2
 import numpy as np
 
 from edge.core.errors import ConfigError, InputError
-from edge.eval.baselines import Mode, best_params, opencv_disparity
+from edge.eval.baselines import Mode, opencv_disparity, tuned_params
 from edge.eval.datasets import Scene, find_scenes, load_scene, scene_name
 from edge.eval.metrics import score
 from edge.formats.images import to_grey
@@ -43,13 +44,19 @@ class Method:
     warmup: bool = False
 
 
-def _opencv(mode: Mode) -> Method:
-    params = best_params(mode)
+def _opencv(mode: Mode, bubbles: bool = False) -> Method:
+    params, source = tuned_params(mode, bubbles=bubbles)
 
     def build(shape: tuple[int, int], max_disp: int) -> DisparityFn:
         return lambda left, right: opencv_disparity(left, right, max_disp, mode, params)
 
-    settings = {"mode": mode, **params.to_json(), "opencv": cv2.__version__}
+    # params_tuned_on: "clean", "bubbles" or "default" (no sweep result in opencv_params.json)
+    settings = {
+        "mode": mode,
+        **params.to_json(),
+        "params_tuned_on": source,
+        "opencv": cv2.__version__,
+    }
     return Method(settings=settings, build=build)
 
 
@@ -69,6 +76,11 @@ METHODS: dict[str, Callable[[], Method]] = {
     "opencv-hh": lambda: _opencv("hh"),
     "opencv-sgbm": lambda: _opencv("sgbm"),
     "ours": _ours,
+}
+# Factories used instead of METHODS' in bubble runs (settings tuned under the bubble overlays).
+BUBBLE_METHODS: dict[str, Callable[[], Method]] = {
+    "opencv-hh": lambda: _opencv("hh", bubbles=True),
+    "opencv-sgbm": lambda: _opencv("sgbm", bubbles=True),
 }
 
 _METRICS = ("bad_1", "bad_2", "density", "mean_abs_err", "runtime_s")
@@ -146,7 +158,8 @@ def evaluate(
     if method not in METHODS:
         raise ConfigError("method", f"unknown {method!r}; known: {', '.join(METHODS)}")
     paths = _select(find_scenes(data_dir), scenes, data_dir)
-    spec = METHODS[method]()
+    factory = (BUBBLE_METHODS.get(method) if bubbles else None) or METHODS[method]
+    spec = factory()
     say = progress or (lambda _msg: None)
     conditions: list[Any] = []
     overlay: Callable[..., Any] | None = None

@@ -4,7 +4,18 @@ Functions take and return ndarrays, validate shape and dtype at the public funct
 raise only ValueError. No I/O, logging, clocks or config.
 """
 
-from edge.stereo.census import census_transform, hamming_cost_volume
-from edge.stereo.matcher import SGMParams, StereoMatcher, plan_strips
+from edge.stereo._jit import configure_cache
 
-__all__ = ["SGMParams", "StereoMatcher", "census_transform", "hamming_cost_volume", "plan_strips"]
+JIT_CACHE_DIR = configure_cache()  # before any kernel module is imported
+
+from edge.stereo.census import census_transform, hamming_cost_volume  # noqa: E402
+from edge.stereo.matcher import SGMParams, StereoMatcher, plan_strips  # noqa: E402
+
+__all__ = [
+    "JIT_CACHE_DIR",
+    "SGMParams",
+    "StereoMatcher",
+    "census_transform",
+    "hamming_cost_volume",
+    "plan_strips",
+]

@@ -61,7 +61,7 @@ def wta_row(
         if subpixel and lo < bk < hi:
             cm = np.float32(T[x, bk - 1])
             cp = np.float32(T[x, bk + 1])
-            denom = cm + cp - np.float32(2.0) * np.float32(best)
+            denom = max(cm, cp) - np.float32(best)
             if denom > 0:
                 d += (cm - cp) / (np.float32(2.0) * denom)
         out_l[x] = d + np.float32(min_disp)
