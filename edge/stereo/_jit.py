@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
+from typing import Any
 
 import numba
 
@@ -30,5 +31,6 @@ def configure_cache() -> Path | None:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
         return None  # not writable: Numba falls back to __pycache__ beside the sources
-    numba.config.CACHE_DIR = str(folder)
+    config: Any = numba.config  # a module whose attributes mypy cannot see
+    config.CACHE_DIR = str(folder)
     return folder
