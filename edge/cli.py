@@ -10,6 +10,7 @@ Every expected failure (bad input, bad option) is one line on stderr and exit st
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -52,14 +53,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-disp", type=_positive_int, required=True, help="disparities < N")
     s.add_argument("--min-disp", type=_positive_int, default=0, help="smallest disparity")
     s.add_argument("--paths", type=int, choices=(4, 8), default=8, help="SGM paths")
-    s.add_argument("--cost", choices=("census",), default="census", help="matching cost")
+    s.add_argument("--cost", choices=("census", "cnn"), default="census", help="matching cost")
+    s.add_argument("--model", default=None, help="matching network (.onnx or a name in models/)")
+    s.add_argument("--segment", action="store_true", help="limit the search to the U-Net target")
+    s.add_argument("--seg-model", default=None, help="segmentation network (default models/unet)")
+    s.add_argument("--threads", type=int, default=2, help="inference threads")
     s.add_argument("--color", type=Path, help="also write a colour-mapped PNG")
     s.add_argument("--fill", action="store_true", help="fill invalid pixels (dense output)")
-    s.add_argument("--workspace-mb", type=float, default=192.0, help="aggregation memory bound")
+    s.add_argument(
+        "--workspace-mb", type=float, default=160.0, help="memory bound of the matcher (MB)"
+    )
 
     e = sub.add_parser("eval", help="score a method on scene folders (shared/data/stereo)")
     e.add_argument("data_dir", type=Path)
-    e.add_argument("--method", default="ours", help="ours | opencv-hh | opencv-sgbm")
+    e.add_argument(
+        "--method",
+        default="ours",
+        help="ours | ours-cnn[:MODEL] | opencv-hh | opencv-sgbm",
+    )
     e.add_argument("--bubbles", action="store_true", help="overlay the 8 bubble conditions")
     e.add_argument("--scenes", help="comma-separated scene names (dataset/scene)")
     e.add_argument("--seed", type=int, default=0, help="bubble seed")
@@ -84,16 +95,36 @@ def _cmd_stereo(args: argparse.Namespace) -> int:
         raise _usage(f"--max-disp ({args.max_disp}) must exceed --min-disp ({args.min_disp})")
     if args.max_disp - args.min_disp > W:
         raise _usage(f"--max-disp - --min-disp ({args.max_disp - args.min_disp}) exceeds width {W}")
+    if args.segment and args.cost != "cnn":
+        raise _usage("--segment needs --cost cnn")
     t0 = time.perf_counter()
-    matcher = StereoMatcher(
-        (H, W),
-        args.max_disp,
-        args.min_disp,
-        paths=args.paths,
-        params=SGMParams(fill=args.fill),
-        workspace_mb=args.workspace_mb,
-    )
-    disp = matcher.compute(left, right)
+    if args.cost == "cnn":
+        from edge.pipeline import CNN_PARAMS, DEFAULT_CNN, StereoPipeline
+
+        pipe = StereoPipeline(
+            (H, W),
+            args.max_disp,
+            args.min_disp,
+            cost="cnn",
+            model=args.model or DEFAULT_CNN,
+            params=dataclasses.replace(CNN_PARAMS, fill=args.fill),
+            paths=args.paths,
+            threads=args.threads,
+            workspace_mb=args.workspace_mb,
+            segment=args.segment,
+            seg_model=args.seg_model,
+        )
+        disp = pipe.process(left, right)
+    else:
+        matcher = StereoMatcher(
+            (H, W),
+            args.max_disp,
+            args.min_disp,
+            paths=args.paths,
+            params=SGMParams(fill=args.fill),
+            workspace_mb=args.workspace_mb,
+        )
+        disp = matcher.compute(left, right)
     dt = time.perf_counter() - t0
     write_pfm(args.output, disp)
     if args.color:

@@ -6,7 +6,8 @@
     ├── InputError                 bad input from a user or a file
     │   ├── ImageReadError         an image file is missing or cannot be decoded
     │   ├── ShapeMismatchError     two images (or an image and a map) differ in size
-    │   └── FormatError            a file is in a wrong or corrupt format (PFM, meta.json, ...)
+    │   ├── FormatError            a file is in a wrong or corrupt format (PFM, meta.json, ...)
+    │   └── ModelError             a model file is missing, corrupt or not what its card says
     └── ConfigError                an option or config value is out of range
 
 Each subclass composes its own message from its fields, so callers raise with facts,
@@ -48,6 +49,17 @@ class FormatError(InputError):
         self.path = path
         self.reason = reason
         super().__init__(f"{path}: {reason}")
+
+
+class ModelError(InputError):
+    """A model file is missing, unreadable, or its sha256 differs from the expected one."""
+
+    def __init__(self, path: str, reason: str, expected_sha256: str | None = None) -> None:
+        self.path = path
+        self.reason = reason
+        self.expected_sha256 = expected_sha256
+        tail = f" (expected sha256 {expected_sha256})" if expected_sha256 else ""
+        super().__init__(f"{path}: {reason}{tail}")
 
 
 class ConfigError(EdgeError):

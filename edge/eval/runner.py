@@ -13,7 +13,7 @@ import hashlib
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -72,10 +72,26 @@ def _ours() -> Method:
     return Method(settings={"paths": 8, **asdict(params)}, build=build, warmup=True)
 
 
+def _ours_cnn(model: str | None = None) -> Method:
+    from edge.infer.session import load_model
+    from edge.pipeline import CNN_PARAMS, DEFAULT_CNN, StereoPipeline
+
+    name = model or DEFAULT_CNN
+    mf = load_model(name)  # fails here, before any scene, if the file is missing or corrupt
+    params = replace(CNN_PARAMS, fill=True)
+
+    def build(shape: tuple[int, int], max_disp: int) -> DisparityFn:
+        return StereoPipeline(shape, max_disp, cost="cnn", model=mf.path, params=params).process
+
+    settings = {"paths": 8, "model": mf.path.name, "sha256": mf.sha256, **asdict(params)}
+    return Method(settings=settings, build=build, warmup=True)
+
+
 METHODS: dict[str, Callable[[], Method]] = {
     "opencv-hh": lambda: _opencv("hh"),
     "opencv-sgbm": lambda: _opencv("sgbm"),
     "ours": _ours,
+    "ours-cnn": _ours_cnn,  # "ours-cnn:NAME" picks models/NAME.onnx (or a path)
 }
 # Factories used instead of METHODS' in bubble runs (settings tuned under the bubble overlays).
 BUBBLE_METHODS: dict[str, Callable[[], Method]] = {
@@ -155,11 +171,12 @@ def evaluate(
 ) -> EvalReport:
     """Score ``method`` on every scene below ``data_dir`` (or only the named ``scenes``,
     names like ``"middlebury2003/cones"``). ``progress`` gets one line per scene."""
-    if method not in METHODS:
+    base, _, arg = method.partition(":")
+    if base not in METHODS or (arg and base != "ours-cnn"):
         raise ConfigError("method", f"unknown {method!r}; known: {', '.join(METHODS)}")
     paths = _select(find_scenes(data_dir), scenes, data_dir)
-    factory = (BUBBLE_METHODS.get(method) if bubbles else None) or METHODS[method]
-    spec = factory()
+    factory = (BUBBLE_METHODS.get(method) if bubbles else None) or METHODS[base]
+    spec = _ours_cnn(arg) if arg else factory()
     say = progress or (lambda _msg: None)
     conditions: list[Any] = []
     overlay: Callable[..., Any] | None = None

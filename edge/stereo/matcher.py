@@ -23,7 +23,7 @@ import numpy as np
 
 from edge.stereo.census import census_transform
 from edge.stereo.postprocess import fill_invalid, remove_speckles, to_grey_into
-from edge.stereo.sgm import COST_CENSUS, sgm_strips
+from edge.stereo.sgm import COST_CENSUS, COST_FEATURES, sgm_strips
 from edge.stereo.wta import lr_check
 
 
@@ -114,8 +114,10 @@ class StereoMatcher:
 
     shape: (H, W) of the rectified pair; disparities ``min_disp .. max_disp - 1`` are searched
     (D = max_disp - min_disp values, OpenCV's numDisparities). paths: 8 or 4.
-    workspace_mb bounds the aggregation buffers; n_workers defaults to Numba's thread count;
-    tile_rows forces a strip height (tests).
+    workspace_mb bounds all of the matcher's buffers; n_workers defaults to Numba's thread count;
+    tile_rows forces a strip height (tests). feature_dim > 0 prepares for learned costs:
+    ``compute(..., features=(fl, fr))`` with float32 (feature_dim, H, W) unit vectors; the
+    cost is round(feature_scale * (1 - cosine)).
     """
 
     def __init__(
@@ -126,10 +128,12 @@ class StereoMatcher:
         paths: int = 8,
         params: SGMParams | None = None,
         *,
-        workspace_mb: float = 192.0,
+        workspace_mb: float = 160.0,
         n_workers: int | None = None,
-        overlap: int = 24,
+        overlap: int = 16,
         tile_rows: int | None = None,
+        feature_dim: int = 0,
+        feature_scale: float = 32.0,
     ) -> None:
         H, W = (int(shape[0]), int(shape[1]))
         if H < 1 or W < 2:
@@ -148,9 +152,25 @@ class StereoMatcher:
         self.paths = paths
         self.params = params or SGMParams()
         workers = n_workers or numba.get_num_threads()
+        # the budget covers every buffer: what is not S (per image and per worker) first
+        fw = W + D + abs(int(min_disp)) if feature_dim else 1
+        per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4)  # grey, census, range, disp x2, ...
+        per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
+        per_worker += (max(int(feature_dim), 1) * fw + D) * 4
+        fixed = per_image + workers * per_worker
+        budget = int(workspace_mb * 2**20) - fixed
+        if budget <= 0:
+            raise ValueError(
+                f"workspace budget {workspace_mb:.0f} MB is too small: "
+                f"{fixed / 2**20:.0f} MB are needed besides the aggregation buffers"
+            )
         self.strips, rows, self.n_workers = plan_strips(
-            H, W * D * 2, workers, int(workspace_mb * 2**20), overlap, tile_rows
+            H, W * D * 2, workers, budget, overlap, tile_rows
         )
+        # keep each strip's costs for the backward pass when that needs no more strips
+        # (saves one cost computation per row: ~10% with census, ~40% with CNN features)
+        cached = plan_strips(H, W * D * 3, workers, budget, overlap, tile_rows)
+        self.cost_cache = len(cached[0]) == len(self.strips)
         cw, ch = self.params.census_window
         self._cost_out = cw * ch
         self._p2lut = self.params.p2_lut()
@@ -158,6 +178,7 @@ class StereoMatcher:
         # --- the workspace: everything compute() touches, allocated once ---
         self._S = np.empty((nw, rows, W, D), np.int16)
         self._crow = np.empty((nw, W, D), np.uint8)
+        self._ccache = np.empty((nw, rows if self.cost_cache else 1, W, D), np.uint8)
         self._T = np.empty((nw, 1, W, D), np.int16)
         self._P = np.empty((nw, 6 * (W + 2) + 2, D + 2), np.int16)
         self._Mv = np.empty((nw, 6 * (W + 2) + 2), np.int16)
@@ -170,6 +191,13 @@ class StereoMatcher:
         self._labels = np.empty((H, W), np.int32)
         self._queue = np.empty(H * W, np.int32)
         self._no_volume = np.zeros((1, 1, 1), np.uint8)
+        self.feature_dim = int(feature_dim)
+        self.feature_scale = float(feature_scale)
+        nf = max(self.feature_dim, 1)
+        self._frt = np.empty((nw, nf, fw), np.float32)
+        self._flt = np.empty((nw, W if self.feature_dim else 1, nf), np.float32)
+        self._facc = np.empty((nw, D if self.feature_dim else 1), np.float32)
+        self._no_features = np.zeros((1, 1, 1), np.float32)
 
     @property
     def workspace_bytes(self) -> int:
@@ -178,10 +206,15 @@ class StereoMatcher:
             a.nbytes
             for a in (
                 self._S,
+                self._T,
                 self._crow,
+                self._ccache,
                 self._P,
                 self._Mv,
                 self._rcost,
+                self._flt,
+                self._frt,
+                self._facc,
                 self._grey,
                 self._census,
                 self._range,
@@ -197,7 +230,8 @@ class StereoMatcher:
         """float32 (H, W): integer right-view disparities of the last call (NaN unknown)."""
         return self._disp_r
 
-    def _as_grey(self, img: np.ndarray, slot: int, name: str) -> np.ndarray:
+    def as_grey(self, img: np.ndarray, slot: int, name: str = "image") -> np.ndarray:
+        """uint8 (H, W) grey of ``img`` (grey or BGR) in buffer ``slot`` (0 left, 1 right)."""
         if not isinstance(img, np.ndarray) or img.dtype != np.uint8:
             raise ValueError(f"{name} image must be a uint8 ndarray")
         if (
@@ -220,15 +254,18 @@ class StereoMatcher:
         right: np.ndarray,
         disp_range: tuple[np.ndarray, np.ndarray] | None = None,
         out: np.ndarray | None = None,
+        features: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """Rectified uint8 pair (grey or RGB) -> float32 (H, W) left disparity, NaN invalid.
 
         disp_range: optional (lo, hi) integer maps (H, W) of the allowed disparities per pixel
         (inclusive, absolute values); empty ranges (lo > hi) give NaN. Returns ``out`` if
-        given, else the matcher's buffer, valid until the next call.
+        given, else the matcher's buffer, valid until the next call. features: learned
+        (fl, fr) float32 (F, H, W) unit vectors replace the census cost (the images still
+        steer P2 and the grey conversion).
         """
-        gl = self._as_grey(left, 0, "left")
-        gr = self._as_grey(right, 1, "right")
+        gl = self.as_grey(left, 0, "left")
+        gr = self.as_grey(right, 1, "right")
         use_range = disp_range is not None
         if disp_range is not None:
             lo, hi = disp_range
@@ -239,14 +276,30 @@ class StereoMatcher:
                     )
             np.copyto(self._range[0], lo, casting="unsafe")
             np.copyto(self._range[1], hi, casting="unsafe")
-        cl = census_transform(gl, self.params.census_window, self._census[0])
-        cr = census_transform(gr, self.params.census_window, self._census[1])
         p = self.params
+        mode = COST_CENSUS
+        fl = fr = self._no_features
+        cl, cr = self._census[0], self._census[1]
+        if features is not None:
+            fl, fr = features
+            want = (self.feature_dim, *self.shape)
+            for name, f in (("left", fl), ("right", fr)):
+                if not self.feature_dim:
+                    raise ValueError("this matcher was built without feature_dim")
+                if f.shape != want or f.dtype != np.float32 or not f.flags.c_contiguous:
+                    raise ValueError(f"{name} features must be C-contiguous float32 {want}")
+            mode = COST_FEATURES
+        else:
+            census_transform(gl, self.params.census_window, cl)
+            census_transform(gr, self.params.census_window, cr)
         sgm_strips(
-            COST_CENSUS, cl, cr, self._no_volume, gl, self.strips, self.min_disp,
+            mode, cl, cr, self._no_volume, fl, fr, np.float32(self.feature_scale), gl,
+            self.strips, self.min_disp,
             self.paths == 8, p.p1, self._p2lut, p.uniqueness, p.subpixel, use_range,
             self._range[0], self._range[1], self._cost_out, False,
-            self._S, self._T, self._crow, self._P, self._Mv, self._rcost, self._disp, self._disp_r,
+            self._S, self._T, self._crow, self._ccache, self.cost_cache, self._P, self._Mv,
+            self._rcost, self._flt, self._frt, self._facc,
+            self._disp, self._disp_r,
         )  # fmt: skip
         if p.lr_max_diff >= 0:
             lr_check(self._disp, self._disp_r, np.float32(p.lr_max_diff))

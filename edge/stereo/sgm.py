@@ -8,7 +8,8 @@ Costs are recomputed per row (from census signatures, or copied from a given vol
 only large buffer is S: int16 (rows, W, D). Disparity index k stands for ``min_disp + k``.
 
 Cost sources (``cost_mode``): COST_CENSUS from the census rows cl/cr; COST_VOLUME from a
-uint8 (H, W, D) volume ``vol`` (learned costs, tests).
+uint8 (H, W, D) volume ``vol`` (tests, inspection); COST_FEATURES from learned unit feature
+vectors fl/fr float32 (F, H, W), 1 - cosine scaled by ``feat_scale`` (``feature_cost``).
 """
 
 from __future__ import annotations
@@ -18,10 +19,12 @@ from numba import njit, prange
 
 from edge.stereo.aggregate import agg2, agg4, reset_vectors
 from edge.stereo.census import cost_row
+from edge.stereo.feature_cost import feature_cost_row
 from edge.stereo.wta import wta_row
 
 COST_CENSUS = 0
 COST_VOLUME = 1
+COST_FEATURES = 2
 
 
 @njit(cache=True, boundscheck=False, inline="always")
@@ -39,9 +42,9 @@ def _limit_row(Crow, lo_row, hi_row, min_disp, cost_out):  # pragma: no cover
 # fmt: off
 @njit(cache=True, boundscheck=False, fastmath=True)
 def sgm_strip(
-    cost_mode, cl, cr, vol, grey, r0, r1, o0, o1, min_disp, paths8, p1, p2lut, uniq,
-    subpixel, use_range, lo_map, hi_map, cost_out, keep_total,
-    S, T, Crow, P, Mv, rcost, out_l, out_r,
+    cost_mode, cl, cr, vol, fl, fr, feat_scale, grey, r0, r1, o0, o1, min_disp, paths8, p1,
+    p2lut, uniq, subpixel, use_range, lo_map, hi_map, cost_out, keep_total,
+    S, T, Crow, Ccache, use_cache, P, Mv, rcost, flt, frt, facc, out_l, out_r,
 ):  # pragma: no cover
     """Aggregate rows r0..r1-1 and write disparities of rows o0..o1-1 (r0 <= o0 < o1 <= r1).
 
@@ -50,7 +53,11 @@ def sgm_strip(
     (b * 3 + r) * (W + 2) + xx holds direction r (the three non-horizontal ones) of row
     buffer b (double buffered) at column xx - 1, so columns 0 and W + 1 are "outside" and
     stay zero; the last two vectors are the horizontal path. keep_total: copy the final
-    costs back into S (tests read the whole aggregated volume).
+    costs back into S (tests read the whole aggregated volume). frt float32 (F, W + D +
+    min_disp), flt float32 (W, F) and facc float32 (D,) are scratch for the feature cost;
+    fl/fr are then (F, H, W). use_cache: the forward pass writes each row's costs into
+    Ccache uint8 (>= r1-r0, W, D) and the backward pass reads them back instead of
+    computing them again (Crow is then unused).
     """
     W = grey.shape[1]
     D = Crow.shape[1]
@@ -66,14 +73,19 @@ def sgm_strip(
             sy = y - r0
             vp = ((i & 1) ^ 1) * 3 * nx
             vc = (i & 1) * 3 * nx
-            if cost_mode == COST_CENSUS:
-                cost_row(cl[y], cr[y], min_disp, Crow)
-            else:
-                for x in range(W):
-                    for k in range(D):
-                        Crow[x, k] = vol[y, x, k]
-            if use_range:
-                _limit_row(Crow, lo_map[y], hi_map[y], min_disp, cost_out)
+            C = Ccache[sy] if use_cache else Crow
+            if not (use_cache and backward):
+                if cost_mode == COST_CENSUS:
+                    cost_row(cl[y], cr[y], min_disp, C)
+                elif cost_mode == COST_FEATURES:
+                    feature_cost_row(fl, fr, y, min_disp, feat_scale, use_range, lo_map[y],
+                                     hi_map[y], C, flt, frt, facc)
+                else:
+                    for x in range(W):
+                        for k in range(D):
+                            C[x, k] = vol[y, x, k]
+                if use_range:
+                    _limit_row(C, lo_map[y], hi_map[y], min_disp, cost_out)
             reset_vectors(P, Mv, hb, hb + 1)
             first = i == 0
             for j in range(W):
@@ -93,16 +105,16 @@ def sgm_strip(
                     ie = vp + 2 * nx + xe + 1
                     oa = vc + x + 1
                     if backward:
-                        agg4(Crow, x, P, Mv, ih, ia, ib, ie, oh, oa, oa + nx, oa + 2 * nx,
+                        agg4(C, x, P, Mv, ih, ia, ib, ie, oh, oa, oa + nx, oa + 2 * nx,
                              p1, ph, pa, pb, pe, T, 0)
                     else:
-                        agg4(Crow, x, P, Mv, ih, ia, ib, ie, oh, oa, oa + nx, oa + 2 * nx,
+                        agg4(C, x, P, Mv, ih, ia, ib, ie, oh, oa, oa + nx, oa + 2 * nx,
                              p1, ph, pa, pb, pe, S, sy)
                 elif backward:
-                    agg2(Crow, x, P, Mv, ih, vp + nx + x + 1, oh, vc + nx + x + 1,
+                    agg2(C, x, P, Mv, ih, vp + nx + x + 1, oh, vc + nx + x + 1,
                          p1, ph, pb, T, 0)
                 else:
-                    agg2(Crow, x, P, Mv, ih, vp + nx + x + 1, oh, vc + nx + x + 1,
+                    agg2(C, x, P, Mv, ih, vp + nx + x + 1, oh, vc + nx + x + 1,
                          p1, ph, pb, S, sy)
                 # forward sums go to S; backward sums to the row buffer T, then S is added:
                 # S is written once and read once, and winner-take-all reads a cached row
@@ -119,8 +131,9 @@ def sgm_strip(
 
 @njit(cache=True, parallel=True, boundscheck=False)
 def sgm_strips(
-    cost_mode, cl, cr, vol, grey, strips, min_disp, paths8, p1, p2lut, uniq, subpixel,
-    use_range, lo_map, hi_map, cost_out, keep_total, S, T, Crow, P, Mv, rcost, out_l, out_r,
+    cost_mode, cl, cr, vol, fl, fr, feat_scale, grey, strips, min_disp, paths8, p1, p2lut,
+    uniq, subpixel, use_range, lo_map, hi_map, cost_out, keep_total,
+    S, T, Crow, Ccache, use_cache, P, Mv, rcost, flt, frt, facc, out_l, out_r,
 ):  # pragma: no cover
     """Run ``sgm_strip`` over strips in parallel, one workspace slot per worker.
 
@@ -132,10 +145,11 @@ def sgm_strips(
     for w in prange(n_workers):
         for i in range(w, n, n_workers):
             sgm_strip(
-                cost_mode, cl, cr, vol, grey, strips[i, 0], strips[i, 1], strips[i, 2],
-                strips[i, 3], min_disp, paths8, p1, p2lut, uniq, subpixel, use_range,
-                lo_map, hi_map, cost_out, keep_total,
-                S[w], T[w], Crow[w], P[w], Mv[w], rcost[w], out_l, out_r,
+                cost_mode, cl, cr, vol, fl, fr, feat_scale, grey, strips[i, 0], strips[i, 1],
+                strips[i, 2], strips[i, 3], min_disp, paths8, p1, p2lut, uniq, subpixel,
+                use_range, lo_map, hi_map, cost_out, keep_total,
+                S[w], T[w], Crow[w], Ccache[w], use_cache, P[w], Mv[w], rcost[w], flt[w], frt[w],
+                facc[w], out_l, out_r,
             )
 # fmt: on
 
@@ -158,12 +172,15 @@ def aggregate_volume(
     S = np.empty((1, H, W, D), np.int16)
     dummy_c = np.zeros((H, W), np.uint64)
     rng = np.zeros((H, W), np.int32)
+    nof = np.zeros((1, 1, 1), np.float32)
     sgm_strips(
-        COST_VOLUME, dummy_c, dummy_c, np.ascontiguousarray(cost), grey,
+        COST_VOLUME, dummy_c, dummy_c, np.ascontiguousarray(cost), nof, nof, np.float32(1), grey,
         np.array([[0, H, 0, H]], np.int64), 0, paths == 8, p1, np.asarray(p2lut, np.int16), 0,
         False, False, rng, rng, 0, True, S, np.empty((1, 1, W, D), np.int16),
-        np.empty((1, W, D), np.uint8), np.empty((1, 6 * (W + 2) + 2, D + 2), np.int16),
+        np.empty((1, W, D), np.uint8), np.empty((1, 1, W, D), np.uint8), False,
+        np.empty((1, 6 * (W + 2) + 2, D + 2), np.int16),
         np.empty((1, 6 * (W + 2) + 2), np.int16), np.empty((1, W), np.int32),
-        np.empty((H, W), np.float32), np.empty((H, W), np.float32),
+        np.empty((1, 1, 1), np.float32), np.empty((1, 1, 1), np.float32),
+        np.empty((1, 1), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.float32),
     )  # fmt: skip
     return S[0]

@@ -97,3 +97,22 @@ def test_eval_cli_on_sample_folder(tmp_path, capsys) -> None:
     assert "middlebury2003/cones" in capsys.readouterr().out
     assert (tmp_path / "r.json").stat().st_size > 100
     assert main(["eval", str(tmp_path / "none")]) == 2
+
+
+def test_cnn_cost_with_missing_or_corrupt_model_names_file_and_hash(tmp_path, capsys) -> None:
+    import json
+
+    args = ["stereo", str(SAMPLE / "left.png"), str(SAMPLE / "right.png"),
+            "-o", str(tmp_path / "o.pfm"), "--max-disp", "64", "--cost", "cnn"]  # fmt: skip
+    card = {"sha256": "ab" * 32, "architecture": {"feat": 8, "scales": 1}}
+    (tmp_path / "m.json").write_text(json.dumps(card))
+    assert main([*args, "--model", str(tmp_path / "m.onnx")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "m.onnx" in err and "ab" * 32 in err
+    (tmp_path / "m.onnx").write_bytes(b"\0" * 100)
+    assert main([*args, "--model", str(tmp_path / "m.onnx")]) == 2
+    err = capsys.readouterr().err
+    assert "corrupt" in err and "ab" * 32 in err
+    assert not (tmp_path / "o.pfm").exists()
+    assert main([*args[:-2], "--segment"]) == 2
+    assert "--segment needs --cost cnn" in capsys.readouterr().err

@@ -127,7 +127,7 @@ def test_tiled_result_close_to_untiled_on_real_scene(shared_stereo) -> None:
     assert len(whole.strips) == 1
     ref = whole.compute(gl, gr).copy()
     tiled = StereoMatcher((H, W), sc.max_disp, workspace_mb=48)  # forces several strips
-    assert len(tiled.strips) >= 4 and tiled.workspace_bytes < 60 * 2**20
+    assert len(tiled.strips) >= 4 and tiled.workspace_bytes <= 48 * 2**20
     got = tiled.compute(gl, gr)
     differ = ~(np.isclose(got, ref, atol=1.0) | (np.isnan(got) & np.isnan(ref)))
     assert differ.mean() < 0.02

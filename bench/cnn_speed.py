@@ -1,0 +1,113 @@
+"""Speed of the learned cost: feature extraction at 640x480 and ``stereo --cost cnn`` at
+640x480x128, beside our census SGM and OpenCV MODE_HH in the same process, interleaved.
+
+The Adirondack pair resized to 640x480 (grey). Each method is built once (models loaded,
+buffers allocated), then called round-robin: ``--warmup`` rounds untimed, ``--calls``
+timed; medians in ms and frames per second. The CNN pipeline's per-stage medians
+(segmentation, features, cost + SGM) come from its ``timings``. ORT uses the same
+threads as Numba (2 on this machine), spinning off.
+
+    .venv/bin/python bench/cnn_speed.py [--model msnet3_trans] [--calls 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+from bench._common import load_pair, machine, md_table, write_json  # noqa: E402
+from bench.speed import build_opencv  # noqa: E402
+from edge.eval.baselines import best_params  # noqa: E402
+from edge.pipeline import StereoPipeline  # noqa: E402
+
+W, H, D = 640, 480, 128
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="msnet3_trans")
+    ap.add_argument("--calls", type=int, default=7)
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--json", type=Path, default=None, help="default bench/results/cnn_speed.json")
+    args = ap.parse_args(argv)
+
+    info = machine()
+    left, right = load_pair(W, H)
+    threads = numba.get_num_threads()
+    cnn = StereoPipeline((H, W), D, cost="cnn", model=args.model, threads=threads)
+    census = StereoPipeline((H, W), D, cost="census")
+    hh = build_opencv("hh", best_params("hh"), D)
+    fx = cnn.extractor
+    assert fx is not None
+    fns: dict[str, Callable[[], Any]] = {
+        "features": lambda: fx(left, right),
+        "cnn": lambda: cnn.process(left, right),
+        "census": lambda: census.process(left, right),
+        "opencv-hh": lambda: hh.compute(left, right),
+    }
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    stages: dict[str, list[float]] = {"features": [], "match": []}
+    for i in range(args.warmup + args.calls):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            dt = time.perf_counter() - t0
+            if i >= args.warmup:
+                times[name].append(dt)
+                if name == "cnn":
+                    stages["features"].append(cnn.timings.features)
+                    stages["match"].append(cnn.timings.match)
+    med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
+    doc = {
+        "machine": info,
+        "size": [W, H, D],
+        "model": str(fx.model.path.name),
+        "model_sha256": fx.model.sha256,
+        "tile_rows": cnn.tile_rows,
+        "windows": len(fx.windows),
+        "ort_threads": threads,
+        "median_ms": med,
+        "cnn_stage_median_ms": {k: float(np.median(v)) * 1e3 for k, v in stages.items()},
+        "fps_cnn": 1e3 / med["cnn"],
+        "cost_cache": cnn.matcher.cost_cache,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "calls": args.calls,
+    }
+    path = write_json("cnn_speed", doc, args.json)
+    print(render(doc))
+    print(f"\nwrote {path}")
+    return 0
+
+
+def render(doc: dict[str, Any]) -> str:
+    m, st = doc["median_ms"], doc["cnn_stage_median_ms"]
+    rows = [
+        ["features (2 views, ORT)", f"{m['features']:.0f}", f"{1e3 / m['features']:.2f}"],
+        ["stereo --cost cnn (whole)", f"{m['cnn']:.0f}", f"**{1e3 / m['cnn']:.2f}**"],
+        ["  of which features", f"{st['features']:.0f}", ""],
+        ["  of which cost + SGM + post", f"{st['match']:.0f}", ""],
+        ["stereo --cost census", f"{m['census']:.0f}", f"{1e3 / m['census']:.2f}"],
+        ["OpenCV MODE_HH", f"{m['opencv-hh']:.0f}", f"{1e3 / m['opencv-hh']:.2f}"],
+    ]
+    W, H, D = doc["size"]
+    return (
+        md_table([f"{W}x{H}x{D}, {doc['model']}", "median ms", "frames/s"], rows)
+        + f"\n\nMedians of {doc['calls']} interleaved calls; ORT {doc['ort_threads']} threads, "
+        f"{doc['windows']} tile windows; peak RSS {doc['peak_rss_mb']:.0f} MB (whole process)."
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

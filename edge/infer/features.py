@@ -1,0 +1,129 @@
+"""Dense matching features of both views, tiled, into buffers allocated once.
+
+The multi-scale network is fully convolutional, so a tile of rows computes the same
+features as the whole image wherever the tile reaches ``halo`` rows beyond the rows kept
+(the halo is at least the network's receptive radius). Tiles are full-width row windows
+of one fixed shape (ORT keeps its memory flat only for fixed shapes), placed inside the
+image: a window at the top or bottom edge sees the image border exactly as the whole
+image does, so tiled equals untiled to float rounding (tests: 1e-4). Window starts are
+multiples of the coarsest pooling stride so every tile shares the whole image's pooling
+grid; the image is padded (edge replicated) to a multiple of that stride.
+
+Each view is one ``run`` per window (batch 1: half the peak of a batch of 2, same
+work). Input and output buffers are bound to the session once (IO binding, one per
+view), and the features are written into ``features`` float32 (2, F, H, W), channels
+first, as ``edge.stereo``'s cost kernel reads them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import onnxruntime as ort
+
+from edge.core.errors import ModelError, ShapeMismatchError
+from edge.infer.session import ModelFile, SessionConfig, make_session
+
+
+def plan_windows(height: int, win: int, halo: int, align: int) -> list[tuple[int, int, int]]:
+    """(start, y0, y1) per window of ``win`` rows: rows y0..y1-1 are kept from the window
+    starting at ``start``; every kept row has ``halo`` rows of context inside the window
+    or lies within ``halo`` of the image edge. ``height`` and ``win`` are multiples of
+    ``align``."""
+    if win >= height:
+        return [(0, 0, height)]
+    if win <= 2 * halo:
+        raise ValueError(f"window of {win} rows leaves nothing inside a halo of {halo}")
+    out = []
+    y0 = 0
+    while y0 < height:
+        start = min(max(y0 - halo, 0), height - win) // align * align
+        end = start + win
+        y1 = height if end >= height else end - halo
+        out.append((start, y0, y1))
+        y0 = y1
+    return out
+
+
+class FeatureExtractor:
+    """Features of a rectified pair of fixed ``shape`` (H, W) with a verified model.
+
+    tile_rows: rows kept per window (the window adds the halo above and below); None or
+    >= H runs the whole image at once. ``features`` is (2, F, H, W): left, right.
+    """
+
+    def __init__(
+        self,
+        model: ModelFile,
+        shape: tuple[int, int],
+        tile_rows: int | None = 192,
+        config: SessionConfig | None = None,
+        halo: int | None = None,
+    ) -> None:
+        H, W = int(shape[0]), int(shape[1])
+        if H < 1 or W < 1:
+            raise ValueError(f"shape must be positive, got {shape}")
+        arch = model.card.get("architecture", {})
+        try:
+            self.feature_dim = int(arch["feat"])
+            scales = int(arch["scales"])
+            rf = int(arch["receptive_field_px"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(
+                str(model.path), "card lacks architecture feat/scales/receptive_field_px"
+            ) from exc
+        self.align = 2 ** (scales - 1)
+        self.halo = int(halo if halo is not None else math.ceil(rf / self.align) * self.align)
+        self.shape = (H, W)
+        a = self.align
+        self._H, self._W = -(-H // a) * a, -(-W // a) * a
+        rows = self._H if tile_rows is None else int(tile_rows) + 2 * self.halo
+        self.win = min(-(-rows // a) * a, self._H)
+        self.windows = plan_windows(self._H, self.win, self.halo, a)
+        self.session = make_session(model, config)
+        self.model = model
+        F = self.feature_dim
+        self._in = np.zeros((2, 1, self.win, self._W), np.float32)
+        self._out = np.zeros((2, F, self.win, self._W), np.float32)
+        self.features = np.zeros((2, F, H, W), np.float32)
+        inp = self.session.get_inputs()[0].name
+        outp = self.session.get_outputs()[0].name
+        self._io = []
+        for v in range(2):
+            io = self.session.io_binding()
+            io.bind_ortvalue_input(inp, ort.OrtValue.ortvalue_from_numpy(self._in[v : v + 1]))
+            io.bind_ortvalue_output(outp, ort.OrtValue.ortvalue_from_numpy(self._out[v : v + 1]))
+            self._io.append(io)
+
+    @property
+    def buffer_bytes(self) -> int:
+        return self._in.nbytes + self._out.nbytes + self.features.nbytes
+
+    def _fill(self, view: int, img: np.ndarray, start: int) -> None:
+        H, W = self.shape
+        dst = self._in[view, 0]
+        n = max(0, min(self.win, H - start))  # image rows inside this window
+        np.multiply(img[start : start + n], np.float32(1 / 255), out=dst[:n, :W])
+        if n < self.win:  # bottom padding: the last image row repeated
+            dst[n:, :W] = dst[n - 1, :W]
+        if W < self._W:
+            dst[:, W:] = dst[:, W - 1 : W]
+
+    def __call__(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Grey uint8 (H, W) views -> (left, right) features, views of ``features``."""
+        for name, img in (("left", left), ("right", right)):
+            if img.shape != self.shape or img.dtype != np.uint8:
+                raise ShapeMismatchError(
+                    f"{name} image ({img.dtype}) vs the extractor's", img.shape, self.shape
+                )
+        H, W = self.shape
+        for start, y0, y1 in self.windows:
+            self._fill(0, left, start)
+            self._fill(1, right, start)
+            for io in self._io:
+                self.session.run_with_iobinding(io)
+            k0, k1 = y0 - start, min(y1, H) - start
+            if k1 > k0:
+                self.features[:, :, y0 : min(y1, H), :] = self._out[:, :, k0:k1, :W]
+        return self.features[0], self.features[1]

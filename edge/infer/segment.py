@@ -1,0 +1,97 @@
+"""Target segmentation with the 5-level U-Net, and the disparity range it implies.
+
+The U-Net runs at one fixed input size (the card's ``input_hw``, a multiple of 16): the
+frame is shrunk to it (area interpolation), standardised as in training (the card's
+``input_spec``), and the mask is scaled back (nearest) and dilated by ``dilate_px`` so the
+target's rim is still searched. ``range_from_mask`` turns a mask into the (lo, hi) maps of
+``StereoMatcher.compute``: inside the mask the target's disparity band, outside an empty
+range (no disparity: the search, and its cost, stay on the target).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+
+from edge.core.errors import ModelError, ShapeMismatchError
+from edge.infer.session import ModelFile, SessionConfig, make_session
+
+
+class Segmenter:
+    """Mask (uint8 0/1, (H, W)) of the target in grey uint8 frames of ``shape``."""
+
+    def __init__(
+        self,
+        model: ModelFile,
+        shape: tuple[int, int],
+        config: SessionConfig | None = None,
+        dilate_px: int = 8,
+    ) -> None:
+        try:
+            ih, iw = (int(v) for v in model.card["input_hw"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(str(model.path), "card lacks input_hw") from exc
+        if ih % 16 or iw % 16:
+            raise ModelError(str(model.path), f"input_hw {ih}x{iw} is not a multiple of 16")
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.input_hw = (ih, iw)
+        self.session = make_session(model, config)
+        self._small = np.empty((ih, iw), np.uint8)
+        self._in = np.empty((1, 1, ih, iw), np.float32)
+        self._out = np.empty((1, 2, ih, iw), np.float32)
+        self._mask_small = np.empty((ih, iw), np.uint8)
+        self.mask = np.zeros(self.shape, np.uint8)
+        self._kernel = (
+            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1, 2 * dilate_px + 1))
+            if dilate_px > 0
+            else None
+        )
+        self._io = self.session.io_binding()
+        self._io.bind_ortvalue_input(
+            self.session.get_inputs()[0].name, ort.OrtValue.ortvalue_from_numpy(self._in)
+        )
+        self._io.bind_ortvalue_output(
+            self.session.get_outputs()[0].name, ort.OrtValue.ortvalue_from_numpy(self._out)
+        )
+
+    def __call__(self, grey: np.ndarray) -> np.ndarray:
+        """grey uint8 (H, W) -> the mask buffer uint8 (H, W), 1 = target."""
+        if grey.shape != self.shape or grey.dtype != np.uint8:
+            raise ShapeMismatchError(
+                f"frame ({grey.dtype}) vs the segmenter's", grey.shape, self.shape
+            )
+        ih, iw = self.input_hw
+        cv2.resize(grey, (iw, ih), dst=self._small, interpolation=cv2.INTER_AREA)
+        x = self._in[0, 0]
+        np.copyto(x, self._small, casting="unsafe")
+        m, s = float(x.mean()), float(x.std())
+        x -= m
+        x *= 1.0 / max(s, 1.0)
+        self.session.run_with_iobinding(self._io)
+        np.greater(self._out[0, 1], self._out[0, 0], out=self._mask_small, casting="unsafe")
+        H, W = self.shape
+        cv2.resize(self._mask_small, (W, H), dst=self.mask, interpolation=cv2.INTER_NEAREST)
+        if self._kernel is not None:
+            cv2.dilate(self.mask, self._kernel, dst=self.mask)
+        return self.mask
+
+
+def range_from_mask(
+    mask: np.ndarray,
+    d_lo: int,
+    d_hi: int,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) int32 maps: [d_lo, d_hi] where ``mask`` is set, the empty range (1, 0)
+    elsewhere. Written into ``out`` when given (no allocation)."""
+    if d_hi < d_lo:
+        raise ValueError(f"d_hi ({d_hi}) must be >= d_lo ({d_lo})")
+    if out is None:
+        out = (np.empty(mask.shape, np.int32), np.empty(mask.shape, np.int32))
+    lo, hi = out
+    on = mask.view(bool) if mask.dtype == np.uint8 else mask.astype(bool)
+    np.copyto(lo, np.int32(d_hi + 1))  # lo > hi outside the mask: an empty range
+    np.copyto(hi, np.int32(d_hi))
+    np.copyto(lo, np.int32(d_lo), where=on)
+    return lo, hi

@@ -1,0 +1,131 @@
+"""StereoPipeline: one rectified pair in, one disparity map out; composes the stages.
+
+    pipe = StereoPipeline((H, W), max_disp=128, cost="cnn")   # everything allocated here
+    disp = pipe.process(left, right)                          # float32 (H, W), NaN invalid
+
+Stages: grey conversion -> [segmentation -> per-pixel disparity range] -> matching cost
+(census, or the multi-scale CNN's features, tiled) -> SGM -> WTA + subpixel -> LR check ->
+speckles [-> fill]. No I/O: models arrive as verified ``ModelFile`` objects (or names
+resolved under models/), images as arrays. The stage timings of the last frame are in
+``timings`` (seconds), for the health monitor and the benchmarks.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from edge.stereo import SGMParams, StereoMatcher
+
+DEFAULT_CNN = "msnet3_trans"  # the transfer-learned ms-cnn-fcn-3
+DEFAULT_SEG = "unet"
+# SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE): the best on the training
+# scenes (bench/tune_cnn.py); census defaults are tuned for Hamming costs 0..63
+FEATURE_SCALE = 32.0
+CNN_PARAMS = SGMParams(p1=6, p2=60, p2_gamma=8.0, uniqueness=5)
+
+
+@dataclass
+class StageTimes:
+    grey: float = 0.0
+    segment: float = 0.0
+    features: float = 0.0
+    match: float = 0.0
+
+    @property
+    def total(self) -> float:
+        return self.grey + self.segment + self.features + self.match
+
+
+@dataclass
+class StereoPipeline:
+    """shape (H, W); disparities min_disp .. max_disp - 1; cost "census" or "cnn"."""
+
+    shape: tuple[int, int]
+    max_disp: int
+    min_disp: int = 0
+    cost: str = "census"
+    model: str | Path = DEFAULT_CNN
+    params: SGMParams | None = None
+    paths: int = 8
+    threads: int = 2
+    tile_rows: int | None = 192
+    workspace_mb: float = 160.0
+    segment: bool = False
+    seg_model: str | Path | None = None
+    target_disp: tuple[int, int] | None = None  # the target's disparity band; None: all
+    timings: StageTimes = field(default_factory=StageTimes)
+
+    def __post_init__(self) -> None:
+        if self.cost not in ("census", "cnn"):
+            raise ValueError(f"cost must be 'census' or 'cnn', got {self.cost!r}")
+        H, W = self.shape
+        self.extractor = None
+        feature_dim = 0
+        if self.cost == "cnn":
+            from edge.infer import FeatureExtractor, SessionConfig, load_model
+
+            model = load_model(self.model)
+            self.extractor = FeatureExtractor(
+                model, (H, W), self.tile_rows, SessionConfig(threads=self.threads)
+            )
+            feature_dim = self.extractor.feature_dim
+        self.segmenter = None
+        if self.segment:
+            from edge.infer import SessionConfig, load_model
+            from edge.infer.segment import Segmenter
+
+            seg = load_model(self.seg_model or DEFAULT_SEG)
+            self.segmenter = Segmenter(seg, (H, W), SessionConfig(threads=self.threads))
+            self._range = (np.empty((H, W), np.int32), np.empty((H, W), np.int32))
+        params = self.params or (CNN_PARAMS if self.cost == "cnn" else SGMParams())
+        self.matcher = StereoMatcher(
+            (H, W),
+            self.max_disp,
+            self.min_disp,
+            paths=self.paths,
+            params=params,
+            workspace_mb=self.workspace_mb,
+            feature_dim=feature_dim,
+            feature_scale=FEATURE_SCALE,
+        )
+
+    def with_params(self, **changes: object) -> StereoPipeline:
+        """A new pipeline with changed SGM parameters (tuning scripts)."""
+        return replace(self, params=replace(self.matcher.params, **changes))  # type: ignore[arg-type]
+
+    def process(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        disp_range: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """Rectified uint8 pair (grey or BGR) -> float32 (H, W), NaN invalid (the matcher's
+        buffer, valid until the next call)."""
+        t = self.timings
+        t0 = time.perf_counter()
+        gl = self.matcher.as_grey(left, 0, "left")
+        gr = self.matcher.as_grey(right, 1, "right")
+        t1 = time.perf_counter()
+        t.grey = t1 - t0
+        if self.segmenter is not None and disp_range is None:
+            from edge.infer.segment import range_from_mask
+
+            lo, hi = self.target_disp or (self.min_disp, self.max_disp - 1)
+            disp_range = range_from_mask(self.segmenter(gl), lo, hi, out=self._range)
+        t1b = time.perf_counter()
+        t.segment = t1b - t1
+        features = None
+        if self.extractor is not None:
+            features = self.extractor(gl, gr)
+        t2 = time.perf_counter()
+        t.features = t2 - t1b
+        disp = self.matcher.compute(gl, gr, disp_range=disp_range, features=features)
+        t.match = time.perf_counter() - t2
+        return disp
+
+
+__all__ = ["CNN_PARAMS", "DEFAULT_CNN", "StageTimes", "StereoPipeline"]

@@ -1,0 +1,97 @@
+"""Multi-scale matching network (the paper's ms-cnn-fcn-N), fully convolutional.
+
+From the input, N scales are made by max-pooling (x1, x2, x4); each scale has its own fully
+convolutional branch; the branches' features are up-sampled to full scale, concatenated
+and fused by a further FCN (1x1 convolutions); the output is L2-normalised per pixel, so
+the similarity of two pixels is the dot product (cosine) of their features. Left and
+right share the weights (it is one network applied to both images). N = 1 is the
+mc-cnn-like single-scale baseline of the paper's ablation.
+
+Because it is fully convolutional, the runtime computes dense features for a whole tile in
+one pass and the cost of disparity d at (x, y) is 1 - <f_L(x, y), f_R(x - d, y)>.
+Input: (N, 1, H, W) float32, the grey image scaled to [0, 1] (g / 255). The first layer
+normalises it locally (mean and standard deviation over a ``norm`` x ``norm`` window,
+borders not padded with zeros), so brightness, attenuation, vignetting and flicker do not
+reach the branches, and training crops see exactly what whole tiles see at run time.
+Output: (N, F, H, W) float32, unit length along F.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class Branch(nn.Module):
+    """``depth`` 3x3 convolutions (ReLU between): receptive field 2 * depth + 1 px at its scale."""
+
+    def __init__(self, in_ch: int, ch: int, depth: int) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        for i in range(depth):
+            layers.append(nn.Conv2d(in_ch if i == 0 else ch, ch, 3, padding=1))
+            if i < depth - 1:
+                layers.append(nn.ReLU(inplace=True))
+        self.body = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+class LocalNorm(nn.Module):
+    """(x - local mean) / (local std + eps) over a k x k window (mean over the pixels
+    inside the image only, so a crop's border sees what the whole image's border sees)."""
+
+    def __init__(self, k: int = 15, eps: float = 0.02) -> None:
+        super().__init__()
+        self.k, self.eps = k, eps
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        pool = nn.functional.avg_pool2d
+        p = self.k // 2
+        mean = pool(x, self.k, 1, p, count_include_pad=False)
+        var = pool((x - mean) ** 2, self.k, 1, p, count_include_pad=False)
+        return (x - mean) / (torch.sqrt(var + 1e-8) + self.eps)
+
+
+class MSNet(nn.Module):
+    """ms-cnn-fcn-N: ``scales`` branches at x1, x2, x4 ... max-pooled inputs, fused."""
+
+    def __init__(
+        self, scales: int = 3, ch: int = 32, depth: int = 4, feat: int = 32, norm: int = 15
+    ) -> None:
+        super().__init__()
+        self.config = {"scales": scales, "ch": ch, "depth": depth, "feat": feat, "norm": norm}
+        self.norm = LocalNorm(norm)
+        if not 1 <= scales <= 4:
+            raise ValueError(f"scales must be 1..4, got {scales}")
+        self.scales = scales
+        self.feat = feat
+        self.branches = nn.ModuleList(Branch(1, ch, depth) for _ in range(scales))
+        self.fuse = nn.Sequential(
+            nn.ReLU(inplace=False),
+            nn.Conv2d(ch * scales, 2 * feat, 1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(2 * feat, feat, 1),
+        )
+
+    @property
+    def receptive_field(self) -> int:
+        """Pixels (full scale) that can influence one output pixel, an upper bound (used as
+        the tiling halo, where the radius would do: conservative)."""
+        depth = int(self.config["depth"])
+        return (2 * depth + 1) * 2 ** (self.scales - 1) + 2 ** (self.scales - 1) + self.norm.k
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[-2:]
+        x = self.norm(x)
+        feats = []
+        for s, branch in enumerate(self.branches):
+            xs = x if s == 0 else F.max_pool2d(x, 2**s, ceil_mode=True)
+            f = branch(xs)
+            if s:
+                f = F.interpolate(f, size=(h, w), mode="bilinear", align_corners=False)
+            feats.append(f)
+        out = self.fuse(torch.cat(feats, dim=1))
+        return F.normalize(out, dim=1, eps=1e-6)

@@ -1,0 +1,213 @@
+"""Train a multi-scale matching network (ms-cnn-fcn-N) and export it to ONNX with its card.
+
+    .venv/bin/python -m models.train_msnet --scales 3 --steps 600 --out models/msnet3.onnx
+    .venv/bin/python -m models.train_msnet --scales 3 --init models/msnet3.pt --bubbles \\
+        --steps 200 --lr 3e-4 --out models/msnet3_trans.onnx      # transfer learning
+
+Recipe (the same for every variant of the ablation): dense crops of the real training
+scenes (``models.stereo_data``: all shared scenes but the validation families), photometric
+and water augmentation, and a hinge (margin) loss on cosine similarities: for each sampled
+left pixel the similarity to its GT match must exceed the similarity to each negative
+(matches 2..10 px off, both sides) by ``margin``. Adam, cosine-decayed learning rate, one
+thread (``--threads``). ``--bubbles`` draws the pairs from the bubble database (the paper's 8
+conditions plus the clean pair): the transfer-learning stage, started from ``--init``.
+The weights are saved next to the ONNX file as ``.pt`` (for ``--init``; not shipped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+
+from models.export import export_onnx
+from models.msnet import MSNet
+from models.stereo_data import (
+    NEG_MAX,
+    NEG_MIN,
+    VALIDATION,
+    CropSampler,
+    bubble_database,
+    load_pairs,
+    scene_key,
+    split_scenes,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_DATA = REPO.parent / "shared" / "data" / "stereo"
+OFFSETS = [o for o in range(-NEG_MAX, NEG_MAX + 1) if abs(o) >= NEG_MIN]
+
+
+def hinge_loss(
+    fl: torch.Tensor,
+    fr: torch.Tensor,
+    idx_l: torch.Tensor,
+    idx_r: torch.Tensor,
+    valid: torch.Tensor,
+    margin: float,
+) -> tuple[torch.Tensor, float]:
+    """fl (B, F, h, w), fr (B, F, h, wr) unit features; idx_* (B, N) flat indices of each
+    sampled left pixel and its GT match. Returns (loss, fraction of pixels whose match beats
+    every negative)."""
+    B, F = fl.shape[:2]
+    wr = fr.shape[-1]
+    flat_l = fl.reshape(B, F, -1)
+    flat_r = fr.reshape(B, F, -1)
+    gl = torch.gather(flat_l, 2, idx_l[:, None, :].expand(B, F, -1))  # (B, F, N)
+    offs = torch.tensor([0, *OFFSETS], dtype=torch.int64)
+    ir = idx_r[:, :, None] + offs  # (B, N, K); offsets stay in the row (sampler's margin)
+    del wr
+    K = offs.numel()
+    gr = torch.gather(flat_r, 2, ir.reshape(B, 1, -1).expand(B, F, -1)).reshape(B, F, -1, K)
+    sim = (gl[..., None] * gr).sum(1)  # (B, N, K)
+    pos, neg = sim[..., :1], sim[..., 1:]
+    hinge = torch.relu(margin + neg - pos).mean(-1)  # (B, N)
+    w = valid.float()
+    loss = (hinge * w).sum() / w.sum().clamp(min=1.0)
+    acc = ((pos[..., 0] > neg.max(-1).values).float() * w).sum() / w.sum().clamp(min=1.0)
+    return loss, float(acc)
+
+
+def train(
+    net: MSNet,
+    sampler: CropSampler,
+    steps: int,
+    lr: float,
+    batch: int,
+    margin: float,
+    log_every: int = 20,
+    minutes: float | None = None,
+) -> list[dict[str, float]]:
+    """Adam with cosine decay; returns the log (step, loss, accuracy, seconds)."""
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    t0 = time.perf_counter()
+    log: list[dict[str, float]] = []
+    run_l = run_a = 0.0
+    net.train()
+    for step in range(1, steps + 1):
+        for g in opt.param_groups:
+            g["lr"] = lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / steps))
+        b = sampler.sample(batch)
+        fl = net(torch.from_numpy(b.left))
+        fr = net(torch.from_numpy(b.right))
+        loss, acc = hinge_loss(
+            fl,
+            fr,
+            torch.from_numpy(b.idx_l),
+            torch.from_numpy(b.idx_r),
+            torch.from_numpy(b.valid),
+            margin,
+        )
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        run_l += float(loss.detach())
+        run_a += acc
+        if step % log_every == 0 or step == steps:
+            n = log_every if step % log_every == 0 else step % log_every
+            entry = {
+                "step": step,
+                "loss": round(run_l / n, 4),
+                "acc": round(run_a / n, 4),
+                "s": round(time.perf_counter() - t0, 1),
+            }
+            log.append(entry)
+            print(json.dumps(entry), flush=True)
+            run_l = run_a = 0.0
+        if minutes is not None and time.perf_counter() - t0 > minutes * 60:
+            print(f"time budget reached at step {step}", flush=True)
+            break
+    net.eval()
+    return log
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scales", type=int, default=3)
+    ap.add_argument("--ch", type=int, default=32)
+    ap.add_argument("--depth", type=int, default=4)
+    ap.add_argument("--feat", type=int, default=32)
+    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--minutes", type=float, default=None, help="stop early after this")
+    ap.add_argument("--batch", type=int, default=6)
+    ap.add_argument("--crop", type=int, default=128)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--margin", type=float, default=0.3)
+    ap.add_argument("--bubbles", action="store_true", help="train on the bubble database")
+    ap.add_argument("--init", type=Path, default=None, help="start from these weights (.pt)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--data-dir", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--out", type=Path, required=True, help="ONNX file to write")
+    ap.add_argument("--name", default=None, help="model name for the card")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    train_paths, _ = split_scenes(args.data_dir)
+    if not train_paths:
+        print(f"error: no scenes under {args.data_dir}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    pairs = load_pairs(train_paths)
+    if args.bubbles:
+        pairs = bubble_database(pairs, seed=args.seed)
+    print(f"{len(pairs)} training pairs in {time.perf_counter() - t0:.0f}s", flush=True)
+    sampler = CropSampler(pairs, h=args.crop, w=args.crop, seed=args.seed)
+
+    net = MSNet(args.scales, args.ch, args.depth, args.feat)
+    if args.init is not None:
+        state = torch.load(args.init, map_location="cpu", weights_only=True)
+        net.load_state_dict(state)
+    log = train(net, sampler, args.steps, args.lr, args.batch, args.margin, minutes=args.minutes)
+    torch.save(net.state_dict(), args.out.with_suffix(".pt"))
+
+    name = args.name or args.out.stem
+    cmd = ".venv/bin/python -m models.train_msnet " + shlex.join(
+        sys.argv[1:] if argv is None else list(argv)
+    )
+    card = {
+        "name": name,
+        "task": "dense matching features: cost(d) = 1 - <f_L(x, y), f_R(x - d, y)>",
+        "architecture": {
+            "class": "models.msnet.MSNet",
+            **net.config,
+            "receptive_field_px": net.receptive_field,
+            "paper": f"ms-cnn-fcn-{args.scales} (Ichimaru, Furukawa, Kawasaki, WACV)",
+        },
+        "input_spec": "grey image / 255, float32 (N, 1, H, W); local normalisation inside",
+        "output_spec": "float32 (N, F, H, W), unit length along F",
+        "training": {
+            "data": "shared Middlebury 2001-2014 and ETH3D scenes (../shared/data/stereo)",
+            "training_scenes": [scene_key(p) for p in train_paths],
+            "validation_scenes": list(VALIDATION),
+            "bubble_database": bool(args.bubbles),
+            "init": str(args.init) if args.init else None,
+            "steps_done": int(log[-1]["step"]) if log else 0,
+            "batch": args.batch,
+            "crop": args.crop,
+            "loss": f"hinge, margin {args.margin}, negatives {NEG_MIN}..{NEG_MAX} px off",
+            "lr": args.lr,
+            "seed": args.seed,
+            "threads": args.threads,
+            "seconds": round(time.perf_counter() - t0),
+            "final_log": log[-3:],
+        },
+        "validation": {},
+        "reproduce": cmd,
+    }
+    example = torch.zeros(1, 1, 64, 64)
+    export_onnx(net, example, args.out, card, output_names=("features",))
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

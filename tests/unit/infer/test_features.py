@@ -1,0 +1,119 @@
+"""Sessions and tiled features: verified model files, tiled == untiled, bound buffers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.core.errors import ModelError, ShapeMismatchError
+from edge.infer import FeatureExtractor, SessionConfig, load_model
+from edge.infer.features import plan_windows
+
+torch = pytest.importorskip("torch", reason="exporting a test model needs torch")
+
+
+@pytest.fixture(scope="module")
+def model3(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An (untrained) 3-scale network exported as the runtime receives it."""
+    from models.export import export_onnx
+    from models.msnet import MSNet
+
+    torch.manual_seed(0)
+    net = MSNet(3, ch=8, depth=3, feat=8)
+    path = tmp_path_factory.mktemp("m") / "ms3.onnx"
+    arch = {**net.config, "receptive_field_px": net.receptive_field}
+    export_onnx(net, torch.zeros(1, 1, 64, 64), path, {"architecture": arch},
+                output_names=("features",))  # fmt: skip
+    return path
+
+
+def _pair(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(5)
+    return (rng.integers(0, 256, (h, w), dtype=np.uint8),
+            rng.integers(0, 256, (h, w), dtype=np.uint8))  # fmt: skip
+
+
+def test_plan_windows_cover_every_row_once_with_halo() -> None:
+    for H, win, halo, a in [(480, 288, 48, 4), (376, 112, 28, 4), (100, 400, 10, 4)]:
+        wins = plan_windows(H, win, halo, a)
+        kept = np.concatenate([np.arange(y0, y1) for _, y0, y1 in wins])
+        np.testing.assert_array_equal(kept, np.arange(H))
+        for start, y0, y1 in wins:
+            assert start % a == 0 and start <= y0 < y1 <= start + min(win, H)
+            assert y0 - start >= halo or start == 0
+            assert start + win - y1 >= halo or start + win >= H
+
+
+@pytest.mark.parametrize("shape", [(150, 203), (229, 66)])
+def test_tiled_equals_untiled(model3: Path, shape: tuple[int, int]) -> None:
+    m = load_model(model3)
+    left, right = _pair(*shape)
+    whole = FeatureExtractor(m, shape, tile_rows=None, config=SessionConfig(1))
+    assert len(whole.windows) == 1
+    ref = [f.copy() for f in whole(left, right)]
+    tiled = FeatureExtractor(m, shape, tile_rows=16, config=SessionConfig(1))
+    assert len(tiled.windows) >= 2 and tiled.win < whole.win
+    got = tiled(left, right)
+    for a, b in zip(ref, got, strict=True):
+        assert np.abs(a - b).max() <= 1e-4
+    assert np.allclose(np.linalg.norm(got[0], axis=0), 1.0, atol=1e-4)
+
+
+def test_features_equal_torch_on_the_whole_image(model3: Path) -> None:
+    from models.msnet import MSNet
+
+    card = json.loads(model3.with_suffix(".json").read_text())
+    cfg = card["architecture"]
+    torch.manual_seed(0)
+    net = MSNet(cfg["scales"], cfg["ch"], cfg["depth"], cfg["feat"]).eval()
+    left, right = _pair(96, 128)  # multiples of 4: no padding
+    fx = FeatureExtractor(load_model(model3), (96, 128), tile_rows=24, config=SessionConfig(1))
+    fl, _ = fx(left, right)
+    with torch.no_grad():
+        want = net(torch.from_numpy(left[None, None] / np.float32(255))).numpy()[0]
+    np.testing.assert_allclose(fl, want, atol=1e-4)
+
+
+def test_outputs_land_in_the_preallocated_buffer(model3: Path) -> None:
+    fx = FeatureExtractor(load_model(model3), (64, 80), tile_rows=16, config=SessionConfig(1))
+    buf = fx.features
+    left, right = _pair(64, 80)
+    fl, _ = fx(left, right)
+    assert fl.base is buf or np.shares_memory(fl, buf)
+    first = buf.copy()
+    fx(right, left)  # different input, same buffer, new values
+    assert fx.features is buf and not np.allclose(first, buf)
+    with pytest.raises(ShapeMismatchError):
+        fx(left[:, :-1], right[:, :-1])
+
+
+def test_missing_and_corrupt_model_files_are_named_with_their_hash(
+    model3: Path, tmp_path: Path
+) -> None:
+    card = json.loads(model3.with_suffix(".json").read_text())
+    bad = tmp_path / "ms3.onnx"
+    bad.write_bytes(model3.read_bytes()[:-100])  # truncated copy under the real card
+    bad.with_suffix(".json").write_text(json.dumps(card))
+    with pytest.raises(ModelError, match=card["sha256"]) as e:
+        load_model(bad)
+    assert str(bad) in str(e.value) and "corrupt" in str(e.value)
+    gone = tmp_path / "gone.onnx"
+    gone.with_suffix(".json").write_text(json.dumps(card))
+    with pytest.raises(ModelError, match="not found"):
+        load_model(gone)
+    with pytest.raises(ModelError, match="no model card"):
+        nocard = tmp_path / "nocard.onnx"
+        nocard.write_bytes(b"x")
+        load_model(nocard)
+    garbage = tmp_path / "garbage.onnx"
+    garbage.write_bytes(b"not an onnx file")
+    import hashlib
+
+    from edge.infer import make_session
+
+    mf = load_model(garbage, expected_sha256=hashlib.sha256(b"not an onnx file").hexdigest())
+    with pytest.raises(ModelError, match="onnxruntime cannot load"):
+        make_session(mf)

@@ -1,0 +1,86 @@
+"""The matching networks train, export to ONNX, and run in onnxruntime as in torch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+
+torch = pytest.importorskip("torch", reason="torch is the training extra")
+
+from models.export import MAX_BYTES, export_onnx, sha256_file  # noqa: E402
+from models.msnet import MSNet  # noqa: E402
+from models.stereo_data import CropSampler, Pair  # noqa: E402
+from models.train_msnet import train  # noqa: E402
+
+MODELS = Path(__file__).resolve().parents[3] / "models"
+
+
+def _tiny_pairs(n: int = 2, h: int = 96, w: int = 160, d: int = 6) -> list[Pair]:
+    """Random blurred texture, right = left shifted by d: a GT that is exactly known."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    out = []
+    for i in range(n):
+        tex = cv2.GaussianBlur(rng.uniform(0, 255, (h, w + d)).astype(np.float32), (0, 0), 1.0)
+        tex = cv2.normalize(tex, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+        left = np.repeat(tex[:, :w, None], 3, 2)
+        right = np.repeat(tex[:, d : d + w, None], 3, 2)  # right[x - d] == left[x]
+        gt = np.full((h, w), float(d), np.float32)
+        out.append(Pair(f"tiny{i}", left, right, gt))
+    return out
+
+
+@pytest.mark.parametrize("scales", [1, 2, 3])
+def test_train_export_and_onnxruntime_agree(scales: int, tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    net = MSNet(scales, ch=8, depth=2, feat=8)
+    sampler = CropSampler(_tiny_pairs(), h=48, w=64, slack=32, n_pix=256, seed=1)
+    log = train(net, sampler, steps=6, lr=3e-3, batch=2, margin=0.3, log_every=3)
+    assert len(log) == 2 and all(np.isfinite(e["loss"]) for e in log)
+    path = tmp_path / f"m{scales}.onnx"
+    card = export_onnx(
+        net,
+        torch.zeros(1, 1, 64, 64),
+        path,
+        {"architecture": {**net.config, "receptive_field_px": net.receptive_field}},
+        output_names=("features",),
+    )
+    assert card["sha256"] == sha256_file(path) and path.stat().st_size <= MAX_BYTES
+    assert json.loads(path.with_suffix(".json").read_text())["parameters"] == sum(
+        p.numel() for p in net.parameters()
+    )
+    x = np.random.default_rng(2).uniform(0, 1, (1, 1, 52, 77)).astype(np.float32)
+    with torch.no_grad():
+        want = net(torch.from_numpy(x)).numpy()
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    got = sess.run(None, {"image": x})[0]
+    assert got.shape == (1, 8, 52, 77)
+    np.testing.assert_allclose(got, want, atol=1e-4)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-4)
+
+
+def test_training_separates_true_match_from_negatives() -> None:
+    """Thirty steps on an exactly known shift: the hinge loss must fall."""
+    torch.manual_seed(0)
+    net = MSNet(1, ch=8, depth=2, feat=8)
+    sampler = CropSampler(_tiny_pairs(), h=48, w=64, slack=32, n_pix=256, seed=1)
+    log = train(net, sampler, steps=30, lr=3e-3, batch=2, margin=0.3, log_every=10)
+    assert log[-1]["loss"] < 0.6 * log[0]["loss"]
+
+
+def test_shipped_models_match_their_cards() -> None:
+    cards = sorted(MODELS.glob("*.json"))
+    onnx = sorted(MODELS.glob("*.onnx"))
+    if not onnx:
+        pytest.skip("no models shipped yet")
+    assert {p.stem for p in onnx} <= {p.stem for p in cards}, "every .onnx has a card"
+    for path in onnx:
+        card = json.loads(path.with_suffix(".json").read_text())
+        assert card["sha256"] == sha256_file(path), path.name
+        assert path.stat().st_size <= MAX_BYTES, path.name
+        assert card.get("reproduce"), f"{path.name}: card lacks the command that reproduces it"
