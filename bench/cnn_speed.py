@@ -7,7 +7,7 @@ timed; medians in ms and frames per second. The CNN pipeline's per-stage medians
 (segmentation, features, cost + SGM) come from its ``timings``. ORT uses the same
 threads as Numba (2 on this machine), spinning off.
 
-    .venv/bin/python bench/cnn_speed.py [--model msnet3_trans] [--calls 7]
+    .venv/bin/python bench/cnn_speed.py [--model msnet3] [--calls 7]
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ W, H, D = 640, 480, 128
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default="msnet3_trans")
+    ap.add_argument("--model", default="msnet3")
     ap.add_argument("--calls", type=int, default=7)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None, help="default bench/results/cnn_speed.json")

@@ -39,6 +39,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--model", default="msnet3")
     ap.add_argument("--scenes", type=int, default=6, help="training scenes used (spread out)")
     ap.add_argument("--conditions", type=int, default=3, help="bubble conditions per scene")
+    ap.add_argument("--p1", type=int, nargs="+", default=[2, 4, 8])
+    ap.add_argument("--p2", type=int, nargs="+", default=[16, 32, 64, 128])
+    ap.add_argument("--gamma", type=float, nargs="+", default=[0.0, 8.0])
+    ap.add_argument("--uniq", type=int, nargs="+", default=[5])
+    ap.add_argument("--scale", type=float, default=FEATURE_SCALE, help="cost = scale (1 - cos)")
     args = ap.parse_args(argv)
     train, _ = split_scenes(DATA_DIR)
     pick = train[:: max(1, len(train) // args.scenes)][: args.scenes]
@@ -58,7 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f = [a.copy() for a in fx(gl, gr)]
             cases.append((sc, gl, gr, f))
         print(f"{sc.name}: {len(pairs)} pairs", flush=True)
-    grid = list(itertools.product([3, 5, 8, 12], [30, 50, 80, 120], [0.0, 8.0], [0, 5]))
+    grid = list(itertools.product(args.p1, args.p2, args.gamma, args.uniq))
     results = []
     matchers: dict[tuple[tuple[int, int], int], StereoMatcher] = {}
     for p1, p2, gamma, uniq in grid:
@@ -68,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             key = (sc.shape, sc.max_disp)
             if key not in matchers:
                 matchers[key] = StereoMatcher(sc.shape, sc.max_disp, feature_dim=f[0].shape[0],
-                                              feature_scale=FEATURE_SCALE)  # fmt: skip
+                                              feature_scale=args.scale)  # fmt: skip
             m = matchers[key]
             m.params, m._p2lut = params, params.p2_lut()  # same buffers, new penalties
             d = m.compute(gl, gr, features=(f[0], f[1]))

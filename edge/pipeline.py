@@ -20,12 +20,14 @@ import numpy as np
 
 from edge.stereo import SGMParams, StereoMatcher
 
-DEFAULT_CNN = "msnet3_trans"  # the transfer-learned ms-cnn-fcn-3
+DEFAULT_CNN = "msnet3"  # ms-cnn-fcn-3 (the transfer-learned one is not trained yet)
 DEFAULT_SEG = "unet"
-# SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE): the best on the training
-# scenes (bench/tune_cnn.py); census defaults are tuned for Hamming costs 0..63
+# SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE): the best of a grid on five
+# training scenes, clean and bubbled (bench/tune_cnn.py --model msnet1 --scenes 5
+# --conditions 1); the result is flat within 1 % over P1 2..8, P2 32..128. Census
+# defaults are tuned for Hamming costs 0..63.
 FEATURE_SCALE = 32.0
-CNN_PARAMS = SGMParams(p1=6, p2=60, p2_gamma=8.0, uniqueness=5)
+CNN_PARAMS = SGMParams(p1=8, p2=128, p2_gamma=8.0, uniqueness=5)
 
 
 @dataclass

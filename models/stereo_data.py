@@ -134,6 +134,9 @@ class Batch:
     idx_l: np.ndarray
     idx_r: np.ndarray
     valid: np.ndarray
+    gt: np.ndarray | None = None  # (B, h, w) GT disparity of the left crop, NaN unknown
+    offset: np.ndarray | None = None  # (B,) c: left crop x matches right crop x + c - d
+    centre: np.ndarray | None = None  # (B,) integer disparity at the middle of the window
 
 
 class CropSampler:
@@ -163,6 +166,9 @@ class CropSampler:
         il = np.zeros((batch, n), np.int64)
         ir = np.zeros((batch, n), np.int64)
         ok = np.zeros((batch, n), bool)
+        gts = np.full((batch, h, w), np.nan, np.float32)
+        offs = np.zeros(batch, np.int64)
+        centres = np.zeros(batch, np.int64)
         for b in range(batch):
             for _ in range(20):
                 pr = self.pairs[self.rng.choice(len(self.pairs), p=self.prob)]
@@ -198,5 +204,8 @@ class CropSampler:
                 il[b] = pick
                 ir[b] = ys.ravel()[pick] * wr + xm.ravel()[pick].astype(np.int64)
                 ok[b] = True
+                gts[b] = gt
+                offs[b] = x0 - xr0
+                centres[b] = round(dmed)
                 break
-        return Batch(L, R, il, ir, ok)
+        return Batch(L, R, il, ir, ok, gts, offs, centres)

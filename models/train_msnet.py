@@ -75,6 +75,69 @@ def hinge_loss(
     return loss, float(acc)
 
 
+def contrastive_loss(
+    fl: torch.Tensor,
+    fr: torch.Tensor,
+    gt: torch.Tensor,
+    offset: Sequence[int],
+    centre: Sequence[int],
+    half: int = 32,
+    temp: float = 0.1,
+    sigma: float = 0.7,
+    margin: int = 8,
+) -> tuple[torch.Tensor, float]:
+    """Dense contrastive loss over every candidate disparity (InfoNCE with soft targets).
+
+    For each GT-valid left pixel, the cosine similarities to the right pixels of all
+    disparities centre +- half are a softmax over candidates (temperature ``temp``); the
+    target is a Gaussian (``sigma`` px) around the subpixel GT. Every candidate in the
+    window is a negative, so far repetitions are penalised as well as near ones (what SGM
+    needs), and every pixel of the crop is supervised. Returns (loss, fraction of pixels
+    whose best candidate is within 1 px of the GT).
+    """
+    B, _, h, w = fl.shape
+    wr = fr.shape[-1]
+    K = 2 * half + 1
+    pad = 2 * half + w
+    losses, hits, count = [], 0.0, 0
+    ks = torch.arange(K, dtype=torch.float32)
+    xs = torch.arange(w)
+    for b in range(B):
+        c, dlo = int(offset[b]), int(centre[b]) - half
+        frp = torch.nn.functional.pad(fr[b], (pad, pad))
+        sims = []
+        valid_k = []
+        for k in range(K):
+            s = c - (dlo + k)  # right crop column of left x is x + s
+            sims.append((fl[b] * frp[:, :, pad + s : pad + s + w]).sum(0))
+            col = xs + s
+            valid_k.append((col >= 0) & (col < wr))
+        sim = torch.stack(sims)  # (K, h, w)
+        vk = torch.stack(valid_k)[:, None, :].expand(K, h, w)
+        logits = (sim / temp).masked_fill(~vk, -1e4)
+        t = gt[b] - dlo  # target index, float (h, w)
+        use = torch.isfinite(t) & (t >= 1) & (t <= K - 2)
+        use[:margin] = False
+        use[h - margin :] = False
+        use[:, :margin] = False
+        use[:, w - margin :] = False
+        if not bool(use.any()):
+            continue
+        tt = torch.nan_to_num(t, nan=0.0)
+        target = torch.exp(-((ks[:, None, None] - tt[None]) ** 2) / (2 * sigma**2))
+        target = target * vk
+        target = target / target.sum(0, keepdim=True).clamp(min=1e-6)
+        logp = torch.log_softmax(logits, dim=0)
+        ce = -(target * logp).sum(0)
+        losses.append(ce[use])
+        best = logits.argmax(0).float()
+        hits += float(((best - tt).abs() <= 1)[use].float().sum())
+        count += int(use.sum())
+    if not losses:
+        return fl.sum() * 0.0, 0.0
+    return torch.cat(losses).mean(), hits / max(count, 1)
+
+
 def train(
     net: MSNet,
     sampler: CropSampler,
@@ -84,6 +147,8 @@ def train(
     margin: float,
     log_every: int = 20,
     minutes: float | None = None,
+    loss_kind: str = "ce",
+    half: int = 32,
 ) -> list[dict[str, float]]:
     """Adam with cosine decay; returns the log (step, loss, accuracy, seconds)."""
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -97,14 +162,20 @@ def train(
         b = sampler.sample(batch)
         fl = net(torch.from_numpy(b.left))
         fr = net(torch.from_numpy(b.right))
-        loss, acc = hinge_loss(
-            fl,
-            fr,
-            torch.from_numpy(b.idx_l),
-            torch.from_numpy(b.idx_r),
-            torch.from_numpy(b.valid),
-            margin,
-        )
+        if loss_kind == "ce":
+            assert b.gt is not None and b.offset is not None and b.centre is not None
+            loss, acc = contrastive_loss(
+                fl, fr, torch.from_numpy(b.gt), b.offset.tolist(), b.centre.tolist(), half
+            )
+        else:
+            loss, acc = hinge_loss(
+                fl,
+                fr,
+                torch.from_numpy(b.idx_l),
+                torch.from_numpy(b.idx_r),
+                torch.from_numpy(b.valid),
+                margin,
+            )
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -139,7 +210,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=6)
     ap.add_argument("--crop", type=int, default=128)
     ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--margin", type=float, default=0.3)
+    ap.add_argument("--margin", type=float, default=0.3, help="hinge loss margin")
+    ap.add_argument("--loss", choices=("ce", "hinge"), default="ce")
+    ap.add_argument("--half", type=int, default=32, help="ce: candidates centre +- half")
     ap.add_argument("--bubbles", action="store_true", help="train on the bubble database")
     ap.add_argument("--init", type=Path, default=None, help="start from these weights (.pt)")
     ap.add_argument("--seed", type=int, default=0)
@@ -166,7 +239,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.init is not None:
         state = torch.load(args.init, map_location="cpu", weights_only=True)
         net.load_state_dict(state)
-    log = train(net, sampler, args.steps, args.lr, args.batch, args.margin, minutes=args.minutes)
+    log = train(
+        net,
+        sampler,
+        args.steps,
+        args.lr,
+        args.batch,
+        args.margin,
+        minutes=args.minutes,
+        loss_kind=args.loss,
+        half=args.half,
+    )
     torch.save(net.state_dict(), args.out.with_suffix(".pt"))
 
     name = args.name or args.out.stem
@@ -193,7 +276,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             "steps_done": int(log[-1]["step"]) if log else 0,
             "batch": args.batch,
             "crop": args.crop,
-            "loss": f"hinge, margin {args.margin}, negatives {NEG_MIN}..{NEG_MAX} px off",
+            "loss": (
+                f"contrastive (softmax over disparities centre +- {args.half}, soft target)"
+                if args.loss == "ce"
+                else f"hinge, margin {args.margin}, negatives {NEG_MIN}..{NEG_MAX} px off"
+            ),
             "lr": args.lr,
             "seed": args.seed,
             "threads": args.threads,

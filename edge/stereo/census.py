@@ -26,19 +26,20 @@ def popcount64(v: np.uint64) -> np.uint64:  # pragma: no cover - compiled
 
 
 @njit(cache=True, parallel=True, boundscheck=False)
-def _census_kernel(img, win_w, win_h, out):  # pragma: no cover - compiled
+def _census_kernel(img, win_w, win_h, out, scratch):  # pragma: no cover - compiled
     # one window offset at a time over a whole row, so the inner loop runs along x and
     # vectorises (the per-pixel window loop did not). Bits are gathered 8 at a time in a
     # uint8 row (32 lanes per AVX2 op) and shifted into the uint64 signature once per 8
     # offsets: the same bits in the same order as one at a time, with 8x fewer widenings
-    # (measured 3x faster). The border is replicated. Rows go in blocks, one scratch row each.
+    # (measured 3x faster). The border is replicated. Rows go in blocks, one scratch row
+    # each (scratch uint8 (n_blocks, W), given by the caller: nothing is allocated here).
     H, W = img.shape
     rw = win_w // 2
     rh = win_h // 2
     n_bits = win_w * win_h
-    n_blocks = min(H, 64)
+    n_blocks = min(H, scratch.shape[0])
     for blk in prange(n_blocks):
-        acc = np.empty(W, np.uint8)
+        acc = scratch[blk]
         for y in range(blk * H // n_blocks, (blk + 1) * H // n_blocks):
             o = out[y]
             c = img[y]
@@ -66,12 +67,19 @@ def _census_kernel(img, win_w, win_h, out):  # pragma: no cover - compiled
                             acc[x] = 0
 
 
+CENSUS_BLOCKS = 64  # row blocks of the parallel census (rows of its scratch)
+
+
 def census_transform(
-    img: np.ndarray, win: tuple[int, int] = (9, 7), out: np.ndarray | None = None
+    img: np.ndarray,
+    win: tuple[int, int] = (9, 7),
+    out: np.ndarray | None = None,
+    scratch: np.ndarray | None = None,
 ) -> np.ndarray:
     """uint8 (H, W) grey image -> uint64 (H, W) census signatures over a ``(w, h)`` window.
 
-    ``out`` (uint64 (H, W)) is filled and returned when given, so a caller can reuse it.
+    ``out`` (uint64 (H, W)) is filled and returned when given, so a caller can reuse it;
+    ``scratch`` uint8 (CENSUS_BLOCKS, W) likewise (allocated when not given).
     """
     if img.ndim != 2 or img.dtype != np.uint8:
         raise ValueError(f"census_transform expects uint8 (H, W), got {img.dtype} {img.shape}")
@@ -82,7 +90,12 @@ def census_transform(
         out = np.empty(img.shape, np.uint64)
     elif out.shape != img.shape or out.dtype != np.uint64:
         raise ValueError(f"out must be uint64 {img.shape}, got {out.dtype} {out.shape}")
-    _census_kernel(np.ascontiguousarray(img), w, h, out)
+    W = img.shape[1]
+    if scratch is None:
+        scratch = np.empty((CENSUS_BLOCKS, W), np.uint8)
+    elif scratch.ndim != 2 or scratch.shape[1] != W or scratch.dtype != np.uint8:
+        raise ValueError(f"scratch must be uint8 (n, {W}), got {scratch.dtype} {scratch.shape}")
+    _census_kernel(np.ascontiguousarray(img), w, h, out, scratch)
     return out
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from edge.stereo.census import census_transform
+from edge.stereo.census import CENSUS_BLOCKS, census_transform
 from edge.stereo.postprocess import fill_invalid, remove_speckles, to_grey_into
 from edge.stereo.sgm import COST_CENSUS, COST_FEATURES, sgm_strips
 from edge.stereo.wta import lr_check
@@ -185,6 +185,7 @@ class StereoMatcher:
         self._rcost = np.empty((nw, W), np.int32)
         self._grey = np.empty((2, H, W), np.uint8)
         self._census = np.empty((2, H, W), np.uint64)
+        self._census_scratch = np.empty((CENSUS_BLOCKS, W), np.uint8)
         self._range = np.zeros((2, H, W), np.int32)
         self._disp = np.empty((H, W), np.float32)
         self._disp_r = np.empty((H, W), np.float32)
@@ -217,6 +218,7 @@ class StereoMatcher:
                 self._facc,
                 self._grey,
                 self._census,
+                self._census_scratch,
                 self._range,
                 self._disp,
                 self._disp_r,
@@ -290,8 +292,8 @@ class StereoMatcher:
                     raise ValueError(f"{name} features must be C-contiguous float32 {want}")
             mode = COST_FEATURES
         else:
-            census_transform(gl, self.params.census_window, cl)
-            census_transform(gr, self.params.census_window, cr)
+            census_transform(gl, self.params.census_window, cl, self._census_scratch)
+            census_transform(gr, self.params.census_window, cr, self._census_scratch)
         sgm_strips(
             mode, cl, cr, self._no_volume, fl, fr, np.float32(self.feature_scale), gl,
             self.strips, self.min_disp,
