@@ -29,7 +29,7 @@ def _summary(run: dict[str, Any]) -> dict[str, Any]:
         "bad_1": m["bad_1"],
         "density": m["density"],
         "mean_abs_err": m["mean_abs_err"],
-        "per_scene_bad_2": {r["name"]: r["bad_2"] for r in run["rows"]},
+        "per_scene_bad_2": {r["name"]: r["bad_2"] for r in run["scenes"]},
     }
 
 
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
                 **_summary(run),
                 "census_sgm_bad_2": refs.get("ours"),
                 "opencv_hh_bad_2": refs.get("opencv-hh"),
-                "scenes": [r["name"] for r in run["rows"]],
+                "scenes": [r["name"] for r in run["scenes"]],
                 "command": run.get("command"),
                 "metric": "bad-2.0 over GT-valid pixels, invalid counts as bad; fill on",
             }

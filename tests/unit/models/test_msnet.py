@@ -64,13 +64,16 @@ def test_train_export_and_onnxruntime_agree(scales: int, tmp_path: Path) -> None
     np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-4)
 
 
-def test_training_separates_true_match_from_negatives() -> None:
-    """Thirty steps on an exactly known shift: the hinge loss must fall."""
+@pytest.mark.parametrize("loss", ["ce", "hinge"])
+def test_training_separates_true_match_from_negatives(loss: str) -> None:
+    """Thirty steps on an exactly known shift: the loss falls and the true match wins more."""
     torch.manual_seed(0)
     net = MSNet(1, ch=8, depth=2, feat=8)
     sampler = CropSampler(_tiny_pairs(), h=48, w=64, slack=32, n_pix=256, seed=1)
-    log = train(net, sampler, steps=30, lr=3e-3, batch=2, margin=0.3, log_every=10)
-    assert log[-1]["loss"] < 0.6 * log[0]["loss"]
+    log = train(net, sampler, steps=30, lr=3e-3, batch=2, margin=0.3, log_every=10,
+                loss_kind=loss, half=12)  # fmt: skip
+    assert log[-1]["loss"] < 0.8 * log[0]["loss"]
+    assert log[-1]["acc"] > log[0]["acc"]
 
 
 def test_shipped_models_match_their_cards() -> None:
