@@ -17,16 +17,17 @@ from numba import njit
 
 @njit(cache=True, boundscheck=False, fastmath=True)
 def feature_cost_row(
-    fl, fr, y, min_disp, scale, use_range, lo_row, hi_row, out, flt, frt, acc
+    fl, fr, y, min_disp, scale, use_range, lo_row, hi_row, out, flt, frt
 ):  # pragma: no cover - compiled
     """Row y: fl, fr float32 (F, H, W); out uint8 (W, D); lo_row/hi_row int32 (W,)
     absolute inclusive ranges (read when use_range).
 
-    Scratch: flt float32 (W, F), frt float32 (F, W + D + |min_disp|), acc float32 (D,).
-    The right row is transposed and padded with column 0 on the left (and W - 1 on the
-    right, for negative disparities), so for each
-    pixel and channel the loop over disparities reads one contiguous (reversed) run and
-    vectorises; the plain per-cell dot product measured 4x slower.
+    Scratch: flt float32 (W, F), frt float32 (F, W + D + |min_disp|). The right row is
+    transposed and padded with column 0 on the left (and W - 1 on the right, for negative
+    disparities), so for each pixel and channel the loop over disparities reads one
+    contiguous (reversed) run and vectorises; the plain per-cell dot product measured 4x
+    slower. The accumulator row is allocated here (D floats, once per row): a row of a
+    shared (workers, D) buffer made two workers slower than one.
     """
     F = fl.shape[0]
     W = fl.shape[2]
@@ -43,24 +44,33 @@ def feature_cost_row(
         v1 = fr[c, y, W - 1]
         for i in range(R):
             frt[c, P + W + i] = v1
+    acc = np.empty(D, np.float32)
+    if not use_range:
+        # the full range in its own loop: with range-dependent bounds in the same loop,
+        # LLVM vectorised none of it (measured 5x slower)
+        for x in range(W):
+            _dot_row(flt, frt, x, P + x - min_disp, 0, D, scale, acc, out)
+        return
     for x in range(W):
-        k0 = 0
-        k1 = D
-        if use_range:
-            k0 = max(lo_row[x] - min_disp, 0)
-            k1 = min(hi_row[x] - min_disp + 1, D)
-            if k1 <= k0:
-                continue
+        k0 = max(lo_row[x] - min_disp, 0)
+        k1 = min(hi_row[x] - min_disp + 1, D)
+        if k1 > k0:
+            _dot_row(flt, frt, x, P + x - min_disp, k0, k1, scale, acc, out)
+
+
+@njit(cache=True, boundscheck=False, fastmath=True, inline="always")
+def _dot_row(flt, frt, x, base, k0, k1, scale, acc, out):  # pragma: no cover - compiled
+    """out[x, k] for k0 <= k < k1: cosine cost of left pixel x against right column base - k."""
+    F = flt.shape[1]
+    for k in range(k0, k1):
+        acc[k] = np.float32(0.0)
+    for c in range(F):
+        a = flt[x, c]
         for k in range(k0, k1):
-            acc[k] = np.float32(0.0)
-        base = P + x - min_disp
-        for c in range(F):
-            a = flt[x, c]
-            for k in range(k0, k1):
-                acc[k] += a * frt[c, np.uint64(base - k)]
-        for k in range(k0, k1):
-            v = (np.float32(1.0) - acc[k]) * scale + np.float32(0.5)
-            out[x, k] = np.uint8(min(max(v, np.float32(0.0)), np.float32(255.0)))
+            acc[k] += a * frt[c, np.uint64(base - k)]
+    for k in range(k0, k1):
+        v = (np.float32(1.0) - acc[k]) * scale + np.float32(0.5)
+        out[x, k] = np.uint8(min(max(v, np.float32(0.0)), np.float32(255.0)))
 
 
 def feature_cost_volume(
@@ -78,10 +88,7 @@ def feature_cost_volume(
     out = np.empty((H, W, D), np.uint8)
     flt = np.empty((W, F), np.float32)
     frt = np.empty((F, W + D + abs(min_disp)), np.float32)
-    acc = np.empty(D, np.float32)
     nr = np.zeros(W, np.int32)
     for y in range(H):
-        feature_cost_row(
-            fl, fr, y, min_disp, np.float32(scale), False, nr, nr, out[y], flt, frt, acc
-        )
+        feature_cost_row(fl, fr, y, min_disp, np.float32(scale), False, nr, nr, out[y], flt, frt)
     return out

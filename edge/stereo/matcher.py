@@ -156,7 +156,7 @@ class StereoMatcher:
         fw = W + D + abs(int(min_disp)) if feature_dim else 1
         per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4)  # grey, census, range, disp x2, ...
         per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
-        per_worker += (max(int(feature_dim), 1) * fw + D) * 4
+        per_worker += max(int(feature_dim), 1) * (fw + W) * 4
         fixed = per_image + workers * per_worker
         budget = int(workspace_mb * 2**20) - fixed
         if budget <= 0:
@@ -197,7 +197,6 @@ class StereoMatcher:
         nf = max(self.feature_dim, 1)
         self._frt = np.empty((nw, nf, fw), np.float32)
         self._flt = np.empty((nw, W if self.feature_dim else 1, nf), np.float32)
-        self._facc = np.empty((nw, D if self.feature_dim else 1), np.float32)
         self._no_features = np.zeros((1, 1, 1), np.float32)
 
     @property
@@ -215,7 +214,6 @@ class StereoMatcher:
                 self._rcost,
                 self._flt,
                 self._frt,
-                self._facc,
                 self._grey,
                 self._census,
                 self._census_scratch,
@@ -300,7 +298,7 @@ class StereoMatcher:
             self.paths == 8, p.p1, self._p2lut, p.uniqueness, p.subpixel, use_range,
             self._range[0], self._range[1], self._cost_out, False,
             self._S, self._T, self._crow, self._ccache, self.cost_cache, self._P, self._Mv,
-            self._rcost, self._flt, self._frt, self._facc,
+            self._rcost, self._flt, self._frt,
             self._disp, self._disp_r,
         )  # fmt: skip
         if p.lr_max_diff >= 0:

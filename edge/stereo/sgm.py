@@ -44,7 +44,7 @@ def _limit_row(Crow, lo_row, hi_row, min_disp, cost_out):  # pragma: no cover
 def sgm_strip(
     cost_mode, cl, cr, vol, fl, fr, feat_scale, grey, r0, r1, o0, o1, min_disp, paths8, p1,
     p2lut, uniq, subpixel, use_range, lo_map, hi_map, cost_out, keep_total,
-    S, T, Crow, Ccache, use_cache, P, Mv, rcost, flt, frt, facc, out_l, out_r,
+    S, T, Crow, Ccache, use_cache, P, Mv, rcost, flt, frt, out_l, out_r,
 ):  # pragma: no cover
     """Aggregate rows r0..r1-1 and write disparities of rows o0..o1-1 (r0 <= o0 < o1 <= r1).
 
@@ -54,7 +54,7 @@ def sgm_strip(
     buffer b (double buffered) at column xx - 1, so columns 0 and W + 1 are "outside" and
     stay zero; the last two vectors are the horizontal path. keep_total: copy the final
     costs back into S (tests read the whole aggregated volume). frt float32 (F, W + D +
-    min_disp), flt float32 (W, F) and facc float32 (D,) are scratch for the feature cost;
+    min_disp) and flt float32 (W, F) are scratch for the feature cost;
     fl/fr are then (F, H, W). use_cache: the forward pass writes each row's costs into
     Ccache uint8 (>= r1-r0, W, D) and the backward pass reads them back instead of
     computing them again (Crow is then unused).
@@ -79,7 +79,7 @@ def sgm_strip(
                     cost_row(cl[y], cr[y], min_disp, C)
                 elif cost_mode == COST_FEATURES:
                     feature_cost_row(fl, fr, y, min_disp, feat_scale, use_range, lo_map[y],
-                                     hi_map[y], C, flt, frt, facc)
+                                     hi_map[y], C, flt, frt)
                 else:
                     for x in range(W):
                         for k in range(D):
@@ -133,7 +133,7 @@ def sgm_strip(
 def sgm_strips(
     cost_mode, cl, cr, vol, fl, fr, feat_scale, grey, strips, min_disp, paths8, p1, p2lut,
     uniq, subpixel, use_range, lo_map, hi_map, cost_out, keep_total,
-    S, T, Crow, Ccache, use_cache, P, Mv, rcost, flt, frt, facc, out_l, out_r,
+    S, T, Crow, Ccache, use_cache, P, Mv, rcost, flt, frt, out_l, out_r,
 ):  # pragma: no cover
     """Run ``sgm_strip`` over strips in parallel, one workspace slot per worker.
 
@@ -149,7 +149,7 @@ def sgm_strips(
                 strips[i, 2], strips[i, 3], min_disp, paths8, p1, p2lut, uniq, subpixel,
                 use_range, lo_map, hi_map, cost_out, keep_total,
                 S[w], T[w], Crow[w], Ccache[w], use_cache, P[w], Mv[w], rcost[w], flt[w], frt[w],
-                facc[w], out_l, out_r,
+                out_l, out_r,
             )
 # fmt: on
 
@@ -181,6 +181,6 @@ def aggregate_volume(
         np.empty((1, 6 * (W + 2) + 2, D + 2), np.int16),
         np.empty((1, 6 * (W + 2) + 2), np.int16), np.empty((1, W), np.int32),
         np.empty((1, 1, 1), np.float32), np.empty((1, 1, 1), np.float32),
-        np.empty((1, 1), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.float32),
+        np.empty((H, W), np.float32), np.empty((H, W), np.float32),
     )  # fmt: skip
     return S[0]
