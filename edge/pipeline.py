@@ -54,7 +54,7 @@ class StereoPipeline:
     params: SGMParams | None = None
     paths: int = 8
     threads: int = 2
-    tile_rows: int | None = 192
+    tile_rows: int | None = 400  # rows kept per feature tile: one window up to 480 rows
     workspace_mb: float = 160.0
     segment: bool = False
     seg_model: str | Path | None = None

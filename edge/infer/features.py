@@ -26,6 +26,18 @@ from edge.core.errors import ModelError, ShapeMismatchError
 from edge.infer.session import ModelFile, SessionConfig, make_session
 
 
+def receptive_radius(arch: dict[str, object]) -> int:
+    """Radius (px, full scale) of the pixels that reach one output of an MSNet described by
+    its card's ``architecture``: the local normalisation reaches 2 * (norm // 2) (mean, then
+    the variance around it); the branch at scale s (stride 2^s) reaches 2^s (depth + 2)
+    (depth 3x3 convolutions, the pooling cell and the bilinear up-sampling). Cards without
+    ``depth``/``norm`` fall back to their ``receptive_field_px`` bound."""
+    if "depth" not in arch or "norm" not in arch:
+        return int(arch["receptive_field_px"])  # type: ignore[call-overload]
+    scales, depth, norm = (int(arch[k]) for k in ("scales", "depth", "norm"))  # type: ignore[call-overload]
+    return 2 * (norm // 2) + max(2**s * (depth + 2) for s in range(scales))
+
+
 def plan_windows(height: int, win: int, halo: int, align: int) -> list[tuple[int, int, int]]:
     """(start, y0, y1) per window of ``win`` rows: rows y0..y1-1 are kept from the window
     starting at ``start``; every kept row has ``halo`` rows of context inside the window
@@ -68,10 +80,10 @@ class FeatureExtractor:
         try:
             self.feature_dim = int(arch["feat"])
             scales = int(arch["scales"])
-            rf = int(arch["receptive_field_px"])
+            rf = receptive_radius(arch)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(
-                str(model.path), "card lacks architecture feat/scales/receptive_field_px"
+                str(model.path), "card lacks architecture feat/scales/depth/norm"
             ) from exc
         self.align = 2 ** (scales - 1)
         self.halo = int(halo if halo is not None else math.ceil(rf / self.align) * self.align)
