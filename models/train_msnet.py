@@ -57,13 +57,11 @@ def hinge_loss(
     sampled left pixel and its GT match. Returns (loss, fraction of pixels whose match beats
     every negative)."""
     B, F = fl.shape[:2]
-    wr = fr.shape[-1]
     flat_l = fl.reshape(B, F, -1)
     flat_r = fr.reshape(B, F, -1)
     gl = torch.gather(flat_l, 2, idx_l[:, None, :].expand(B, F, -1))  # (B, F, N)
     offs = torch.tensor([0, *OFFSETS], dtype=torch.int64)
     ir = idx_r[:, :, None] + offs  # (B, N, K); offsets stay in the row (sampler's margin)
-    del wr
     K = offs.numel()
     gr = torch.gather(flat_r, 2, ir.reshape(B, 1, -1).expand(B, F, -1)).reshape(B, F, -1, K)
     sim = (gl[..., None] * gr).sum(1)  # (B, N, K)
