@@ -5,20 +5,24 @@
 
 Stages: grey conversion -> [segmentation -> per-pixel disparity range] -> matching cost
 (census, or the multi-scale CNN's features, tiled) -> SGM -> WTA + subpixel -> LR check ->
-speckles [-> fill]. No I/O: models arrive as verified ``ModelFile`` objects (or names
-resolved under models/), images as arrays. The stage timings of the last frame are in
-``timings`` (seconds), for the health monitor and the benchmarks.
+speckles [-> fill]. Models are verified ``ModelFile`` objects, or names / paths that are
+read and checked once here at construction; images are arrays. The stage timings of the
+last frame are in ``timings`` (seconds), for the health monitor and the benchmarks.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from edge.stereo import SGMParams, StereoMatcher
+
+if TYPE_CHECKING:
+    from edge.infer import ModelFile
 
 DEFAULT_CNN = "msnet3"  # ms-cnn-fcn-3 (the transfer-learned one is not trained yet)
 DEFAULT_SEG = "unet"
@@ -28,6 +32,13 @@ DEFAULT_SEG = "unet"
 # defaults are tuned for Hamming costs 0..63.
 FEATURE_SCALE = 32.0
 CNN_PARAMS = SGMParams(p1=8, p2=128, p2_gamma=8.0, uniqueness=5)
+
+
+def _verified(model: str | Path | ModelFile) -> ModelFile:
+    from edge.infer import ModelFile as _MF
+    from edge.infer import load_model
+
+    return model if isinstance(model, _MF) else load_model(model)
 
 
 @dataclass
@@ -50,14 +61,14 @@ class StereoPipeline:
     max_disp: int
     min_disp: int = 0
     cost: str = "census"
-    model: str | Path = DEFAULT_CNN
+    model: str | Path | ModelFile = DEFAULT_CNN
     params: SGMParams | None = None
     paths: int = 8
     threads: int = 2
     tile_rows: int | None = 400  # rows kept per feature tile: one window up to 480 rows
     workspace_mb: float = 160.0
     segment: bool = False
-    seg_model: str | Path | None = None
+    seg_model: str | Path | ModelFile | None = None
     target_disp: tuple[int, int] | None = None  # the target's disparity band; None: all
     timings: StageTimes = field(default_factory=StageTimes)
 
@@ -68,19 +79,20 @@ class StereoPipeline:
         self.extractor = None
         feature_dim = 0
         if self.cost == "cnn":
-            from edge.infer import FeatureExtractor, SessionConfig, load_model
+            from edge.infer import FeatureExtractor, SessionConfig
 
-            model = load_model(self.model)
+            model = _verified(self.model)
             self.extractor = FeatureExtractor(
                 model, (H, W), self.tile_rows, SessionConfig(threads=self.threads)
             )
             feature_dim = self.extractor.feature_dim
         self.segmenter = None
         if self.segment:
-            from edge.infer import SessionConfig, load_model
-            from edge.infer.segment import Segmenter
+            from edge.infer import SessionConfig
+            from edge.infer.segment import Segmenter, range_from_mask
 
-            seg = load_model(self.seg_model or DEFAULT_SEG)
+            self._range_from_mask = range_from_mask
+            seg = _verified(self.seg_model or DEFAULT_SEG)
             self.segmenter = Segmenter(seg, (H, W), SessionConfig(threads=self.threads))
             self._range = (np.empty((H, W), np.int32), np.empty((H, W), np.int32))
         params = self.params or (CNN_PARAMS if self.cost == "cnn" else SGMParams())
@@ -94,10 +106,6 @@ class StereoPipeline:
             feature_dim=feature_dim,
             feature_scale=FEATURE_SCALE,
         )
-
-    def with_params(self, **changes: object) -> StereoPipeline:
-        """A new pipeline with changed SGM parameters (tuning scripts)."""
-        return replace(self, params=replace(self.matcher.params, **changes))  # type: ignore[arg-type]
 
     def process(
         self,
@@ -114,10 +122,8 @@ class StereoPipeline:
         t1 = time.perf_counter()
         t.grey = t1 - t0
         if self.segmenter is not None and disp_range is None:
-            from edge.infer.segment import range_from_mask
-
             lo, hi = self.target_disp or (self.min_disp, self.max_disp - 1)
-            disp_range = range_from_mask(self.segmenter(gl), lo, hi, out=self._range)
+            disp_range = self._range_from_mask(self.segmenter(gl), lo, hi, out=self._range)
         t1b = time.perf_counter()
         t.segment = t1b - t1
         features = None

@@ -81,7 +81,7 @@ def _ours_cnn(model: str | None = None) -> Method:
     params = replace(CNN_PARAMS, fill=True)
 
     def build(shape: tuple[int, int], max_disp: int) -> DisparityFn:
-        return StereoPipeline(shape, max_disp, cost="cnn", model=mf.path, params=params).process
+        return StereoPipeline(shape, max_disp, cost="cnn", model=mf, params=params).process
 
     settings = {"paths": 8, "model": mf.path.name, "sha256": mf.sha256, **asdict(params)}
     return Method(settings=settings, build=build, warmup=True)

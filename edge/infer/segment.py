@@ -83,8 +83,8 @@ def range_from_mask(
     d_hi: int,
     out: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) int32 maps: [d_lo, d_hi] where ``mask`` is set, the empty range (1, 0)
-    elsewhere. Written into ``out`` when given (no allocation)."""
+    """(lo, hi) int32 maps: [d_lo, d_hi] where ``mask`` is set, the empty range
+    (d_hi + 1, d_hi) elsewhere. Written into ``out`` when given (no allocation)."""
     if d_hi < d_lo:
         raise ValueError(f"d_hi ({d_hi}) must be >= d_lo ({d_lo})")
     if out is None:
