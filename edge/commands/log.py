@@ -1,0 +1,84 @@
+"""``auv-edge recover | export | report | info``: working with recordings (edge.log).
+
+    auv-edge recover IN.mcap -o OUT.mcap     rewrite a truncated recording with its index
+    auv-edge export IN --ply DIR             one binary PLY per frame with a point cloud
+    auv-edge report IN -o DIR                DIR/report.html, self-contained
+    auv-edge info IN [--stream]              files, topics, message counts, duration
+
+``IN`` is a file or a folder of rotated files (export, report, info). A truncated file is an
+error for export and report (run recover first) and is read in stream mode by info.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from edge.core.errors import TruncatedRecordingError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser("recover", help="rewrite a truncated recording with its index")
+    r.add_argument("input", type=Path, help="truncated .mcap")
+    r.add_argument("-o", "--output", type=Path, required=True, help="new indexed .mcap")
+    r.set_defaults(handler=_cmd_recover)
+
+    e = sub.add_parser("export", help="write the point clouds of a recording as PLY files")
+    e.add_argument("input", type=Path, help=".mcap file or folder of rotated files")
+    e.add_argument("--ply", type=Path, required=True, help="output folder")
+    e.add_argument("--stream", action="store_true", help="read a truncated file as it is")
+    e.set_defaults(handler=_cmd_export)
+
+    p = sub.add_parser("report", help="write a self-contained HTML report of a recording")
+    p.add_argument("input", type=Path, help=".mcap file or folder of rotated files")
+    p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    p.add_argument("--stream", action="store_true", help="read a truncated file as it is")
+    p.set_defaults(handler=_cmd_report)
+
+    i = sub.add_parser("info", help="summarize a recording: files, topics, counts, duration")
+    i.add_argument("input", type=Path, help=".mcap file or folder of rotated files")
+    i.add_argument("--stream", action="store_true", help="scan the data instead of the index")
+    i.set_defaults(handler=_cmd_info)
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from edge.log.recover import recover
+
+    print(recover(args.input, args.output).summary())
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from edge.log.export import export_ply
+    from edge.log.reader import open_recording
+
+    paths = export_ply(open_recording(args.input, stream=args.stream), args.ply)
+    print(f"wrote {len(paths)} PLY files to {args.ply}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from edge.log.reader import open_recording
+    from edge.log.report import write_report
+
+    print(f"wrote {write_report(open_recording(args.input, stream=args.stream), args.output)}")
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from edge.log.reader import inspect_file, recording_paths
+
+    total = 0
+    for path in recording_paths(args.input):
+        try:
+            info = inspect_file(path, stream=args.stream)
+        except TruncatedRecordingError:
+            info = inspect_file(path, stream=True)
+        state = "indexed" if info.indexed else f"TRUNCATED ({info.stopped}); run auv-edge recover"
+        dur = (info.end_ns - info.start_ns) / 1e9 if info.end_ns else 0.0
+        print(f"{path}: {info.size_bytes / 1e6:.1f} MB, {dur:.2f} s, {state}")
+        for topic, (schema, n) in sorted(info.topics.items()):
+            print(f"  {topic:28s} {schema:28s} {n:8d}")
+            total += n
+    print(f"total {total} messages")
+    return 0

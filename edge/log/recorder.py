@@ -1,0 +1,459 @@
+"""The Recorder: frames and JSON messages into rotating, zstd-chunked, indexed MCAP files.
+
+Synchronous: the runtime owns the thread that calls it. It never raises ``OSError`` into the
+caller: a full disk or a failing write stops recording (``state`` says why) while the caller
+keeps running. Bad arguments (wrong dtype or shape, an unknown topic) raise ``ValueError``
+before anything is written.
+
+Crash safety: the Recorder decides itself when a chunk ends (the mcap Writer's own size
+trigger is disabled with an unreachable ``chunk_size``) and ends it with the public
+``mcap.writer.Writer.flush()`` (mcap >= 1.6): when the open chunk holds ``chunk_mb`` of
+message data, or its first message is ``chunk_flush_s`` old (checked on every write and in
+:meth:`Recorder.poll`). ``flush()`` also hands the bytes to the OS, so a kill -9 loses at most
+the open chunk; ``fsync=True`` adds ``os.fsync`` per chunk against power loss.
+
+Memory stays flat: one open chunk (<= ``chunk_mb`` plus one frame), a reused point packing
+buffer, and the mcap Writer's per-chunk index (about 100 bytes a chunk; rotation bounds it).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from edge.core.errors import ConfigError
+from edge.log import codec
+from edge.log.records import FrameRecord
+from edge.log.schemas import (
+    COMPRESSED_IMAGE_SPECS,
+    DISPARITY,
+    JSON_TOPICS,
+    LEFT_CALIBRATION,
+    LEFT_FRAME_ID,
+    LEFT_IMAGE,
+    LIBRARY,
+    POINTS,
+    PROFILE,
+    RIGHT_CALIBRATION,
+    RIGHT_FRAME_ID,
+    RIGHT_IMAGE,
+    RUN_CONFIG,
+    TF,
+    TOPICS,
+    TopicSpec,
+)
+
+RecorderState = Literal["recording", "stopped_low_disk", "stopped_error", "closed"]
+_MB = 1_000_000
+_COMPRESSION = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
+_NO_SIZE_TRIGGER = 1 << 62  # the Recorder ends chunks itself
+
+if not hasattr(Writer, "flush"):  # pragma: no cover - guarded by the mcap>=1.6 pin
+    raise ImportError("edge.log needs mcap >= 1.6 (mcap.writer.Writer.flush)")
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderConfig:
+    """Where and how to record. Sizes in MB (10^6 bytes), durations in seconds.
+
+    ``min_free_mb`` must leave room for one chunk and a file's summary (a few MB is plenty).
+    """
+
+    directory: Path
+    prefix: str = "auv-edge"
+    image_encoding: Literal["raw", "png"] = "raw"
+    max_file_mb: float = 2000.0
+    max_file_s: float = 600.0
+    chunk_flush_s: float = 1.0
+    chunk_mb: float = 4.0
+    min_free_mb: float = 200.0
+    compression: Literal["zstd", "lz4", "none"] = "zstd"
+    fsync: bool = False
+
+    def __post_init__(self) -> None:
+        if self.image_encoding not in ("raw", "png"):
+            raise ConfigError("recorder.image_encoding", f"raw or png, not {self.image_encoding!r}")
+        if self.compression not in _COMPRESSION:
+            raise ConfigError(
+                "recorder.compression", f"zstd, lz4 or none, got {self.compression!r}"
+            )
+        for key in ("max_file_mb", "max_file_s", "chunk_flush_s", "chunk_mb"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"recorder.{key}", f"must be a number > 0, got {v!r}")
+        if not (math.isfinite(self.min_free_mb) and self.min_free_mb >= 0):
+            raise ConfigError("recorder.min_free_mb", f"must be >= 0, got {self.min_free_mb!r}")
+        if not self.prefix or "/" in self.prefix or "\\" in self.prefix:
+            raise ConfigError(
+                "recorder.prefix", f"must be a plain file name part, got {self.prefix!r}"
+            )
+
+
+class OutputFile(Protocol):
+    """The byte sink a recording file is written through (a binary file opened for writing)."""
+
+    def write(self, data: bytes, /) -> int: ...
+    def tell(self) -> int: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
+
+
+def open_exclusive(path: Path) -> OutputFile:
+    """Open a new file for writing; never overwrites (FileExistsError if it exists)."""
+    return open(path, "xb")
+
+
+def free_bytes(directory: Path) -> int:
+    """Free bytes on the file system holding ``directory``."""
+    return shutil.disk_usage(directory).free
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderStats:
+    """Totals since construction: messages written, bytes in files, chunks ended, write calls
+    dropped (frames or JSON messages offered while not recording), files opened."""
+
+    messages: int
+    bytes: int
+    chunks: int
+    dropped: int
+    files: int
+
+
+class Recorder:
+    """Writes :class:`FrameRecord` s and JSON messages; see the module docstring for guarantees.
+
+    ``clock`` returns nanoseconds (monotonic) and paces chunk ends and rotation; message stamps
+    come from the records. ``open_file`` and ``free_space`` are seams for tests (a sink that
+    fails, a file system that fills up); production uses the defaults.
+    """
+
+    def __init__(
+        self,
+        config: RecorderConfig,
+        clock: Callable[[], int] = time.monotonic_ns,
+        *,
+        open_file: Callable[[Path], OutputFile] = open_exclusive,
+        free_space: Callable[[Path], int] = free_bytes,
+    ) -> None:
+        self.config = config
+        self._clock = clock
+        self._open_file = open_file
+        self._free_space = free_space
+        self._dir = Path(config.directory)
+        self._state: RecorderState = "recording"
+        self._reason = ""
+        self._files: list[Path] = []
+        self._writer: Writer | None = None
+        self._stream: OutputFile | None = None
+        self._channels: dict[str, int] = {}
+        self._schema_ids: dict[tuple[str, bytes], int] = {}
+        self._next_index = 0
+        self._file_start_ns = 0
+        self._chunk_start_ns: int | None = None  # clock time of the open chunk's first message
+        self._chunk_bytes = 0
+        self._closed_bytes = 0
+        self._messages = self._chunks = self._dropped = 0
+        self._run_config: tuple[int, bytes] | None = None
+        self._packer = codec.PointPacker()
+        self._specs = dict(TOPICS)
+        if config.image_encoding == "png":
+            self._specs.update(COMPRESSED_IMAGE_SPECS)
+        try:
+            self._dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            self._fail(exc)
+            return
+        self._guard(self._start)
+
+    # --- public state ----------------------------------------------------------------------
+    @property
+    def state(self) -> RecorderState:
+        return self._state
+
+    @property
+    def reason(self) -> str:
+        """Why recording stopped ("" while recording or after a plain close)."""
+        return self._reason
+
+    @property
+    def files(self) -> list[Path]:
+        """Every file this Recorder opened, in order (the last may still be open)."""
+        return list(self._files)
+
+    @property
+    def current_path(self) -> Path | None:
+        return self._files[-1] if self._writer is not None else None
+
+    @property
+    def stats(self) -> RecorderStats:
+        cur = 0
+        if self._stream is not None:
+            try:
+                cur = self._stream.tell()
+            except OSError:
+                cur = 0
+        return RecorderStats(
+            self._messages, self._closed_bytes + cur, self._chunks, self._dropped, len(self._files)
+        )
+
+    # --- writing ---------------------------------------------------------------------------
+    def write_frame(self, frame: FrameRecord) -> bool:
+        """Record one frame (images, disparity, points, calibration, tf). False if not recorded.
+
+        Everything is encoded before anything is written, so a ValueError (bad array) leaves
+        the file untouched.
+        """
+        if self._state != "recording":
+            self._dropped += 1
+            return False
+        msgs = self._encode_frame(frame)
+        return self._write(msgs, frame.seq)
+
+    def write_json(self, topic: str, stamp_ns: int, obj: Any) -> bool:
+        """Record ``obj`` (JSON-serializable; numpy values allowed, NaN/inf become null) on one
+        of :data:`edge.log.schemas.JSON_TOPICS`. /run/config is repeated in every rotated file."""
+        if topic not in JSON_TOPICS:
+            raise ValueError(f"{topic!r} is not a JSON topic (one of {', '.join(JSON_TOPICS)})")
+        data = _json_bytes(obj)
+        if topic == RUN_CONFIG:
+            self._run_config = (stamp_ns, data)
+        if self._state != "recording":
+            self._dropped += 1
+            return False
+        return self._write([(topic, stamp_ns, data)], 0)
+
+    def poll(self) -> None:
+        """End the open chunk if it is ``chunk_flush_s`` old; call this when no frames arrive."""
+        if self._state == "recording" and self._writer is not None:
+            self._guard(self._maybe_end_chunk)
+
+    def close(self) -> None:
+        """Finish the current file (index, summary); idempotent. A stopped state is kept."""
+        if self._state == "recording":
+            if self._guard(self._finish_file):
+                self._state = "closed"
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- internals -------------------------------------------------------------------------
+    def _encode_frame(self, f: FrameRecord) -> list[tuple[str, int, bytes]]:
+        t = f.stamp_ns
+        if f.left.shape != f.right.shape:
+            raise ValueError(f"left {f.left.shape} and right {f.right.shape} differ")
+        png = self.config.image_encoding == "png"
+        enc = codec.encode_png_image if png else codec.encode_raw_image
+        cal = f.calibration
+        lid = cal.frame_id if cal else LEFT_FRAME_ID
+        rid = cal.right_frame_id if cal else RIGHT_FRAME_ID
+        out = [(LEFT_IMAGE, t, enc(f.left, t, lid)), (RIGHT_IMAGE, t, enc(f.right, t, rid))]
+        if cal is not None:
+            out.append((LEFT_CALIBRATION, t, codec.encode_calibration(cal, t, right=False)))
+            out.append((RIGHT_CALIBRATION, t, codec.encode_calibration(cal, t, right=True)))
+        if f.disparity is not None:
+            d = f.disparity
+            if d.dtype != np.float32 or d.shape != f.left.shape[:2]:
+                raise ValueError(
+                    f"disparity must be float32 {f.left.shape[:2]}, got {d.dtype} {d.shape}"
+                )
+            out.append((DISPARITY, t, codec.encode_raw_image(d, t, lid)))
+        if f.points is not None:
+            if f.points.dtype != np.float32:
+                raise ValueError(f"points must be float32, got {f.points.dtype}")
+            out.append((POINTS, t, self._packer.encode(f.points, f.colours, t, lid)))
+        out.extend((TF, t, codec.encode_transform(tf, t)) for tf in f.tf)
+        return out
+
+    def _write(self, msgs: list[tuple[str, int, bytes]], seq: int) -> bool:
+        if not self._guard(self._before_write):
+            return False
+        if self._state != "recording":
+            self._dropped += 1
+            return False
+        return self._guard(lambda: self._add_all(msgs, seq))
+
+    def _start(self) -> None:
+        if not self._disk_low():
+            self._open_next()
+
+    def _before_write(self) -> None:
+        if self._disk_low():
+            return
+        assert self._stream is not None
+        now = self._clock()
+        too_big = self._stream.tell() + self._chunk_bytes >= self.config.max_file_mb * _MB
+        too_old = now - self._file_start_ns >= self.config.max_file_s * 1e9
+        if too_big or too_old:
+            self._finish_file()
+            self._open_next()
+
+    def _add_all(self, msgs: list[tuple[str, int, bytes]], seq: int) -> None:
+        w = self._writer
+        assert w is not None
+        for topic, t, data in msgs:
+            ch = self._channels.get(topic)
+            if ch is None:
+                ch = self._register(self._specs[topic])
+            w.add_message(ch, log_time=t, data=data, publish_time=t, sequence=seq & 0xFFFFFFFF)
+            self._messages += 1
+            self._chunk_bytes += len(data)
+            if self._chunk_start_ns is None:
+                self._chunk_start_ns = self._clock()
+        if self._chunk_bytes >= self.config.chunk_mb * _MB:
+            self._end_chunk()
+        else:
+            self._maybe_end_chunk()
+
+    def _register(self, spec: TopicSpec) -> int:
+        assert self._writer is not None
+        key = (spec.schema_name, spec.schema_data)
+        sid = self._schema_ids.get(key)
+        if sid is None:  # topics of one type share one schema record
+            sid = self._writer.register_schema(
+                spec.schema_name, spec.schema_encoding, spec.schema_data
+            )
+            self._schema_ids[key] = sid
+        ch = self._writer.register_channel(spec.topic, spec.message_encoding, sid)
+        self._channels[spec.topic] = ch
+        return ch
+
+    def _maybe_end_chunk(self) -> None:
+        start = self._chunk_start_ns
+        if start is not None and self._clock() - start >= self.config.chunk_flush_s * 1e9:
+            self._end_chunk()
+
+    def _end_chunk(self) -> None:
+        assert self._writer is not None and self._stream is not None
+        self._writer.flush()  # ends the chunk, writes it and its message index, flushes to the OS
+        if self.config.fsync and hasattr(self._stream, "fileno"):
+            os.fsync(self._stream.fileno())
+        self._chunks += 1
+        self._chunk_bytes = 0
+        self._chunk_start_ns = None
+
+    def _open_next(self) -> None:
+        while True:
+            path = self._dir / f"{self.config.prefix}-{self._next_index:04d}.mcap"
+            self._next_index += 1
+            try:
+                stream = self._open_file(path)
+            except FileExistsError:
+                continue  # never overwrite an earlier run's file
+            break
+        self._files.append(path)
+        self._stream = stream
+        self._channels = {}
+        self._schema_ids = {}
+        self._writer = Writer(
+            stream,  # type: ignore[arg-type]
+            chunk_size=_NO_SIZE_TRIGGER,
+            compression=_COMPRESSION[self.config.compression],
+        )
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._file_start_ns = self._clock()
+        self._chunk_start_ns, self._chunk_bytes = None, 0
+        if self._run_config is not None:  # every file replays on its own
+            t, data = self._run_config
+            self._add_all([(RUN_CONFIG, t, data)], 0)
+
+    def _finish_file(self) -> None:
+        w, s = self._writer, self._stream
+        if w is None or s is None:
+            return
+        if self._chunk_start_ns is not None:
+            self._chunks += 1
+        w.finish()
+        s.flush()
+        if self.config.fsync and hasattr(s, "fileno"):
+            os.fsync(s.fileno())
+        self._closed_bytes += s.tell()
+        self._writer = self._stream = None
+        s.close()
+
+    def _disk_low(self) -> bool:
+        """Check free space; below ``min_free_mb`` finish the file cleanly and stop."""
+        free = self._free_space(self._dir)
+        if free >= self.config.min_free_mb * _MB:
+            return False
+        self._finish_file()
+        self._state = "stopped_low_disk"
+        self._reason = (
+            f"{self._dir}: {free / _MB:.1f} MB free, below min_free_mb "
+            f"{self.config.min_free_mb:g}; recording stopped"
+        )
+        return True
+
+    def _guard(self, fn: Callable[[], None]) -> bool:
+        """Run ``fn``; an OSError stops recording instead of propagating. True if it ran."""
+        try:
+            fn()
+        except OSError as exc:
+            self._fail(exc)
+            return False
+        return True
+
+    def _fail(self, exc: OSError) -> None:
+        # Write nothing more: after a failed write the file ends in a partial record, and the
+        # complete records before it stay readable in stream mode (`auv-edge recover` indexes).
+        self._state = "stopped_error"
+        where = self._files[-1] if self._files else self._dir
+        self._reason = f"{where}: {exc.strerror or exc}; recording stopped"
+        s, self._writer, self._stream = self._stream, None, None
+        if s is not None:
+            try:
+                self._closed_bytes += s.tell()
+            except OSError:
+                pass
+            try:
+                s.close()  # a buffered file flushes what it holds; that may fail again
+            except OSError:
+                pass
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray | np.generic):
+        return _clean(obj.tolist())
+    return obj
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray | np.generic):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, set | frozenset):
+        return sorted(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serializable")
+
+
+def _json_bytes(obj: Any) -> bytes:
+    try:
+        return json.dumps(obj, default=_default, allow_nan=False, separators=(",", ":")).encode()
+    except ValueError:  # NaN or inf somewhere: JSON has no such numbers
+        return json.dumps(
+            _clean(obj), default=_default, allow_nan=False, separators=(",", ":")
+        ).encode()

@@ -1,0 +1,16 @@
+"""Fixtures for edge.log tests (helpers live in log_fixtures.py)."""
+
+from __future__ import annotations
+
+import pytest
+from log_fixtures import FakeClock, FrameFactory, synthetic_frame
+
+
+@pytest.fixture
+def make_frame() -> FrameFactory:
+    return synthetic_frame
+
+
+@pytest.fixture
+def clock() -> FakeClock:
+    return FakeClock(1_000_000_000)
