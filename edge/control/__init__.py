@@ -1,0 +1,28 @@
+"""Side loops of the runtime: the capture policy and the vehicle link (MAVLink camera).
+
+The runtime builds ``VehicleLinkLoop(VehicleLinkConfig(url=...), backend)`` with a
+``CameraBackend`` of its own and runs it with ``start_thread(loop, stop)``.
+"""
+
+from edge.control.backend import HEALTH_KEYS, CameraBackend, Projector
+from edge.control.policy import CapturePolicy, CapturePolicyConfig, Decision, PolicyInputs
+from edge.control.vehicle_link import (
+    ImageIndexStore,
+    VehicleLinkConfig,
+    VehicleLinkLoop,
+    start_thread,
+)
+
+__all__ = [
+    "HEALTH_KEYS",
+    "CameraBackend",
+    "CapturePolicy",
+    "CapturePolicyConfig",
+    "Decision",
+    "ImageIndexStore",
+    "PolicyInputs",
+    "Projector",
+    "VehicleLinkConfig",
+    "VehicleLinkLoop",
+    "start_thread",
+]

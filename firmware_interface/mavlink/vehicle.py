@@ -1,0 +1,235 @@
+"""Vehicle state from the autopilot's telemetry: attitude, position, depth, armed, clocks.
+
+Pure: ``VehicleTracker.feed(msg, now_ns)`` takes decoded messages (``messages``) and the
+local receive time; ``pose_at(stamp_ns)`` returns the pose nearest in time from a small
+fixed ring buffer. Stamps are on the runtime's monotonic clock (ns). Autopilot times
+(``time_boot_ms``) are mapped onto it with the offset from TIMESYNC when known, else from
+SYSTEM_TIME, else the receive time is used.
+
+Depth comes from SCALED_PRESSURE2 (ArduSub's external depth sensor):
+``depth_m = (press_abs_hpa - surface_hpa) * 100 / (density_kg_m3 * 9.80665)``; without a
+pressure reading, from ``-GLOBAL_POSITION_INT.relative_alt``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from firmware_interface.mavlink.messages import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_TYPE_CAMERA,
+    MAV_TYPE_GCS,
+    MAV_TYPE_ONBOARD_CONTROLLER,
+    Attitude,
+    GlobalPositionInt,
+    Heartbeat,
+    Inbound,
+    ScaledPressure2,
+    SystemTime,
+    Timesync,
+    VfrHud,
+)
+
+G = 9.80665
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """Vehicle pose at ``stamp_ns`` (local clock). Angles rad, positions deg / m."""
+
+    stamp_ns: int
+    roll_rad: float = math.nan
+    pitch_rad: float = math.nan
+    yaw_rad: float = math.nan
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_m: float = math.nan  # above mean sea level (negative under water)
+    relative_alt_m: float = math.nan
+    depth_m: float = math.nan
+
+    def quaternion(self) -> tuple[float, float, float, float]:
+        """(w, x, y, z) from roll, pitch, yaw (ZYX); NaNs when attitude is unknown."""
+        r, p, y = self.roll_rad / 2, self.pitch_rad / 2, self.yaw_rad / 2
+        cr, sr = math.cos(r), math.sin(r)
+        cp, sp = math.cos(p), math.sin(p)
+        cy, sy = math.cos(y), math.sin(y)
+        return (
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """The latest of everything; ``link_ok`` is False after ``heartbeat_timeout_s``."""
+
+    stamp_ns: int
+    autopilot_sysid: int
+    link_ok: bool
+    armed: bool
+    pose: Pose
+    heading_deg: float = math.nan
+    climb_m_s: float = math.nan
+    water_temp_c: float = math.nan
+    clock_offset_ns: int | None = None  # autopilot boot clock minus local clock
+    time_unix_usec: int = 0
+
+
+class VehicleTracker:
+    """Tracks one autopilot. Feed it every decoded message; it keeps what it needs.
+
+    ``autopilot_sysid`` 0 means "learn it from the first autopilot heartbeat" (a heartbeat
+    from component 1 whose type is neither GCS, camera nor onboard controller).
+    """
+
+    def __init__(
+        self,
+        *,
+        autopilot_sysid: int = 0,
+        heartbeat_timeout_s: float = 5.0,
+        ring_size: int = 256,
+        surface_pressure_hpa: float = 1013.25,
+        water_density_kg_m3: float = 1025.0,
+    ) -> None:
+        if ring_size < 1:
+            raise ValueError(f"ring_size must be >= 1, got {ring_size}")
+        if heartbeat_timeout_s <= 0:
+            raise ValueError(f"heartbeat_timeout_s must be > 0, got {heartbeat_timeout_s}")
+        self.autopilot_sysid = autopilot_sysid
+        self._timeout_ns = int(heartbeat_timeout_s * 1e9)
+        self._surface_hpa = surface_pressure_hpa
+        self._density = water_density_kg_m3
+        self._ring: list[Pose | None] = [None] * ring_size
+        self._head = 0  # next slot to write
+        self._count = 0
+        self._last_hb_ns: int | None = None
+        self._armed = False
+        self._pose = Pose(stamp_ns=0)
+        self._heading = math.nan
+        self._climb = math.nan
+        self._temp_c = math.nan
+        self._offset_ns: int | None = None  # autopilot boot ns - local ns
+        self._offset_from_timesync = False
+        self._unix_us = 0
+        self._have_pressure = False
+        self._link_was_ok = False
+
+    # --- feeding ---------------------------------------------------------------------------
+    def is_autopilot(self, sysid: int, compid: int) -> bool:
+        return self.autopilot_sysid != 0 and sysid == self.autopilot_sysid and compid == 1
+
+    def feed(self, msg: Inbound, now_ns: int) -> bool:
+        """Take one message; True if it changed the pose (a new ring entry was written)."""
+        if isinstance(msg, Heartbeat):
+            self._heartbeat(msg, now_ns)
+            return False
+        if not self.is_autopilot(msg.sysid, msg.compid):
+            return False
+        if isinstance(msg, Attitude):
+            stamp = self._local_ns(msg.time_boot_ms, now_ns)
+            att = dict(roll_rad=msg.roll, pitch_rad=msg.pitch, yaw_rad=msg.yaw)
+            self._push(replace(self._pose, stamp_ns=stamp, **att))
+            return True
+        if isinstance(msg, GlobalPositionInt):
+            stamp = self._local_ns(msg.time_boot_ms, now_ns)
+            rel = msg.relative_alt / 1000.0
+            depth = self._pose.depth_m if self._have_pressure else max(0.0, -rel)
+            self._push(
+                replace(
+                    self._pose,
+                    stamp_ns=stamp,
+                    lat_deg=msg.lat / 1e7,
+                    lon_deg=msg.lon / 1e7,
+                    alt_m=msg.alt / 1000.0,
+                    relative_alt_m=rel,
+                    depth_m=depth,
+                )
+            )
+            return True
+        if isinstance(msg, ScaledPressure2):
+            self._have_pressure = True
+            depth = (msg.press_abs_hpa - self._surface_hpa) * 100.0 / (self._density * G)
+            self._temp_c = msg.temperature_cdeg / 100.0
+            stamp = self._local_ns(msg.time_boot_ms, now_ns)
+            self._push(replace(self._pose, stamp_ns=stamp, depth_m=depth))
+            return True
+        if isinstance(msg, VfrHud):
+            self._heading = float(msg.heading)
+            self._climb = msg.climb
+            return False
+        if isinstance(msg, SystemTime):
+            self._unix_us = msg.time_unix_usec
+            if not self._offset_from_timesync and msg.time_boot_ms:
+                self._offset_ns = msg.time_boot_ms * 1_000_000 - now_ns
+            return False
+        if isinstance(msg, Timesync):
+            return False  # replies are resolved by timesync_reply(); requests by the loop
+        return False
+
+    def timesync_reply(self, msg: Timesync, now_ns: int) -> None:
+        """A TIMESYNC reply to our request sent at local ``msg.ts1`` ns: offset = tc1 - mid."""
+        if msg.tc1 == 0 or msg.ts1 <= 0 or msg.ts1 > now_ns:
+            return
+        rtt = now_ns - msg.ts1
+        if rtt > 10_000_000_000:  # a reply 10 s late says nothing useful
+            return
+        self._offset_ns = msg.tc1 - (msg.ts1 + rtt // 2)
+        self._offset_from_timesync = True
+
+    def _heartbeat(self, msg: Heartbeat, now_ns: int) -> None:
+        if msg.compid != 1 or msg.autopilot == MAV_AUTOPILOT_INVALID:
+            return
+        if msg.type in (MAV_TYPE_GCS, MAV_TYPE_CAMERA, MAV_TYPE_ONBOARD_CONTROLLER):
+            return
+        if self.autopilot_sysid == 0:
+            self.autopilot_sysid = msg.sysid
+        if msg.sysid != self.autopilot_sysid:
+            return
+        self._last_hb_ns = now_ns
+        self._armed = msg.armed
+
+    def _local_ns(self, time_boot_ms: int, now_ns: int) -> int:
+        if self._offset_ns is None or time_boot_ms <= 0:
+            return now_ns
+        local = time_boot_ms * 1_000_000 - self._offset_ns
+        # a stale offset (autopilot rebooted) must not put samples in the future
+        return local if abs(local - now_ns) < 2_000_000_000 else now_ns
+
+    def _push(self, pose: Pose) -> None:
+        self._pose = pose
+        self._ring[self._head] = pose
+        self._head = (self._head + 1) % len(self._ring)
+        self._count = min(self._count + 1, len(self._ring))
+
+    # --- reading ---------------------------------------------------------------------------
+    def link_ok(self, now_ns: int) -> bool:
+        return self._last_hb_ns is not None and now_ns - self._last_hb_ns <= self._timeout_ns
+
+    def state(self, now_ns: int) -> VehicleState:
+        return VehicleState(
+            stamp_ns=now_ns,
+            autopilot_sysid=self.autopilot_sysid,
+            link_ok=self.link_ok(now_ns),
+            armed=self._armed and self.link_ok(now_ns),
+            pose=self._pose,
+            heading_deg=self._heading,
+            climb_m_s=self._climb,
+            water_temp_c=self._temp_c,
+            clock_offset_ns=self._offset_ns,
+            time_unix_usec=self._unix_us,
+        )
+
+    def pose_at(self, stamp_ns: int) -> Pose | None:
+        """The ring entry nearest in time to ``stamp_ns``; None before any telemetry."""
+        best: Pose | None = None
+        best_dt = 0
+        for p in self._ring:
+            if p is None:
+                continue
+            dt = abs(p.stamp_ns - stamp_ns)
+            if best is None or dt < best_dt:
+                best, best_dt = p, dt
+        return best

@@ -1,0 +1,212 @@
+"""Real peers for the MAVLink tests: a recorder-like backend writing "photos" into a
+folder, a pymavlink ground station and a pymavlink fake autopilot, all on loopback UDP.
+
+Imported by tests/unit/mavlink and tests/integration (which put this folder on sys.path).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import socket
+import threading
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+
+from firmware_interface.mavlink.messages import PhotoRecord, StorageInfo
+from firmware_interface.mavlink.vehicle import VehicleState
+
+MiB = 1024 * 1024
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class DirBackend:
+    """A small real CameraBackend: each photo is a JSON file in ``root`` (read back in
+    tests); storage figures are the real ones of the folder's disk."""
+
+    def __init__(self, root: Path, *, stamp_ns: Callable[[], int] = time.monotonic_ns) -> None:
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._stamp = stamp_ns
+        self._lock = threading.Lock()
+        self._recording = False
+        self.is_healthy = True
+        self.seq = 0
+        self.video_starts = 0
+        self.video_stops = 0
+        self.states: list[VehicleState] = []
+        self.health_values: dict[str, float] = {
+            "fps": 9.5,
+            "latency_ms": 120.0,
+            "valid_ratio": 0.8,
+            "target_range_m": 2.5,
+            "cpu_temp_c": 55.0,
+        }
+        self.fail_photos = False
+
+    def healthy(self) -> bool:
+        return self.is_healthy
+
+    def storage(self) -> StorageInfo:
+        du = shutil.disk_usage(self.root)
+        return StorageInfo(du.total / MiB, du.used / MiB, du.free / MiB)
+
+    def start_video(self) -> None:
+        with self._lock:
+            if not self._recording:
+                self.video_starts += 1
+            self._recording = True
+
+    def stop_video(self) -> None:
+        with self._lock:
+            if self._recording:
+                self.video_stops += 1
+            self._recording = False
+
+    def recording(self) -> bool:
+        return self._recording
+
+    def take_photo(self) -> PhotoRecord | None:
+        if self.fail_photos:
+            return None
+        with self._lock:
+            self.seq += 1
+            seq = self.seq
+        stamp = self._stamp()
+        path = self.root / f"photo_{seq:06d}.json"
+        path.write_text(json.dumps({"seq": seq, "stamp_ns": stamp}))
+        url = f"file://{self.root}/rec.mcap#seq={seq}"
+        return PhotoRecord(file_url=url, stamp_ns=stamp, time_utc_us=int(time.time() * 1e6))
+
+    def photos(self) -> list[dict[str, Any]]:
+        return [json.loads(p.read_text()) for p in sorted(self.root.glob("photo_*.json"))]
+
+    def health(self) -> Mapping[str, float]:
+        h = dict(self.health_values)
+        h.setdefault("disk_free_mb", self.storage().available_mib)
+        return h
+
+    def on_vehicle_state(self, state: VehicleState) -> None:
+        self.states.append(state)
+        del self.states[:-100]
+
+
+def connect(url: str, sysid: int, compid: int, **kw: Any) -> Any:
+    conn = mavutil.mavlink_connection(
+        url, source_system=sysid, source_component=compid, dialect="ardupilotmega", **kw
+    )
+    conn.mav.robust_parsing = True
+    return conn
+
+
+def wait_for(conn: Any, pred: Callable[[Any], bool], timeout_s: float = 5.0) -> Any | None:
+    """The first message for which ``pred`` is true, or None after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        m = conn.recv_match(blocking=True, timeout=0.05)
+        if m is not None and m.get_type() != "BAD_DATA" and pred(m):
+            return m
+    return None
+
+
+def command_long(conn: Any, command: int, *params: float, target=(1, 100), confirmation=0) -> None:
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(target[0], target[1], command, confirmation, *p)
+
+
+class LoopThread:
+    """Runs a VehicleLinkLoop in a thread; ``stop()`` joins it (with a timeout)."""
+
+    def __init__(self, loop: Any) -> None:
+        self.loop = loop
+        self.event = threading.Event()
+        self.thread = threading.Thread(target=loop.run, args=(self.event,), daemon=True)
+
+    def __enter__(self) -> LoopThread:
+        self.loop.open()  # bound before any peer sends
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def stop(self) -> None:
+        self.event.set()
+        self.thread.join(timeout=10)
+        assert not self.thread.is_alive(), "vehicle link loop did not stop"
+
+
+class FakeAutopilot:
+    """An ArduSub-like peer: HEARTBEAT 1 Hz (armed or not), ATTITUDE, GLOBAL_POSITION_INT
+    and SCALED_PRESSURE2 at ``rate_hz``, from system 1 component 1."""
+
+    def __init__(
+        self, url: str, *, armed: bool = True, depth_m: float = 5.0, rate_hz: float = 20.0
+    ) -> None:
+        self.conn = connect(url, 1, 1)
+        self.armed = armed
+        self.depth_m = depth_m
+        self.rate_hz = rate_hz
+        self.heartbeats = True
+        self.lat_deg = 47.3977419
+        self.lon_deg = 8.5455938
+        self.yaw_rad = 0.5
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> FakeAutopilot:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self.thread.join(timeout=5)
+        self.conn.close()
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        mav = self.conn.mav
+        while not self._stop.is_set():
+            now = time.monotonic()
+            boot_ms = int((now - self._t0) * 1000)
+            if now >= next_hb and self.heartbeats:
+                next_hb = now + 1.0
+                base = 128 if self.armed else 0
+                mav.heartbeat_send(12, 3, base | 1, 19, 4)  # MAV_TYPE_SUBMARINE, ARDUPILOTMEGA
+            mav.attitude_send(boot_ms, 0.01, -0.02, self.yaw_rad, 0, 0, 0)
+            mav.global_position_int_send(
+                boot_ms,
+                int(self.lat_deg * 1e7),
+                int(self.lon_deg * 1e7),
+                int(-self.depth_m * 1000),
+                int(-self.depth_m * 1000),
+                0,
+                0,
+                0,
+                9000,
+            )
+            press = 1013.25 + self.depth_m * 1025 * 9.80665 / 100.0
+            mav.scaled_pressure2_send(boot_ms, press, 0.0, 1500)
+            try:  # drain what the camera sends us (TIMESYNC requests, ...)
+                while self.conn.recv_msg() is not None:
+                    pass
+            except OSError:
+                pass
+            self._stop.wait(1.0 / self.rate_hz)
+
+
+def nan_or(v: float, d: float) -> float:
+    return d if math.isnan(v) else v
