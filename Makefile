@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/auv-edge demo
+	$(VENV)/bin/auv-edge run --frames 60
 
 test: $(STAMP)
 	$(PY) -m pytest

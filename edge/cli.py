@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import json
 import sys
 import time
@@ -21,6 +22,13 @@ from edge import __version__
 from edge.core.errors import EdgeError, ShapeMismatchError
 
 EXIT_USAGE = 2
+# sub-commands that live beside their subsystem (see edge/commands/__init__.py)
+COMMAND_MODULES: tuple[str, ...] = (
+    "edge.commands.runtime",
+    "edge.commands.calibration",
+    "edge.commands.log",
+    "edge.commands.projector",
+)
 SAMPLE_DIR = Path(__file__).resolve().parent / "data" / "middlebury2003_cones"
 
 
@@ -39,6 +47,11 @@ def _positive_int(text: str) -> int:
     if v < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
     return v
+
+
+def _register_modules(sub: argparse._SubParsersAction) -> None:
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="match the built-in sample pair and score it")
     d.add_argument("-o", "--output", type=Path, default=Path("out"), help="output folder")
+    _register_modules(sub)
     return p
 
 
@@ -204,7 +218,14 @@ def _usage(msg: str) -> _UsageError:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    handler = {"stereo": _cmd_stereo, "eval": _cmd_eval, "demo": _cmd_demo}[args.command]
+    handler = (
+        getattr(args, "handler", None)
+        or {
+            "stereo": _cmd_stereo,
+            "eval": _cmd_eval,
+            "demo": _cmd_demo,
+        }[args.command]
+    )
     try:
         return handler(args)
     except EdgeError as exc:

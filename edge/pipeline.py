@@ -87,6 +87,7 @@ class StereoPipeline:
             )
             feature_dim = self.extractor.feature_dim
         self.segmenter = None
+        self.last_mask: np.ndarray | None = None  # the target mask of the last frame
         if self.segment:
             from edge.infer import SessionConfig
             from edge.infer.segment import Segmenter, range_from_mask
@@ -123,12 +124,16 @@ class StereoPipeline:
         t.grey = t1 - t0
         if self.segmenter is not None and disp_range is None:
             lo, hi = self.target_disp or (self.min_disp, self.max_disp - 1)
-            disp_range = self._range_from_mask(self.segmenter(gl), lo, hi, out=self._range)
+            self.last_mask = self.segmenter(gl)
+            disp_range = self._range_from_mask(self.last_mask, lo, hi, out=self._range)
         t1b = time.perf_counter()
         t.segment = t1b - t1
         features = None
         if self.extractor is not None:
-            features = self.extractor(gl, gr)
+            rows = None
+            if disp_range is not None:  # only the rows where some pixel has a range
+                rows = np.asarray((disp_range[0] <= disp_range[1]).any(axis=1))
+            features = self.extractor(gl, gr, rows)
         t2 = time.perf_counter()
         t.features = t2 - t1b
         disp = self.matcher.compute(gl, gr, disp_range=disp_range, features=features)

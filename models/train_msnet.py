@@ -155,8 +155,12 @@ def train(
     run_l = run_a = 0.0
     net.train()
     for step in range(1, steps + 1):
+        # cosine decay over the step budget, or over the time budget when that ends first
+        frac = (step - 1) / steps
+        if minutes is not None:
+            frac = max(frac, (time.perf_counter() - t0) / (minutes * 60))
         for g in opt.param_groups:
-            g["lr"] = lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / steps))
+            g["lr"] = lr * 0.5 * (1 + math.cos(math.pi * min(frac, 1.0)))
         b = sampler.sample(batch)
         fl = net(torch.from_numpy(b.left))
         fr = net(torch.from_numpy(b.right))

@@ -7,8 +7,13 @@
     │   ├── ImageReadError         an image file is missing or cannot be decoded
     │   ├── ShapeMismatchError     two images (or an image and a map) differ in size
     │   ├── FormatError            a file is in a wrong or corrupt format (PFM, meta.json, ...)
+    │   │   └── TruncatedRecordingError  an MCAP recording cut short (no footer/index)
+    │   ├── CalibrationError       calibration input cannot give a calibration (few detections, ...)
     │   └── ModelError             a model file is missing, corrupt or not what its card says
-    └── ConfigError                an option or config value is out of range
+    ├── ConfigError                an option or config value is out of range
+    ├── LinkError                  a device link (MAVLink, serial) cannot be opened or broke
+    └── DeviceError                a device answered but refused, timed out or mismatched
+        └── ProjectorFault         the pattern projector: NACK, no answer, protocol version
 
 Each subclass composes its own message from its fields, so callers raise with facts,
 not prose. Kernels (edge.stereo) raise only ValueError; adapters translate vendor errors
@@ -51,6 +56,27 @@ class FormatError(InputError):
         super().__init__(f"{path}: {reason}")
 
 
+class CalibrationError(InputError):
+    """Calibration images that cannot give a calibration: ``where`` names the band or file."""
+
+    def __init__(self, where: str, reason: str) -> None:
+        self.where = where
+        self.reason = reason
+        super().__init__(f"{where}: {reason}")
+
+
+class TruncatedRecordingError(FormatError):
+    """An MCAP recording that ends without its footer and index (kill -9, power loss)."""
+
+    def __init__(self, path: str, detail: str = "no footer or index") -> None:
+        self.detail = detail
+        super().__init__(
+            path,
+            f"truncated MCAP recording ({detail}); index it with "
+            f"`auv-edge recover {path} -o OUT.mcap`",
+        )
+
+
 class ModelError(InputError):
     """A model file is missing, unreadable, or its sha256 differs from the expected one."""
 
@@ -67,3 +93,29 @@ class ConfigError(EdgeError):
         self.key = key
         self.reason = reason
         super().__init__(f"{key}: {reason}")
+
+
+class LinkError(EdgeError):
+    """A device link (MAVLink URL, serial port) cannot be opened or failed."""
+
+    def __init__(self, url: str, reason: str) -> None:
+        self.url = url
+        self.reason = reason
+        super().__init__(f"{url}: {reason}")
+
+
+class DeviceError(EdgeError):
+    """A device on a working link refused a command, stopped answering, or is incompatible."""
+
+    def __init__(self, device: str, reason: str) -> None:
+        self.device = device
+        self.reason = reason
+        super().__init__(f"{device}: {reason}")
+
+
+class ProjectorFault(DeviceError):
+    """The pattern projector at ``url`` refused a command (NACK), did not answer, or speaks
+    another protocol version."""
+
+    def __init__(self, url: str, reason: str) -> None:
+        super().__init__(f"projector {url}", reason)

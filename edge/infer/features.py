@@ -101,6 +101,7 @@ class FeatureExtractor:
         self.features = np.zeros((2, F, H, W), np.float32)
         inp = self.session.get_inputs()[0].name
         outp = self.session.get_outputs()[0].name
+        self.windows_run = 0  # windows computed in the last call
         self._io = []
         for v in range(2):
             io = self.session.io_binding()
@@ -122,15 +123,28 @@ class FeatureExtractor:
         if W < self._W:
             dst[:, W:] = dst[:, W - 1 : W]
 
-    def __call__(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Grey uint8 (H, W) views -> (left, right) features, views of ``features``."""
+    def __call__(
+        self, left: np.ndarray, right: np.ndarray, rows: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Grey uint8 (H, W) views -> (left, right) features, views of ``features``.
+
+        ``rows``: bool (H,), the rows whose features are needed (the rows of the target
+        when the search is limited to it); windows that keep none of them are skipped, and
+        their rows keep the features of an earlier frame (never read: no disparity range).
+        """
         for name, img in (("left", left), ("right", right)):
             if img.shape != self.shape or img.dtype != np.uint8:
                 raise ShapeMismatchError(
                     f"{name} image ({img.dtype}) vs the extractor's", img.shape, self.shape
                 )
         H, W = self.shape
+        if rows is not None and rows.shape != (H,):
+            raise ValueError(f"rows must be bool ({H},), got {rows.shape}")
+        self.windows_run = 0
         for start, y0, y1 in self.windows:
+            if rows is not None and not rows[y0 : min(y1, H)].any():
+                continue
+            self.windows_run += 1
             self._fill(0, left, start)
             self._fill(1, right, start)
             for io in self._io:

@@ -226,6 +226,52 @@ def _targets_choice(
     return [kinds[int(rng.integers(len(kinds)))] for _ in range(n)]
 
 
+def compose_views(
+    bg: np.ndarray,
+    d_bg: float,
+    layers: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    gain: np.ndarray,
+    w: int,
+    *,
+    rgb: bool = False,
+) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """Compose a far background plane and target layers into both views.
+
+    ``bg``: float32 (H, Wc, 3) background canvas at the constant disparity ``d_bg`` (px);
+    ``layers``: far to near, each (seen colour (H, Wc, 3), alpha (H, Wc), disparity (H, Wc));
+    ``gain``: flicker (H, 1, 1). Returns ([left, right] uint8 grey or RGB (H, w[, 3])),
+    the left GT disparity float32 (H, w), and the target mask bool (H, w).
+    """
+    h = bg.shape[0]
+    left = bg[:, :w].copy()
+    disparity = np.full((h, w), d_bg, np.float32)
+    mask = np.zeros((h, w), bool)
+    xs = np.arange(w, dtype=np.float32)
+    ys = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
+    right = cv2.remap(
+        bg,
+        np.ascontiguousarray(np.broadcast_to(xs + np.float32(d_bg), (h, w))),
+        ys,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REFLECT,
+    )
+    for seen, alpha, disp in layers:
+        a = alpha[:, :w, None]
+        left = left * (1.0 - a) + seen[:, :w] * a
+        on = alpha[:, :w] >= 0.5
+        disparity[on] = disp[:, :w][on]
+        mask |= on
+        mx, my = _right_maps(disp, w)
+        rgba = np.concatenate([seen, alpha[..., None]], axis=2)
+        r = cv2.remap(rgba, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        right = right * (1.0 - r[..., 3:]) + r[..., :3] * r[..., 3:]
+
+    views = [cv2.convertScaleAbs(np.clip(v * gain, 0.0, 1.0), alpha=255.0) for v in (left, right)]
+    if not rgb:
+        views = [cv2.cvtColor(v, cv2.COLOR_RGB2GRAY) for v in views]
+    return views, disparity, mask
+
+
 def render_frame(
     seed: int | np.random.Generator,
     size: tuple[int, int] = (240, 320),
@@ -321,34 +367,8 @@ def render_frame(
             seen[y0:y1, x0:x1] = attenuate(col, z, water, rows=(int(y0), h))
         layers.append((seen, layer.alpha, (fb / layer.depth_m).astype(np.float32)))
 
-    # compose both views
-    left = bg[:, :w].copy()
-    disparity = np.full((h, w), d_bg, np.float32)
-    mask = np.zeros((h, w), bool)
-    xs = np.arange(w, dtype=np.float32)
-    ys = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
-    right = cv2.remap(
-        bg,
-        np.ascontiguousarray(np.broadcast_to(xs + np.float32(d_bg), (h, w))),
-        ys,
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REFLECT,
-    )
-    for seen, alpha, disp in layers:
-        a = alpha[:, :w, None]
-        left = left * (1.0 - a) + seen[:, :w] * a
-        on = alpha[:, :w] >= 0.5
-        disparity[on] = disp[:, :w][on]
-        mask |= on
-        mx, my = _right_maps(disp, w)
-        rgba = np.concatenate([seen, alpha[..., None]], axis=2)
-        r = cv2.remap(rgba, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        right = right * (1.0 - r[..., 3:]) + r[..., :3] * r[..., 3:]
-
-    # 3. flicker and exposure (drawn with the background above), quantise
-    views = [cv2.convertScaleAbs(np.clip(v * gain, 0.0, 1.0), alpha=255.0) for v in (left, right)]
-    if not rgb:
-        views = [cv2.cvtColor(v, cv2.COLOR_RGB2GRAY) for v in views]
+    # compose both views, flicker and exposure (drawn with the background above), quantise
+    views, disparity, mask = compose_views(bg, d_bg, layers, gain, w, rgb=rgb)
 
     # 4. bubbles in front
     cond: BubbleCondition | None

@@ -1,0 +1,120 @@
+"""`auv-edge run` throughput and memory: frames per second, per-stage latency, peak RSS.
+
+    .venv/bin/python bench/runtime.py [--frames 300] [--cost cnn] [--width 640 --height 480
+                                       --max-disp 128] [--realtime] [--json OUT]
+
+Runs the real runtime in this process (sim source, the configured pipeline, the MCAP
+recorder into a temporary folder) and reports: frames per second over the steady state
+(after the first 10 frames, which include JIT and ONNX warm-up), the median latency of each
+stage, the peak RSS (VmHWM) after 30 frames and after the last one (the fixed-memory claim:
+they should agree within a few MB), and the recorder's bytes per frame. By default the sim
+is pulled as fast as the pipeline takes frames (``realtime = false``), so the rate is the
+pipeline's; ``--realtime`` paces the camera at ``--fps`` as on a vehicle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from bench._common import RESULTS, load_average, machine  # noqa: E402
+from edge.core.config import Config, with_overrides  # noqa: E402
+from edge.log.recorder import Recorder  # noqa: E402
+from edge.runtime.app import Runtime  # noqa: E402
+from edge.runtime.health import rss_mb  # noqa: E402
+from edge.runtime.sink import McapSink, recorder_config  # noqa: E402
+
+
+def measure(args: argparse.Namespace) -> dict:
+    over = {
+        "camera.width": args.width,
+        "camera.height": args.height,
+        "stereo.max_disp": args.max_disp,
+        "stereo.cost": args.cost,
+        "stereo.segment": not args.no_segment,
+        "camera.sim.realtime": args.realtime,
+        "camera.fps": args.fps,
+    }
+    cfg = with_overrides(Config(), over)
+    tmp = Path(tempfile.mkdtemp(prefix="auv-edge-bench-"))
+    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp / "bench.mcap")))
+    rt = Runtime(cfg, sink=sink, frames=args.frames)
+    marks: dict[int, float] = {}
+    times: list[float] = []
+
+    def on_frame(slot: object) -> None:
+        n = rt.summary.frames_processed + 1
+        times.append(time.monotonic())
+        if n in (10, 30, 100, args.frames):
+            marks[n] = rss_mb()[1] or 0.0
+
+    rt.on_frame.append(on_frame)
+    t0 = time.monotonic()
+    s = rt.run(threading.Event())
+    wall = time.monotonic() - t0
+    steady = times[10:]
+    fps = (len(steady) - 1) / (steady[-1] - steady[0]) if len(steady) > 2 else 0.0
+    lat = {
+        k: round(1e3 * statistics.median(list(v)[10:] or list(v)), 1)
+        for k, v in rt._lat.items()
+        if v
+    }
+    st = sink.status()
+    return {
+        "config": over,
+        "frames": s.frames_processed,
+        "recorded": s.frames_recorded,
+        "dropped_capture": s.dropped_capture,
+        "wall_s": round(wall, 1),
+        "fps_steady": round(fps, 3),
+        "latency_ms_median": lat,
+        "peak_rss_mb_at": {str(k): round(v, 1) for k, v in sorted(marks.items())},
+        "bytes_per_frame": round(st["bytes"] / max(1, s.frames_recorded)),
+        "faults": s.faults,
+        "files": st["files"],
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--cost", choices=("cnn", "census"), default="cnn")
+    ap.add_argument("--no-segment", action="store_true")
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--max-disp", type=int, default=128)
+    ap.add_argument("--realtime", action="store_true")
+    ap.add_argument("--fps", type=float, default=2.0)
+    ap.add_argument("--json", type=Path, default=RESULTS / "runtime.json")
+    args = ap.parse_args(argv)
+    load = load_average()
+    res = measure(args)
+    res["machine"] = machine()
+    res["load_before"] = load
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(res, indent=1))
+    lat = res["latency_ms_median"]
+    print(
+        f"auv-edge run, {args.width}x{args.height}x{args.max_disp}, cost {args.cost}, "
+        f"segment {not args.no_segment}, {res['frames']} frames in {res['wall_s']} s"
+    )
+    print(f"  steady rate      {res['fps_steady']:.2f} frames/s")
+    print("  latency (median) " + ", ".join(f"{k} {v} ms" for k, v in lat.items()))
+    print(f"  peak RSS         {res['peak_rss_mb_at']} MB (after N frames)")
+    print(f"  recorded         {res['bytes_per_frame'] / 1e6:.2f} MB per frame")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

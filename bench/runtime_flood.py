@@ -1,0 +1,133 @@
+"""`auv-edge run` under a MAVLink flood: frame rate with and without 5,000 messages/s + garbage.
+
+    .venv/bin/python bench/runtime_flood.py [--seconds 40] [--rounds 2] [--rate 5000]
+                                            [--cost cnn|census] [--json OUT]
+
+Each round runs the real runtime (sim source pulled as fast as the pipeline goes, the
+configured pipeline at 640x480x128, the MCAP recorder, the vehicle link listening on a UDP
+port) twice, quiet then flooded, interleaved; the flood (bench/mavlink_flood.py: valid
+messages from a foreign system plus a datagram of random bytes every 10) runs in its own
+process, so it takes CPU as any other traffic source on the vehicle would. Reports the
+steady frame rate of each run (frames after the first 5), the flooded/quiet ratio (median
+over rounds), and the link's drop counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from bench._common import RESULTS, load_average, machine  # noqa: E402
+from edge.core.config import Config, with_overrides  # noqa: E402
+from edge.log.recorder import Recorder  # noqa: E402
+from edge.runtime.app import Runtime  # noqa: E402
+from edge.runtime.sink import McapSink, recorder_config  # noqa: E402
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def one_run(cost: str, seconds: float, rate: float | None, tmp: Path) -> dict[str, Any]:
+    port = _free_port()
+    cfg = with_overrides(
+        Config(),
+        {
+            "stereo.cost": cost,
+            "camera.sim.realtime": False,
+            "recorder.directory": str(tmp),
+            "mavlink.url": f"udpin:127.0.0.1:{port}",
+            "mavlink.index_file": str(tmp / "index.json"),
+        },
+    )
+    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp / f"flood{port}.mcap")))
+    rt = Runtime(cfg, sink=sink)
+    rt.set_recording(True, "bench")
+    times: list[float] = []
+    rt.on_frame.append(lambda _slot: times.append(time.monotonic()))
+    stop = threading.Event()
+    proc = None
+    if rate:
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                str(REPO / "bench" / "mavlink_flood.py"),
+                "--port",
+                str(port),
+                "--rate",
+                str(rate),
+                "--seconds",
+                str(seconds + 30),
+            ],
+            stdout=subprocess.DEVNULL,
+        )
+    timer = threading.Timer(seconds, stop.set)
+    timer.start()
+    try:
+        s = rt.run(stop)
+    finally:
+        timer.cancel()
+        if proc is not None:
+            proc.terminate()
+            proc.wait(timeout=10)
+    steady = times[5:]
+    fps = (len(steady) - 1) / (steady[-1] - steady[0]) if len(steady) > 2 else 0.0
+    dropped = rt.vehicle.loop.dropped() if rt.vehicle is not None else {}
+    return {"fps": round(fps, 3), "frames": s.frames_processed, "faults": s.faults,
+            "link_dropped": dropped}  # fmt: skip
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=40.0)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--rate", type=float, default=5000.0)
+    ap.add_argument("--cost", choices=("cnn", "census"), default="cnn")
+    ap.add_argument("--json", type=Path, default=RESULTS / "runtime_flood.json")
+    args = ap.parse_args(argv)
+    load = load_average()
+    runs: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="auv-edge-flood-") as d:
+        one_run(args.cost, 8.0, None, Path(d))  # warm-up: JIT cache, ONNX sessions
+        for r in range(args.rounds):
+            for rate in (None, args.rate):
+                res = one_run(args.cost, args.seconds, rate, Path(d))
+                res.update(round=r, flood_rate=rate or 0)
+                runs.append(res)
+                print(json.dumps(res), flush=True)
+    quiet = [x["fps"] for x in runs if not x["flood_rate"]]
+    flooded = [x["fps"] for x in runs if x["flood_rate"]]
+    ratios = [f / q for q, f in zip(quiet, flooded, strict=True) if q > 0]
+    doc = {
+        "runs": runs,
+        "quiet_fps_median": statistics.median(quiet),
+        "flood_fps_median": statistics.median(flooded),
+        "ratio_median": round(statistics.median(ratios), 3) if ratios else None,
+        "machine": machine(),
+        "load_before": load,
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(doc, indent=1))
+    print(f"quiet {doc['quiet_fps_median']:.2f} fps, flooded {doc['flood_fps_median']:.2f} fps, "
+          f"ratio {doc['ratio_median']} (median of {len(ratios)} rounds)")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,104 @@
+"""Frame sources behind one protocol: ``sim``, ``opencv``, ``files``, ``mcap``.
+
+A source fills caller-owned buffers (the runtime's frame pool), so capture allocates
+nothing per frame beyond what a device library does inside::
+
+    src = open_source(cfg.camera)            # from config; or construct one directly
+    src.open()
+    info = src.read(left_buf, right_buf, timeout_s=1.0)   # uint8 (H, W) grey each
+    # -> FrameInfo, or None when no frame came within the timeout (a live camera that stalls)
+    # raises EndOfStream when a finite source (files, mcap, --frames) is exhausted
+    src.close()
+
+``live`` sources (a real camera, the sim paced in real time) deliver at their own rate and the
+runtime drops the oldest queued frame when compute falls behind; finite sources are pulled at
+the pipeline's pace and lose nothing. ``calibration`` is the rectified rig's pinhole model
+(the sim's ideal one, a recording's, or from config) used for points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from edge.core.errors import EdgeError
+
+
+class SourceError(EdgeError):
+    """A frame source failed (device gone, unreadable file) or cannot be opened."""
+
+    def __init__(self, source: str, reason: str) -> None:
+        self.source = source
+        self.reason = reason
+        super().__init__(f"{source}: {reason}")
+
+
+class EndOfStream(Exception):
+    """A finite source has no more frames (not an error)."""
+
+
+@dataclass(frozen=True, slots=True)
+class PinholeRig:
+    """Rectified stereo rig: focal length and principal point (px), baseline (m), size (H, W)."""
+
+    focal_px: float
+    cx: float
+    cy: float
+    baseline_m: float
+    size: tuple[int, int]
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array(
+            [[self.focal_px, 0, self.cx], [0, self.focal_px, self.cy], [0, 0, 1]], np.float64
+        )
+
+    @classmethod
+    def default(cls, size: tuple[int, int], baseline_m: float = 0.1) -> PinholeRig:
+        h, w = size
+        return cls(0.9 * w, (w - 1) / 2, (h - 1) / 2, baseline_m, (h, w))
+
+
+@dataclass(frozen=True, slots=True)
+class FrameInfo:
+    """What a source says about the frame it just delivered.
+
+    stamp_ns: capture time (ns, the source's clock: wall time for live sources, the
+    recorded stamp for replays); index: the source's own frame number (sim: the rig's frame
+    index, mcap: the recorded seq); target_depth_m: known GT target depth (sim only), else None.
+    """
+
+    stamp_ns: int
+    index: int
+    target_depth_m: float | None = None
+
+
+class StereoSource(Protocol):
+    name: str
+    live: bool
+    size: tuple[int, int]
+    calibration: PinholeRig
+
+    def open(self) -> None: ...
+
+    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None: ...
+
+    def close(self) -> None: ...
+
+
+def check_buffers(size: tuple[int, int], left: np.ndarray, right: np.ndarray) -> None:
+    for b in (left, right):
+        if b.shape != size or b.dtype != np.uint8:
+            raise ValueError(f"buffers must be uint8 {size}, got {b.dtype} {b.shape}")
+
+
+__all__ = [
+    "EndOfStream",
+    "FrameInfo",
+    "PinholeRig",
+    "SourceError",
+    "StereoSource",
+    "check_buffers",
+]

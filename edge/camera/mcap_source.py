@@ -1,0 +1,101 @@
+"""Frames of a recording as a source: the raw stereo pairs of an auv-edge MCAP file.
+
+Not live (pulled at the pipeline's pace, nothing dropped), so a replay sees every recorded
+frame in order, with its recorded seq and stamp. The recorded calibration is the rig's. The
+recorded disparity of each frame is kept for the last frame read (``recorded_disparity``),
+so a replay can check that it reproduces it.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edge.camera import EndOfStream, FrameInfo, PinholeRig, SourceError, check_buffers
+from edge.core.errors import ShapeMismatchError
+
+
+class McapSource:
+    name = "mcap"
+    live = False
+
+    def __init__(
+        self,
+        path: str | Path,
+        size: tuple[int, int] | None = None,
+        *,
+        frames: int | None = None,
+        stream: bool = False,
+    ) -> None:
+        from edge.log.reader import open_recording
+        from edge.log.schemas import DISPARITY, LEFT_CALIBRATION, LEFT_IMAGE, RIGHT_IMAGE
+
+        self.path = Path(path)
+        self.recording = open_recording(self.path, stream=stream)  # FormatError if not ours
+        self._topics = {LEFT_IMAGE, RIGHT_IMAGE, DISPARITY, LEFT_CALIBRATION}
+        first = next(iter(self.recording.frames({LEFT_IMAGE, LEFT_CALIBRATION})), None)
+        if first is None or first.left is None:
+            raise SourceError(f"mcap:{self.path}", "the recording holds no stereo frames")
+        h, w = first.left.shape[:2]
+        if size is not None and tuple(size) != (h, w):
+            raise ShapeMismatchError(
+                f"{self.path} frames vs camera.width/height", (h, w), tuple(size)
+            )
+        self.size = (h, w)
+        cal = first.calibration
+        if cal is not None:
+            K = cal.K
+            self.calibration = PinholeRig(
+                float(K[0, 0]), float(K[0, 2]), float(K[1, 2]), float(cal.baseline_m), (h, w)
+            )
+        else:
+            self.calibration = PinholeRig.default((h, w))
+        self.frames = frames
+        self._recorded: OrderedDict[int, np.ndarray | None] = OrderedDict()
+        self._it: Iterator[Any] | None = None
+        self._n = 0
+
+    def open(self) -> None:
+        self._it = iter(self.recording.frames(self._topics))
+        self._n = 0
+
+    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
+        check_buffers(self.size, left, right)
+        if self._it is None:
+            raise SourceError(f"mcap:{self.path}", "read before open")
+        if self.frames is not None and self._n >= self.frames:
+            raise EndOfStream
+        for f in self._it:
+            if f.left is None or f.right is None:
+                continue
+            for name, img, out in (("left", f.left, left), ("right", f.right, right)):
+                if img.shape[:2] != self.size:
+                    raise ShapeMismatchError(
+                        f"{self.path} seq {f.seq} {name}", img.shape, self.size
+                    )
+                if img.ndim == 3:
+                    import cv2
+
+                    cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY, dst=out)
+                else:
+                    out[...] = img
+            self._recorded[f.seq] = f.disparity
+            while len(self._recorded) > 64:  # more than the queues can hold
+                self._recorded.popitem(last=False)
+            self._n += 1
+            return FrameInfo(f.stamp_ns, f.seq)
+        raise EndOfStream
+
+    def recorded_disparity(self, index: int) -> np.ndarray | None:
+        """The recorded disparity of the frame with recorded seq ``index`` (None if absent)."""
+        return self._recorded.get(index)
+
+    def close(self) -> None:
+        self._it = None
+
+
+__all__ = ["McapSource"]

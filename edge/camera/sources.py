@@ -1,0 +1,331 @@
+"""The frame sources: sim, files, opencv (mcap lives in edge.camera.mcap_source).
+
+Each fills the caller's uint8 grey buffers of ``size`` = (H, W) (see edge.camera).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edge.camera import EndOfStream, FrameInfo, PinholeRig, SourceError, check_buffers
+from edge.core.errors import ShapeMismatchError
+from edge.formats.images import IMAGE_SUFFIXES, read_image
+
+
+def _grey_into(img: np.ndarray, out: np.ndarray, what: str, *, bgr: bool = False) -> None:
+    """RGB (BGR) or grey image -> the grey buffer ``out`` (ShapeMismatchError if sizes differ)."""
+    if img.shape[:2] != out.shape:
+        raise ShapeMismatchError(what, img.shape[:2], out.shape)
+    if img.ndim == 2:
+        out[...] = img
+    else:
+        code = cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY
+        cv2.cvtColor(np.ascontiguousarray(img), code, dst=out)
+
+
+class SimSource:
+    """The simulated rig (edge.sim.rig.SimRig): frame i at i / fps seconds.
+
+    ``realtime``: paced at ``fps`` like a camera (live: the runtime drops frames when it
+    falls behind); otherwise every frame is delivered as fast as it is taken, so a run is
+    deterministic. ``frames``: stop after this many (None: endless).
+    """
+
+    name = "sim"
+
+    def __init__(
+        self,
+        size: tuple[int, int],
+        *,
+        fps: float = 2.0,
+        seed: int = 0,
+        kind: str = "fish",
+        bubbles: bool = True,
+        depth_range_m: tuple[float, float] = (0.5, 1.0),
+        backgrounds: str | None = None,
+        baseline_m: float = 0.1,
+        realtime: bool = True,
+        frames: int | None = None,
+        clock_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
+        from edge.sim.rig import SimRig
+
+        self.size = (int(size[0]), int(size[1]))
+        self.fps = float(fps)
+        self.live = bool(realtime)
+        self.frames = frames
+        self._clock_ns = clock_ns
+        self.rig = SimRig(
+            self.size,
+            seed=seed,
+            fps=fps,
+            kind=kind,  # type: ignore[arg-type]
+            bubbles=bubbles,
+            depth_range_m=depth_range_m,
+            backgrounds=backgrounds or None,
+            baseline_m=baseline_m,
+        )
+        h, w = self.size
+        self.calibration = PinholeRig(
+            self.rig.focal_px, w / 2 - 0.5, h / 2 - 0.5, baseline_m, (h, w)
+        )
+        self._next = 0
+        self._t0 = 0.0
+        self._stamp0 = 0
+
+    def open(self) -> None:
+        self._next = 0
+        self._t0 = time.monotonic()
+        self._stamp0 = self._clock_ns()
+
+    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
+        check_buffers(self.size, left, right)
+        if self.frames is not None and self._next >= self.frames:
+            raise EndOfStream
+        i = self._next
+        if self.live:
+            # skip the frames whose time has passed (a camera does not wait), wait for the next
+            now = time.monotonic() - self._t0
+            i = max(i, int(now * self.fps))
+            if self.frames is not None and i >= self.frames:
+                raise EndOfStream
+            wait = i / self.fps - now
+            if wait > timeout_s:
+                time.sleep(max(timeout_s, 0.0))
+                return None
+            if wait > 0:
+                time.sleep(wait)
+        f = self.rig.frame(i)
+        left[...] = f.left
+        right[...] = f.right
+        self._next = i + 1
+        stamp = self._stamp0 + round(i / self.fps * 1e9)
+        _, _, z = self.rig.pose(i)
+        return FrameInfo(stamp, i, z)
+
+    def close(self) -> None:
+        pass
+
+
+def _pair_list(folder: Path) -> list[tuple[Path, Path]]:
+    """Pairs of a folder: left/ + right/ sub-folders with the same names, ``*_left.*`` +
+    ``*_right.*`` files, or scene folders each holding ``left.*`` and ``right.*``."""
+
+    def images(d: Path) -> list[Path]:
+        return sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+
+    if (folder / "left").is_dir() and (folder / "right").is_dir():
+        lefts = images(folder / "left")
+        rights = {p.name: p for p in images(folder / "right")}
+        return [(p, rights[p.name]) for p in lefts if p.name in rights]
+    pairs = []
+    for p in images(folder):
+        stem = p.stem
+        if stem.endswith("_left"):
+            for q in images(folder):
+                if q.stem == stem[: -len("_left")] + "_right":
+                    pairs.append((p, q))
+                    break
+    if pairs:
+        return pairs
+    for d in sorted(x for x in folder.iterdir() if x.is_dir()):
+        ls = [p for p in images(d) if p.stem == "left"]
+        rs = [p for p in images(d) if p.stem == "right"]
+        if ls and rs:
+            pairs.append((ls[0], rs[0]))
+    return pairs
+
+
+class FilesSource:
+    """Rectified pairs from a folder (see :func:`_pair_list` for the layouts), in name order.
+
+    Every image must have the configured size (ShapeMismatchError names the file otherwise).
+    ``fps`` stamps the frames; ``loop`` starts again at the end.
+    """
+
+    name = "files"
+    live = False
+
+    def __init__(
+        self,
+        folder: str | Path,
+        size: tuple[int, int],
+        *,
+        fps: float = 2.0,
+        loop: bool = False,
+        baseline_m: float = 0.1,
+        frames: int | None = None,
+        clock_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise SourceError(f"files:{self.folder}", "no such folder")
+        self.pairs = _pair_list(self.folder)
+        if not self.pairs:
+            raise SourceError(
+                f"files:{self.folder}",
+                "no stereo pairs (expected left/ and right/ folders, *_left/*_right files, "
+                "or scene folders with left.* and right.*)",
+            )
+        self.size = (int(size[0]), int(size[1]))
+        self.fps, self.loop, self.frames = float(fps), bool(loop), frames
+        self.calibration = PinholeRig.default(self.size, baseline_m)
+        self._clock_ns = clock_ns
+        self._i = 0
+        self._stamp0 = 0
+
+    def open(self) -> None:
+        self._i = 0
+        self._stamp0 = self._clock_ns()
+
+    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
+        check_buffers(self.size, left, right)
+        if self.frames is not None and self._i >= self.frames:
+            raise EndOfStream
+        n = len(self.pairs)
+        if self._i >= n and not self.loop:
+            raise EndOfStream
+        lp, rp = self.pairs[self._i % n]
+        _grey_into(read_image(lp), left, str(lp))
+        _grey_into(read_image(rp), right, str(rp))
+        i = self._i
+        self._i += 1
+        return FrameInfo(self._stamp0 + round(i / self.fps * 1e9), i)
+
+    def close(self) -> None:
+        pass
+
+
+class OpenCVSource:
+    """Two V4L2/UVC devices (or video files), or one side-by-side device (``right`` = "").
+
+    A thread per device grabs continuously and keeps the newest frame with its arrival time;
+    ``read`` pairs the two newest frames when their times differ by at most
+    ``pair_tolerance_ms`` (otherwise the older one is dropped and counted as unpaired).
+    ``read`` returns None when no pair came within ``timeout_s``; when a device stops
+    delivering (unplugged, end of a video file) for longer than ``stall_s`` it raises
+    SourceError (files: EndOfStream), and the runtime reports it.
+    Devices are "/dev/videoN", an index ("0") or a video file path.
+    """
+
+    name = "opencv"
+    live = True
+
+    def __init__(
+        self,
+        left: str,
+        right: str,
+        size: tuple[int, int],
+        *,
+        fps: float = 2.0,
+        pair_tolerance_ms: float = 10.0,
+        stall_s: float = 2.0,
+        baseline_m: float = 0.1,
+        frames: int | None = None,
+    ) -> None:
+        self.devices = (left, right)
+        self.size = (int(size[0]), int(size[1]))
+        self.fps = float(fps)
+        self.tol_ns = round(pair_tolerance_ms * 1e6)
+        self.stall_s = float(stall_s)
+        self.frames = frames
+        self.calibration = PinholeRig.default(self.size, baseline_m)
+        self.unpaired = 0
+        self.delivered = 0
+        self._caps: list[cv2.VideoCapture] = []
+        self._latest: list[tuple[int, np.ndarray] | None] = [None, None]
+        self._ended = [False, False]
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._is_file = [Path(d).is_file() for d in self.devices if d]
+
+    @staticmethod
+    def _open(dev: str) -> cv2.VideoCapture:
+        cap = cv2.VideoCapture(int(dev) if dev.isdigit() else dev)
+        if not cap.isOpened():
+            raise SourceError(f"opencv:{dev}", "cannot open the device")
+        return cap
+
+    def open(self) -> None:
+        devs = [d for d in self.devices if d]
+        self._caps = [self._open(d) for d in devs]
+        self._stop.clear()
+        for k, cap in enumerate(self._caps):
+            t = threading.Thread(target=self._grab, args=(k, cap), daemon=True, name=f"cam{k}")
+            t.start()
+            self._threads.append(t)
+
+    def _grab(self, k: int, cap: cv2.VideoCapture) -> None:
+        period = 1.0 / self.fps
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            ok, img = cap.read()
+            stamp = time.time_ns()
+            with self._cond:
+                if not ok:
+                    self._ended[k] = True
+                    self._cond.notify_all()
+                    return
+                self._latest[k] = (stamp, img)
+                self._cond.notify_all()
+            if self._is_file and all(self._is_file):  # a file plays at its rate, not at once
+                time.sleep(max(0.0, period - (time.monotonic() - t0)))
+
+    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
+        check_buffers(self.size, left, right)
+        if self.frames is not None and self.delivered >= self.frames:
+            raise EndOfStream
+        two = len(self._caps) == 2
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                got = self._latest[0] is not None and (not two or self._latest[1] is not None)
+                if got:
+                    a = self._latest[0]
+                    b = self._latest[1] if two else a
+                    assert a is not None and b is not None
+                    if abs(a[0] - b[0]) <= self.tol_ns or not two:
+                        self._latest = [None, None]
+                        break
+                    older = 0 if a[0] < b[0] else 1
+                    self._latest[older] = None
+                    self.unpaired += 1
+                    continue
+                if any(self._ended[: len(self._caps)]):
+                    if all(self._is_file):
+                        raise EndOfStream
+                    raise SourceError(f"opencv:{self.devices[0]}", "the camera stopped delivering")
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+        stamp = max(a[0], b[0])
+        if two:
+            _grey_into(a[1], left, self.devices[0], bgr=True)
+            _grey_into(b[1], right, self.devices[1], bgr=True)
+        else:  # side by side: left half, right half
+            w = a[1].shape[1] // 2
+            _grey_into(a[1][:, :w], left, f"{self.devices[0]} left half", bgr=True)
+            _grey_into(a[1][:, w:], right, f"{self.devices[0]} right half", bgr=True)
+        i = self.delivered
+        self.delivered += 1
+        return FrameInfo(stamp, i)
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        self._threads.clear()
+        for cap in self._caps:
+            cap.release()
+        self._caps.clear()
+
+
+__all__ = ["FilesSource", "OpenCVSource", "SimSource"]

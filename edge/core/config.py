@@ -1,0 +1,387 @@
+"""The one configuration tree of auv-edge: frozen dataclasses loaded from one TOML file.
+
+    cfg = load_config("deploy/auv-edge.toml")      # or Config() for the defaults
+    cfg.stereo.max_disp, cfg.camera.source, ...
+
+Rules. Every key in the file must be a field of the tree (an unknown key is an error naming
+it, with the nearest known key as a hint); every value must have the field's type (ints are
+accepted for floats, nothing else is coerced); ranges and choices are checked in each
+section's ``__post_init__``. Errors are :class:`~edge.core.errors.ConfigError` with the dotted
+key (``stereo.max_disp``). Missing keys take the defaults, and the defaults run everything on
+the simulated rig. ``schema_version`` is 1. The runtime never writes a config file; it records
+the loaded tree as JSON (:func:`to_dict`) in each recording, and :func:`from_dict` rebuilds it
+for replay. The reference file with every key commented is ``deploy/auv-edge.toml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import sys
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, get_args, get_origin
+
+from edge.core.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+SCHEMA_VERSION = 1
+
+
+def _check(key: str, ok: bool, reason: str) -> None:
+    if not ok:
+        raise ConfigError(key, reason)
+
+
+def _choice(key: str, value: str, choices: tuple[str, ...]) -> None:
+    _check(key, value in choices, f"must be one of {', '.join(choices)}; got {value!r}")
+
+
+def _range(key: str, value: float, lo: float | None = None, hi: float | None = None) -> None:
+    ok = math.isfinite(value) and (lo is None or value >= lo) and (hi is None or value <= hi)
+    lo_s = "" if lo is None else f">= {lo}"
+    hi_s = "" if hi is None else f"<= {hi}"
+    _check(key, ok, f"must be {' and '.join(s for s in (lo_s, hi_s) if s)}; got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """The simulated rig: one fish- or diver-like target moving at 0.5-1.0 m."""
+
+    seed: int = 0
+    target: str = "fish"  # fish | diver
+    bubbles: bool = True  # the paper's bubble conditions, changing every few seconds
+    depth_min_m: float = 0.5
+    depth_max_m: float = 1.0
+    backgrounds: str = (
+        ""  # folder of underwater photos; "" = ../shared/data/underwater or procedural
+    )
+    baseline_m: float = 0.1
+    realtime: bool = True  # pace frames at camera.fps; False: as fast as the pipeline takes them
+
+    def __post_init__(self) -> None:
+        _choice("camera.sim.target", self.target, ("fish", "diver"))
+        _range("camera.sim.seed", self.seed, 0)
+        _range("camera.sim.depth_min_m", self.depth_min_m, 0.3, 10.0)
+        _range("camera.sim.depth_max_m", self.depth_max_m, self.depth_min_m, 10.0)
+        _range("camera.sim.baseline_m", self.baseline_m, 0.01, 1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class OpenCVConfig:
+    """Two V4L2/UVC devices, or one side-by-side device (``right`` empty)."""
+
+    left: str = "/dev/video0"
+    right: str = "/dev/video2"
+    pair_tolerance_ms: float = 10.0
+    timeout_s: float = 2.0  # no frame for this long: the camera has stopped
+
+    def __post_init__(self) -> None:
+        _check("camera.opencv.left", bool(self.left), "must name a device")
+        _range("camera.opencv.pair_tolerance_ms", self.pair_tolerance_ms, 0.0, 1000.0)
+        _range("camera.opencv.timeout_s", self.timeout_s, 0.1, 60.0)
+
+
+@dataclass(frozen=True, slots=True)
+class CameraConfig:
+    source: str = "sim"  # sim | opencv | files | mcap
+    width: int = 640
+    height: int = 480
+    fps: float = 2.0
+    path: str = ""  # files: a folder of pairs; mcap: a recording
+    loop: bool = False  # files / mcap: start again at the end
+    sim: SimConfig = field(default_factory=SimConfig)
+    opencv: OpenCVConfig = field(default_factory=OpenCVConfig)
+
+    def __post_init__(self) -> None:
+        _choice("camera.source", self.source, ("sim", "opencv", "files", "mcap"))
+        _range("camera.width", self.width, 64, 4096)
+        _range("camera.height", self.height, 64, 4096)
+        _range("camera.fps", self.fps, 0.1, 120.0)
+
+
+@dataclass(frozen=True, slots=True)
+class StereoConfig:
+    max_disp: int = 128
+    min_disp: int = 0
+    cost: str = "cnn"  # census | cnn
+    model: str = "msnet3"  # a name in models/ or a path to an .onnx with its card
+    segment: bool = True
+    seg_model: str = "unet"
+    paths: int = 8
+    threads: int = 2
+    tile_rows: int = 400
+    workspace_mb: float = 160.0
+
+    def __post_init__(self) -> None:
+        _range("stereo.max_disp", self.max_disp, 1, 1024)
+        _range("stereo.min_disp", self.min_disp, 0, self.max_disp - 1)
+        _choice("stereo.cost", self.cost, ("census", "cnn"))
+        _check("stereo.paths", self.paths in (4, 8), f"must be 4 or 8; got {self.paths!r}")
+        _range("stereo.threads", self.threads, 1, 64)
+        _range("stereo.tile_rows", self.tile_rows, 16, 4096)
+        _range("stereo.workspace_mb", self.workspace_mb, 8.0, 65536.0)
+
+
+@dataclass(frozen=True, slots=True)
+class PointsConfig:
+    """Point cloud from the disparity: every ``stride``-th pixel, nearer than max_depth_m; a
+    point is an outlier unless ``min_neighbours`` of its 8 grid neighbours (``stride`` px
+    away) have a disparity within ``neighbour_tol_px`` of its own."""
+
+    stride: int = 2
+    max_depth_m: float = 3.0
+    min_neighbours: int = 3  # 0: no outlier removal
+    neighbour_tol_px: float = 1.0
+
+    def __post_init__(self) -> None:
+        _range("points.stride", self.stride, 1, 16)
+        _range("points.max_depth_m", self.max_depth_m, 0.05, 100.0)
+        _range("points.min_neighbours", self.min_neighbours, 0, 8)
+        _range("points.neighbour_tol_px", self.neighbour_tol_px, 0.01, 100.0)
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationConfig:
+    file: str = ""  # calibration set (auv-edge calibrate); "" = the sim rig's ideal pinhole
+    hysteresis_m: float = 0.02
+    median_frames: int = 5
+
+    def __post_init__(self) -> None:
+        _range("calibration.hysteresis_m", self.hysteresis_m, 0.0, 1.0)
+        _range("calibration.median_frames", self.median_frames, 1, 100)
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderConfig:
+    enabled: bool = True
+    directory: str = "recordings"
+    image_encoding: str = "raw"  # raw (foxglove.RawImage) | png (CompressedImage, lossless)
+    max_file_mb: float = 2048.0
+    max_file_s: float = 600.0
+    chunk_flush_s: float = 1.0
+    min_free_mb: float = 200.0
+
+    def __post_init__(self) -> None:
+        _choice("recorder.image_encoding", self.image_encoding, ("raw", "png"))
+        _range("recorder.max_file_mb", self.max_file_mb, 1.0)
+        _range("recorder.max_file_s", self.max_file_s, 1.0)
+        _range("recorder.chunk_flush_s", self.chunk_flush_s, 0.05, 1.0)
+        _range("recorder.min_free_mb", self.min_free_mb, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class RuntimeConfig:
+    queue_frames: int = 2  # capture -> compute queue; drop-oldest when full
+    record_queue_frames: int = 4  # compute -> recorder queue; drop-oldest when full
+    health_period_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        _range("runtime.queue_frames", self.queue_frames, 1, 64)
+        _range("runtime.record_queue_frames", self.record_queue_frames, 1, 64)
+        _range("runtime.health_period_s", self.health_period_s, 0.1, 60.0)
+
+
+@dataclass(frozen=True, slots=True)
+class CaptureConfig:
+    """When to record (the capture policy of edge.control): ``mode`` "command" records only
+    when an operator or a mission asks; "auto" also while armed (unless ``require_armed`` is
+    off) and inside the depth window. Each stop condition can be switched off."""
+
+    mode: str = "command"  # command | auto
+    require_armed: bool = True
+    min_depth_m: float = 1.0
+    max_depth_m: float = 300.0
+    depth_hysteresis_m: float = 0.3
+    stop_on_surface: bool = True
+    surface_depth_m: float = 0.5
+    stop_on_low_disk: bool = True
+    low_disk_mib: float = 1024.0
+    stop_on_over_temp: bool = True
+    max_cpu_temp_c: float = 85.0
+    temp_hysteresis_c: float = 5.0
+    stop_on_link_lost: bool = True
+
+    def __post_init__(self) -> None:
+        _choice("mavlink.capture.mode", self.mode, ("command", "auto"))
+        _check(
+            "mavlink.capture.min_depth_m",
+            0 <= self.min_depth_m < self.max_depth_m,
+            f"need 0 <= min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}",
+        )
+        for key in ("depth_hysteresis_m", "low_disk_mib", "temp_hysteresis_c", "surface_depth_m"):
+            _range(f"mavlink.capture.{key}", getattr(self, key), 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkConfig:
+    url: str = ""  # "" = off; udpin:0.0.0.0:14550, udpout:..., tcp:..., serial:/dev/ttyACM0?baud=N
+    system_id: int = 0  # 0 = the autopilot's, learned from its heartbeat
+    component_id: int = 100  # MAV_COMP_ID_CAMERA (BlueOS's camera manager claims 100-105)
+    allowed_system_ids: tuple[int, ...] = (245, 255)  # ground stations allowed to command
+    signing_key_file: str = ""  # 32-byte key, mode 0600; "" = no signing
+    signing_timestamp_file: str = ""  # "" = next to the key file
+    index_file: str = "recordings/.image_index.json"  # the image index, kept across restarts
+    command_rate_hz: float = 20.0
+    heartbeat_timeout_s: float = 5.0
+    capture: CaptureConfig = field(default_factory=CaptureConfig)
+
+    def __post_init__(self) -> None:
+        _range("mavlink.system_id", self.system_id, 0, 255)
+        _range("mavlink.component_id", self.component_id, 1, 255)
+        for s in self.allowed_system_ids:
+            _range("mavlink.allowed_system_ids", s, 1, 255)
+        _range("mavlink.command_rate_hz", self.command_rate_hz, 0.1, 1000.0)
+        _range("mavlink.heartbeat_timeout_s", self.heartbeat_timeout_s, 0.5, 600.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ProjectorConfig:
+    port: str = ""  # "" = off; /dev/serial/by-id/..., socket://host:port, "emulator"
+    intensity_pct: float = 80.0
+    pattern_id: int = 0
+    keepalive_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        _range("projector.intensity_pct", self.intensity_pct, 0.0, 100.0)
+        _range("projector.pattern_id", self.pattern_id, 0, 255)
+        _range("projector.keepalive_s", self.keepalive_s, 0.2, 60.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    schema_version: int = SCHEMA_VERSION
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    points: PointsConfig = field(default_factory=PointsConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    projector: ProjectorConfig = field(default_factory=ProjectorConfig)
+
+    def __post_init__(self) -> None:
+        _check(
+            "schema_version",
+            self.schema_version == SCHEMA_VERSION,
+            f"this auv-edge reads schema_version {SCHEMA_VERSION}; got {self.schema_version!r}",
+        )
+
+
+# ---- loading ---------------------------------------------------------------------------
+
+
+def _type_name(tp: Any) -> str:
+    if get_origin(tp) is tuple:
+        return f"a list of {_type_name(get_args(tp)[0])}"
+    return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(
+        tp, getattr(tp, "__name__", str(tp))
+    )
+
+
+def _convert(key: str, tp: Any, value: Any) -> Any:
+    if dataclasses.is_dataclass(tp):
+        _check(key, isinstance(value, dict), f"must be a table [{key}]; got {value!r}")
+        return _build(typing.cast(type, tp), value, key)
+    if get_origin(tp) is tuple:
+        _check(key, isinstance(value, list), f"must be {_type_name(tp)}; got {value!r}")
+        return tuple(_convert(key, get_args(tp)[0], v) for v in value)
+    if tp is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        _check(key, ok, f"must be a number; got {value!r}")
+        return float(value)
+    ok = isinstance(value, tp) and not (tp is int and isinstance(value, bool))
+    _check(key, ok, f"must be {_type_name(tp)}; got {value!r}")
+    return value
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    kwargs: dict[str, Any] = {}
+    for k, v in data.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if k not in names:
+            near = difflib.get_close_matches(k, names, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            where = f"[{prefix}]" if prefix else "the top level"
+            raise ConfigError(key, f"unknown key in {where}{hint}")
+        kwargs[k] = _convert(key, hints[k], v)
+    return cls(**kwargs)
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """Build and validate a Config from a (TOML-shaped) dict."""
+    cfg: Config = _build(Config, data)
+    return cfg
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Read ``path`` (TOML); None gives the defaults. ConfigError on any problem."""
+    if path is None:
+        return Config()
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(str(p), "config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(str(p), f"cannot be read ({exc})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(p), f"not valid TOML: {exc}") from exc
+    return from_dict(data)
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """The tree as plain dicts, lists and scalars (JSON and TOML shaped)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(v):
+            out[f.name] = to_dict(v)
+        elif isinstance(v, tuple):
+            out[f.name] = list(v)
+        else:
+            out[f.name] = v
+    return out
+
+
+def with_overrides(cfg: Config, overrides: dict[str, Any]) -> Config:
+    """A copy with dotted keys replaced (``{"stereo.cost": "census"}``), validated."""
+    data = to_dict(cfg)
+    for dotted, value in overrides.items():
+        node = data
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            _check(dotted, isinstance(node.get(part), dict), "unknown section")
+            node = node[part]
+        _check(dotted, parts[-1] in node, "unknown key")
+        node[parts[-1]] = value
+    return from_dict(data)
+
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "CalibrationConfig",
+    "CameraConfig",
+    "CaptureConfig",
+    "Config",
+    "MavlinkConfig",
+    "OpenCVConfig",
+    "PointsConfig",
+    "ProjectorConfig",
+    "RecorderConfig",
+    "RuntimeConfig",
+    "SimConfig",
+    "StereoConfig",
+    "from_dict",
+    "load_config",
+    "to_dict",
+    "with_overrides",
+]

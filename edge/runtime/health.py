@@ -1,0 +1,98 @@
+"""Health of the companion computer and the runtime, sampled at 1 Hz.
+
+:class:`HealthMonitor` reads the machine (CPU load from /proc/loadavg, temperature from
+/sys/class/thermal where present, this process's RSS and peak RSS from /proc/self/status,
+free space of the recording disk) and merges the runtime's own figures (frame rate, stage
+latency, drops, valid-disparity ratio, target range, projector and link state, faults) into
+one flat JSON-able dict: the ``/health`` message, and what the vehicle link sends as
+NAMED_VALUE_FLOAT. Reading is cheap (a few small files) and never raises: a missing source
+gives None.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+THERMAL = Path("/sys/class/thermal")
+
+
+def rss_mb() -> tuple[float | None, float | None]:
+    """(current RSS, peak RSS) of this process in MiB, from /proc/self/status (Linux)."""
+    cur = peak = None
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                cur = int(line.split()[1]) / 1024
+            elif line.startswith("VmHWM:"):
+                peak = int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    if peak is None:
+        try:
+            import resource
+
+            peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        except (ImportError, OSError):
+            pass
+    return cur, peak
+
+
+def cpu_temp_c(root: Path = THERMAL) -> float | None:
+    """Highest temperature of the thermal zones (deg C), None where there are none."""
+    best = None
+    try:
+        zones = list(root.glob("thermal_zone*/temp"))
+    except OSError:
+        return None
+    for z in zones:
+        try:
+            t = int(z.read_text().strip()) / 1000.0
+        except (OSError, ValueError):
+            continue
+        best = t if best is None else max(best, t)
+    return best
+
+
+def disk_free_mb(path: str | Path) -> float | None:
+    p = Path(path)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return shutil.disk_usage(p).free / 2**20
+    except OSError:
+        return None
+
+
+class HealthMonitor:
+    """``snapshot(extra)`` -> the /health dict; ``recording_dir`` is where free space counts."""
+
+    def __init__(self, recording_dir: str | Path, clock_ns: Callable[[], int]) -> None:
+        self.recording_dir = Path(recording_dir)
+        self.clock_ns = clock_ns
+        self.ncpu = os.cpu_count() or 1
+
+    def snapshot(self, runtime: dict[str, Any]) -> dict[str, Any]:
+        try:
+            load1 = os.getloadavg()[0]
+        except OSError:
+            load1 = None
+        cur, peak = rss_mb()
+        out: dict[str, Any] = {
+            "stamp_ns": self.clock_ns(),
+            "cpu_load": None if load1 is None else round(load1 / self.ncpu, 3),
+            "cpu_temp_c": cpu_temp_c(),
+            "rss_mb": None if cur is None else round(cur, 1),
+            "peak_rss_mb": None if peak is None else round(peak, 1),
+            "disk_free_mb": (lambda v: None if v is None else round(v, 1))(
+                disk_free_mb(self.recording_dir)
+            ),
+        }
+        out.update(runtime)
+        return out
+
+
+__all__ = ["HealthMonitor", "cpu_temp_c", "disk_free_mb", "rss_mb"]

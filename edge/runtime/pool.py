@@ -1,0 +1,133 @@
+"""Fixed frame buffers and the queues between the runtime's threads.
+
+A :class:`FrameSlot` holds everything one frame needs from capture to the recorder: both
+grey images, the disparity, the points. The :class:`SlotPool` allocates all slots at
+start-up (their number from the queue sizes in config); capture takes a free slot, compute
+fills it, the recorder gives it back. :class:`SlotQueue` is a bounded FIFO of slots that,
+when full, either drops its oldest slot (live sources: a camera does not wait; the dropped
+slot goes back to the pool and is counted) or makes the producer wait (files and replays,
+which must lose nothing).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from edge.camera import FrameInfo
+
+
+@dataclass
+class FrameSlot:
+    left: np.ndarray
+    right: np.ndarray
+    disparity: np.ndarray
+    xyz: np.ndarray
+    rgb: np.ndarray
+    n_points: int = 0
+    seq: int = -1
+    info: FrameInfo | None = None
+    stats: dict[str, Any] = field(default_factory=dict)  # timings, valid ratio, band, ...
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.left, self.right, self.disparity, self.xyz, self.rgb))
+
+
+class SlotPool:
+    """``count`` slots for frames of ``shape`` with room for ``max_points`` points each."""
+
+    def __init__(self, count: int, shape: tuple[int, int], max_points: int) -> None:
+        h, w = shape
+        self.slots = [
+            FrameSlot(
+                left=np.zeros((h, w), np.uint8),
+                right=np.zeros((h, w), np.uint8),
+                disparity=np.full((h, w), np.nan, np.float32),
+                xyz=np.zeros((max_points, 3), np.float32),
+                rgb=np.zeros((max_points, 3), np.uint8),
+            )
+            for _ in range(count)
+        ]
+        self._free = deque(self.slots)
+        self._cond = threading.Condition()
+
+    @property
+    def nbytes(self) -> int:
+        return sum(s.nbytes for s in self.slots)
+
+    def get(self, timeout_s: float) -> FrameSlot | None:
+        with self._cond:
+            if not self._free:
+                self._cond.wait_for(lambda: bool(self._free), timeout_s)
+            return self._free.popleft() if self._free else None
+
+    def put(self, slot: FrameSlot) -> None:
+        with self._cond:
+            slot.info, slot.seq, slot.n_points = None, -1, 0
+            slot.stats = {}
+            self._free.append(slot)
+            self._cond.notify()
+
+
+_END = object()
+
+
+class SlotQueue:
+    """Bounded FIFO of slots. ``put`` drops the oldest into ``pool`` when ``drop_oldest``,
+    else waits for room (up to ``timeout_s``; False if it timed out). ``close()`` makes
+    ``get`` return None once the queue is empty."""
+
+    def __init__(self, capacity: int, pool: SlotPool, drop_oldest: bool) -> None:
+        self.capacity = int(capacity)
+        self.pool = pool
+        self.drop_oldest = drop_oldest
+        self.dropped = 0
+        self._q: deque[Any] = deque()
+        self._cond = threading.Condition()
+        self._closed = False
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+    def put(self, slot: FrameSlot, timeout_s: float = 1.0) -> bool:
+        with self._cond:
+            if len(self._q) >= self.capacity:
+                if self.drop_oldest:
+                    old = self._q.popleft()
+                    self.dropped += 1
+                    self.pool.put(old)
+                else:
+                    self._cond.wait_for(lambda: len(self._q) < self.capacity, timeout_s)
+                    if len(self._q) >= self.capacity:
+                        return False
+            self._q.append(slot)
+            self._cond.notify_all()
+            return True
+
+    def get(self, timeout_s: float) -> FrameSlot | None:
+        """The oldest slot; None after ``timeout_s`` or once closed and drained."""
+        with self._cond:
+            if not self._q and not self._closed:
+                self._cond.wait_for(lambda: bool(self._q) or self._closed, timeout_s)
+            if not self._q:
+                return None
+            slot = self._q.popleft()
+            self._cond.notify_all()
+            return slot
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+
+__all__ = ["FrameSlot", "SlotPool", "SlotQueue"]
