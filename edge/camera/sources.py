@@ -34,7 +34,9 @@ class SimSource:
 
     ``realtime``: paced at ``fps`` like a camera (live: the runtime drops frames when it
     falls behind); otherwise every frame is delivered as fast as it is taken, so a run is
-    deterministic. ``frames``: stop after this many (None: endless).
+    deterministic. ``frames``: stop after this many (None: endless). ``process``: render in
+    a child process (edge.camera.sim_worker; the default, as a camera is a device of its
+    own), else in this one.
     """
 
     name = "sim"
@@ -53,33 +55,41 @@ class SimSource:
         realtime: bool = True,
         frames: int | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
+        process: bool = True,
     ) -> None:
-        from edge.sim.rig import SimRig
-
         self.size = (int(size[0]), int(size[1]))
         self.fps = float(fps)
         self.live = bool(realtime)
         self.frames = frames
         self._clock_ns = clock_ns
-        self.rig = SimRig(
-            self.size,
-            seed=seed,
-            fps=fps,
-            kind=kind,  # type: ignore[arg-type]
-            bubbles=bubbles,
-            depth_range_m=depth_range_m,
-            backgrounds=backgrounds or None,
-            baseline_m=baseline_m,
-        )
+        kwargs = dict(
+            seed=seed, fps=fps, kind=kind, bubbles=bubbles, depth_range_m=depth_range_m,
+            backgrounds=backgrounds or None, baseline_m=baseline_m,
+        )  # fmt: skip
+        self._kwargs = kwargs
+        self.rig = None
+        self.worker = None
+        if process:
+            from edge.camera.sim_worker import SimWorker
+
+            self.worker = SimWorker(self.size, kwargs)
+            focal = self.worker.focal_px
+        else:
+            from edge.sim.rig import SimRig
+
+            self.rig = SimRig(self.size, **kwargs)  # type: ignore[arg-type]
+            focal = self.rig.focal_px
         h, w = self.size
-        self.calibration = PinholeRig(
-            self.rig.focal_px, w / 2 - 0.5, h / 2 - 0.5, baseline_m, (h, w)
-        )
+        self.calibration = PinholeRig(focal, w / 2 - 0.5, h / 2 - 0.5, baseline_m, (h, w))
         self._next = 0
         self._t0 = 0.0
         self._stamp0 = 0
 
     def open(self) -> None:
+        if self.worker is None and self.rig is None:
+            from edge.camera.sim_worker import SimWorker
+
+            self.worker = SimWorker(self.size, self._kwargs)
         self._next = 0
         self._t0 = time.monotonic()
         self._stamp0 = self._clock_ns()
@@ -101,16 +111,23 @@ class SimSource:
                 return None
             if wait > 0:
                 time.sleep(wait)
-        f = self.rig.frame(i)
-        left[...] = f.left
-        right[...] = f.right
+        if self.worker is not None:
+            z = self.worker.render(i, left, right)
+        else:
+            assert self.rig is not None
+            f = self.rig.frame(i)
+            left[...] = f.left
+            right[...] = f.right
+            z = self.rig.pose(i)[2]
         self._next = i + 1
         stamp = self._stamp0 + round(i / self.fps * 1e9)
-        _, _, z = self.rig.pose(i)
         return FrameInfo(stamp, i, z)
 
     def close(self) -> None:
-        pass
+        """Ends the simulator process (``open`` starts a new one)."""
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
 
 
 def _pair_list(folder: Path) -> list[tuple[Path, Path]]:

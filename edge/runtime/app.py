@@ -130,8 +130,10 @@ class Runtime:
         clock_ns: Callable[[], int] = time.time_ns,
     ) -> None:
         from edge.pipeline import StereoPipeline
+        from edge.runtime.memory import pin_malloc
         from edge.stereo.points import PointCloudBuilder
 
+        pin_malloc()  # large blocks from mmap: the heap does not creep (see edge.runtime.memory)
         self.cfg = cfg
         self.clock_ns = clock_ns
         self.source = source if source is not None else open_source(cfg, frames)

@@ -19,8 +19,12 @@ the truth: pose (R, t) maps board coordinates (u, v, 0) -- origin at the first i
 u along the rows of corners, metres, OpenCV's object-point convention -- to the left camera:
 X = R (u, v, 0) + t. The distance of a pose is the depth z of the board's centre.
 
-Rendering: every pixel's 4 x 4 rays are traced through the port onto the board plane and the
-chessboard (black 0.1, white 0.9, one square of white margin) is evaluated exactly; rays that
+Poses (:func:`sample_poses`): strongly tilted (0.6 .. 1 x 40 degrees about x and y) and
+stratified over the field (corners, edges, centre), the whole board in both views.
+
+Rendering: every pixel's ss x ss rays (default 4 x 4) are traced through the port onto the
+board plane and the chessboard (black 0.1, white 0.9, one square of white margin) is
+evaluated exactly -- only inside the board's bounding box, the rest is background; rays that
 miss see dark water; 1 grey level of Gaussian noise.
 """
 

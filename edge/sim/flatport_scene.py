@@ -248,6 +248,7 @@ def targets_scene(
     *,
     placements: Sequence[tuple[float, float]] = TARGET_PLACEMENTS,
     semi_axes_m: Sequence[float] = (0.085, 0.045, 0.04),
+    texel_m: float = 0.001,
     seed: int = 2,
 ) -> Scene:
     """Fish-like ellipsoids (semi-axes ``semi_axes_m``, m), one per placement, their fronts at
@@ -255,7 +256,8 @@ def targets_scene(
 
     Placement (fx, fy) puts a body's centre at fx, fy times the half field of view seen at
     that depth (in water, ~ air angle / n_water), measured from the point midway between the
-    cameras -- so bodies sit across the field, not only on the axis.
+    cameras -- so bodies sit across the field, not only on the axis. ``texel_m``: pattern
+    texel (the projected dots are 2 texels wide).
     """
     a = np.asarray(semi_axes_m, np.float64)
     cam = rig.left
@@ -264,7 +266,7 @@ def targets_scene(
     for fx, fy in placements:
         xy = np.array([fx, fy]) * half * distance_m + [rig.baseline_m / 2, 0.0]
         surfaces.append(Ellipsoid(np.array([xy[0], xy[1], distance_m + a[2]]), a))
-    return Scene(tuple(surfaces), seed=seed)
+    return Scene(tuple(surfaces), texel_m=texel_m, seed=seed)
 
 
 def render_pair(

@@ -272,6 +272,32 @@ def compose_views(
     return views, disparity, mask
 
 
+def bubbles_and_noise(
+    views: list[np.ndarray],
+    cond: BubbleCondition | None,
+    scene_max_disp: float,
+    rng: np.random.Generator,
+    sigma: float,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Steps 4 and 5: bubbles of ``cond`` (None: none) in front of both views, then sensor
+    noise of ``sigma`` grey levels -> (views, bubble footprint uint8 0/1 of the left view)."""
+    h, w = views[0].shape[:2]
+    bubble_mask = np.zeros((h, w), np.uint8)
+    if cond is not None:
+        bl = _sample_bubbles((h, w), cond, scene_max_disp, rng)
+        views = [
+            render_bubbles(views[0], bl, view="left"),
+            render_bubbles(views[1], bl, view="right"),
+        ]
+        bubble_mask = _bubble_footprint((h, w), bl)
+    if sigma > 0:
+        views = [
+            np.clip(np.rint(v + rng.normal(0.0, sigma, v.shape)), 0, 255).astype(np.uint8)
+            for v in views
+        ]
+    return views, bubble_mask
+
+
 def render_frame(
     seed: int | np.random.Generator,
     size: tuple[int, int] = (240, 320),
@@ -376,22 +402,7 @@ def render_frame(
         cond = None if rng.random() < 0.25 else PAPER_CONDITIONS[int(rng.integers(8))]
     else:
         cond = bubbles
-    bubble_mask = np.zeros((h, w), np.uint8)
-    if cond is not None:
-        scene_max = float(disparity.max())
-        bl = _sample_bubbles((h, w), cond, scene_max, rng)
-        views = [
-            render_bubbles(views[0], bl, view="left"),
-            render_bubbles(views[1], bl, view="right"),
-        ]
-        bubble_mask = _bubble_footprint((h, w), bl)
-
-    # 5. sensor noise
-    if sigma > 0:
-        views = [
-            np.clip(np.rint(v + rng.normal(0.0, sigma, v.shape)), 0, 255).astype(np.uint8)
-            for v in views
-        ]
+    views, bubble_mask = bubbles_and_noise(views, cond, float(disparity.max()), rng, sigma)
     return SimFrame(
         left=views[0],
         right=views[1],

@@ -25,15 +25,14 @@ import cv2
 import numpy as np
 
 from edge.core.errors import InputError
-from edge.sim.bubbles import PAPER_CONDITIONS, BubbleCondition, render_bubbles
-from edge.sim.bubbles import sample_bubbles as _sample_bubbles
+from edge.sim.bubbles import PAPER_CONDITIONS, BubbleCondition
 from edge.sim.frames import (
     DEFAULT_BACKGROUNDS,
     BackgroundLibrary,
     SimFrame,
     _background,
-    _bubble_footprint,
     _static_pattern,
+    bubbles_and_noise,
     compose_views,
 )
 from edge.sim.pattern import project_pattern
@@ -227,21 +226,9 @@ class SimRig:
         layers = [(seen, alpha, (fb / depth).astype(np.float32))]
         views, disparity, mask = compose_views(self._bg, self._d_bg, layers, gain, w)
         cond = self.bubble_condition(index)
-        bubble_mask = np.zeros((h, w), np.uint8)
-        if cond is not None:
-            bl = _sample_bubbles((h, w), cond, float(disparity.max()), rng)
-            views = [
-                render_bubbles(views[0], bl, view="left"),
-                render_bubbles(views[1], bl, view="right"),
-            ]
-            bubble_mask = _bubble_footprint((h, w), bl)
-        if self.noise_sigma > 0:
-            views = [
-                np.clip(np.rint(v + rng.normal(0.0, self.noise_sigma, v.shape)), 0, 255).astype(
-                    np.uint8
-                )
-                for v in views
-            ]
+        views, bubble_mask = bubbles_and_noise(
+            views, cond, float(disparity.max()), rng, self.noise_sigma
+        )
         return SimFrame(
             left=views[0],
             right=views[1],

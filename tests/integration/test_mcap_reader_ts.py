@@ -127,3 +127,33 @@ def test_typescript_reader_opens_a_recovered_file(tmp_path: Path, node: str) -> 
     out = json.loads(res.stdout)
     assert out["indexed"] is True and sum(out["decoded"].values()) == rep.messages > 0
     assert out["messages"] == open_recording(cut, stream=True).message_counts()
+
+
+def test_typescript_reader_opens_a_run_recording(
+    tmp_path: Path, node: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """What `make demo` writes (`auv-edge run`, default pipeline: sim, U-Net, CNN cost), at a
+    small size so the test stays short."""
+    from edge.cli import main
+
+    args = ["run", "--frames", "3", "-o", str(tmp_path / "demo.mcap"), "--quiet", "--json"]
+    for kv in ("camera.width=160", "camera.height=120", "stereo.max_disp=48",
+               "camera.sim.realtime=false"):  # fmt: skip
+        args += ["--set", kv]
+    assert main(args) == 0
+    (path,) = json.loads(capsys.readouterr().out)["files"]
+    res = subprocess.run(
+        [node, str(TS_DIR / "verify.mjs"), path],
+        capture_output=True, timeout=120, check=False, cwd=TS_DIR,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stdout.decode()[-2000:] + res.stderr.decode()[-2000:]
+    out = json.loads(res.stdout)
+    assert out["indexed"] is True and out["errors"] == []
+    assert out["decoded"] == out["messages"]
+    for topic in (schemas.LEFT_IMAGE, schemas.DISPARITY, schemas.POINTS, schemas.LEFT_CALIBRATION):
+        assert out["messages"][topic] == 3
+    assert out["messages"][schemas.HEALTH] >= 1 and out["messages"][schemas.RUN_CONFIG] == 1
+    names = {s["name"] for s in out["schemas"]}
+    assert {"foxglove.RawImage", "foxglove.PointCloud", "foxglove.CameraCalibration",
+            "foxglove.FrameTransform"} <= names  # fmt: skip
+    assert out[f"first:{schemas.LEFT_IMAGE}"]["encoding"] == "mono8"

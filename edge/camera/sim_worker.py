@@ -1,0 +1,119 @@
+"""The simulated rig in a process of its own: the runtime's memory is the pipeline's.
+
+A real camera renders nothing in the runtime's process; the simulator allocates tens of MB
+of temporaries per 640x480 frame, and sharing a heap with the pipeline would make the
+runtime's peak RSS wander with them. :class:`SimWorker` starts a ``spawn`` child that owns
+the :class:`edge.sim.rig.SimRig`, renders frame ``i`` on request into a shared-memory pair
+of images, and answers with the target's depth. One frame in flight; the parent copies out.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from multiprocessing import shared_memory
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from edge.camera import SourceError
+
+
+def _main(conn: Connection, shm_name: str, size: tuple[int, int], kwargs: dict[str, Any]) -> None:
+    shm = shared_memory.SharedMemory(name=shm_name)
+    try:
+        from edge.sim.rig import SimRig
+
+        h, w = size
+        views = np.ndarray((2, h, w), np.uint8, buffer=shm.buf)
+        try:
+            rig = SimRig(size, **kwargs)
+        except Exception as exc:  # reported to the parent as a SourceError
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            return
+        conn.send(("ready", rig.focal_px))
+        while True:
+            try:
+                i = conn.recv()
+            except EOFError:
+                return
+            if i is None:
+                return
+            f = rig.frame(int(i))
+            views[0] = f.left
+            views[1] = f.right
+            conn.send(("frame", rig.pose(int(i))[2]))
+    finally:
+        del views
+        shm.close()
+
+
+class SimWorker:
+    """``render(i, left, right) -> target depth (m)``; ``close()`` ends the child."""
+
+    def __init__(
+        self, size: tuple[int, int], kwargs: dict[str, Any], start_timeout_s: float = 120.0
+    ):
+        h, w = size
+        self.size = (h, w)
+        self._shm = shared_memory.SharedMemory(create=True, size=2 * h * w)
+        self._views = np.ndarray((2, h, w), np.uint8, buffer=self._shm.buf)
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_main, args=(child, self._shm.name, self.size, kwargs), daemon=True,
+            name="auv-edge-sim",
+        )  # fmt: skip
+        self._proc.start()
+        child.close()
+        try:
+            kind, value = self._recv(start_timeout_s)
+        except BaseException:
+            self.close()
+            raise
+        if kind != "ready":
+            self.close()
+            raise SourceError("sim", str(value))
+        self.focal_px = float(value)
+
+    def _recv(self, timeout_s: float) -> tuple[str, Any]:
+        if not self._conn.poll(timeout_s):
+            raise SourceError("sim", f"the simulator process did not answer in {timeout_s:.0f} s")
+        try:
+            msg: tuple[str, Any] = self._conn.recv()
+        except EOFError:
+            raise SourceError("sim", "the simulator process ended") from None
+        return msg
+
+    def render(
+        self, index: int, left: np.ndarray, right: np.ndarray, timeout_s: float = 60.0
+    ) -> float:
+        self._conn.send(index)
+        kind, value = self._recv(timeout_s)
+        if kind != "frame":
+            raise SourceError("sim", str(value))
+        left[...] = self._views[0]
+        right[...] = self._views[1]
+        return float(value)
+
+    def close(self) -> None:
+        try:
+            if self._proc.is_alive():
+                self._conn.send(None)
+            self._proc.join(timeout=5.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(timeout=5.0)
+        except (OSError, ValueError):
+            pass
+        finally:
+            self._conn.close()
+            del self._views
+            self._shm.close()
+            try:
+                self._shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
+__all__ = ["SimWorker"]
