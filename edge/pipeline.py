@@ -24,14 +24,15 @@ from edge.stereo import SGMParams, StereoMatcher
 if TYPE_CHECKING:
     from edge.infer import ModelFile
 
-DEFAULT_CNN = "msnet3"  # ms-cnn-fcn-3 (the transfer-learned one is not trained yet)
+DEFAULT_CNN = "msnet3"  # ms-cnn-fcn-3 (the transfer-learned one is msnet3_trans)
 DEFAULT_SEG = "unet"
 # SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE): the best of a grid on five
-# training scenes, clean and bubbled (bench/tune_cnn.py --model msnet1 --scenes 5
-# --conditions 1); the result is flat within 1 % over P1 2..8, P2 32..128. Census
-# defaults are tuned for Hamming costs 0..63.
+# training scenes with one bubble condition each (bench/tune_cnn.py --model msnet3
+# --scenes 5 --conditions 1 --p1 4 8 16 --p2 64 128 256 --gamma 8); the result is flat
+# within 1 % over the grid (28.6 .. 29.5 % bad-2). Census defaults are tuned for Hamming
+# costs 0..63.
 FEATURE_SCALE = 32.0
-CNN_PARAMS = SGMParams(p1=8, p2=128, p2_gamma=8.0, uniqueness=5)
+CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 
 
 def _verified(model: str | Path | ModelFile) -> ModelFile:

@@ -243,7 +243,8 @@ class MavlinkConfig:
 
 @dataclass(frozen=True, slots=True)
 class ProjectorConfig:
-    port: str = ""  # "" = off; /dev/serial/by-id/..., socket://host:port, "emulator"
+    port: str = "emulator"  # "" = off; /dev/serial/by-id/..., socket://host:port, loop://;
+    # "emulator": the reference firmware on a pty in this process (the simulated rig's)
     intensity_pct: float = 80.0
     pattern_id: int = 0
     keepalive_s: float = 2.0

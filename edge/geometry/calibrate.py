@@ -174,20 +174,21 @@ def scan_bands(root: Path) -> list[BandInput]:
 def detect_corners(img: np.ndarray, board: Board) -> np.ndarray | None:
     """uint8 grey (H, W) -> float32 (rows * cols, 2) sub-pixel inner corners, or None.
 
-    cv2.findChessboardCorners, then cv2.cornerSubPix with a half window of a quarter of the
-    shortest corner spacing (2 .. 11 px)."""
+    cv2.findChessboardCorners, then cv2.cornerSubPix with a half window of 0.35 x the
+    shortest corner spacing (3 .. 7 px)."""
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     ok, corners = cv2.findChessboardCorners(img, (board.cols, board.rows), flags=flags)
     if not ok or corners is None:
         return None
-    # refinement window: as large as the squares allow (averages noise and aliasing), the
-    # half size a quarter of the shortest corner spacing, 2 .. 11 px
+    # refinement window: larger averages noise and aliasing, but it must stay well inside
+    # the squares (larger windows jump to wrong edges on tilted boards): half size 0.35 x
+    # the shortest corner spacing, 3 .. 7 px
     c = corners.reshape(board.rows, board.cols, 2)
     spacing = min(
         float(np.linalg.norm(np.diff(c, axis=1), axis=2).min()),
         float(np.linalg.norm(np.diff(c, axis=0), axis=2).min()),
     )
-    half = int(np.clip(spacing / 4.0, 2, 11))
+    half = int(np.clip(round(0.35 * spacing), 3, 7))
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
     corners = cv2.cornerSubPix(img, corners, (half, half), (-1, -1), crit)
     return corners.reshape(-1, 2).astype(np.float32)

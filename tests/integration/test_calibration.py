@@ -49,6 +49,8 @@ def test_calibrate_writes_bands_report_and_round_trips(boards, tmp_path, capsys)
         # refraction: focal ~ 200 px * 1.333; baseline 0.1 m
         assert b.K1[0, 0] == pytest.approx(266.6, rel=0.03)
         assert b.baseline_m == pytest.approx(0.1, rel=0.03)
+        # default model (calibrate.DEFAULT_FLAGS): radial k1, k2 only (port is axis-symmetric)
+        assert np.all(b.D1[2:] == 0) and np.all(b.D2[2:] == 0) and b.D1[0] != 0
     # the file is exactly what a second write gives (round trip)
     from edge.geometry.calibration import dumps_calibration
 
@@ -65,7 +67,9 @@ def test_calibrate_writes_bands_report_and_round_trips(boards, tmp_path, capsys)
 
     a, b = detect_corners(ol, Board(9, 6, 0.03)), detect_corners(orr, Board(9, 6, 0.03))
     assert a is not None and b is not None
-    assert np.abs(a[:, 1] - b[:, 1]).max() < 0.5
+    # strongly tilted 320x240 boards: corner noise ~0.1-0.2 px, no vertical offset
+    dy = a[:, 1] - b[:, 1]
+    assert np.sqrt(np.mean(dy**2)) < 0.3 and abs(dy.mean()) < 0.1 and np.abs(dy).max() < 1.0
 
 
 def _copy(boards: Path, dst: Path, bands: tuple[str, ...] = ("d0.50", "d0.60")) -> Path:

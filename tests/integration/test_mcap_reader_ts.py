@@ -153,6 +153,7 @@ def test_typescript_reader_opens_a_run_recording(
     for topic in (schemas.LEFT_IMAGE, schemas.DISPARITY, schemas.POINTS, schemas.LEFT_CALIBRATION):
         assert out["messages"][topic] == 3
     assert out["messages"][schemas.HEALTH] >= 1 and out["messages"][schemas.RUN_CONFIG] == 1
+    assert out["messages"][schemas.PROJECTOR_STATUS] >= 1  # the sim rig's projector emulator
     names = {s["name"] for s in out["schemas"]}
     assert {"foxglove.RawImage", "foxglove.PointCloud", "foxglove.CameraCalibration",
             "foxglove.FrameTransform"} <= names  # fmt: skip
