@@ -135,6 +135,8 @@ class Runtime:
 
         pin_malloc()  # large blocks from mmap: the heap does not creep (see edge.runtime.memory)
         self.cfg = cfg
+        self.summary = RunSummary()
+        self._faults: dict[str, str] = {}
         self.clock_ns = clock_ns
         self.source = source if source is not None else open_source(cfg, frames)
         self.frames = frames  # stop after this many processed frames (None: until stopped)
@@ -166,9 +168,12 @@ class Runtime:
             from edge.runtime.side import ProjectorLoop
 
             pc = cfg.projector
-            self.projector = ProjectorLoop(
-                self, pc.port, pc.intensity_pct, pc.pattern_id, pc.keepalive_s
-            )
+            try:
+                self.projector = ProjectorLoop(
+                    self, pc.port, pc.intensity_pct, pc.pattern_id, pc.keepalive_s
+                )
+            except (OSError, ValueError) as exc:  # no pty, a bad URL: run without it
+                self.fault("projector", f"{pc.port}: {exc}")
         self.vehicle = None
         if cfg.mavlink.url:
             from edge.runtime.side import VehicleLink
@@ -194,10 +199,8 @@ class Runtime:
         self.on_health: list[Callable[[dict[str, Any]], None]] = []
         self.on_frame: list[Callable[[FrameSlot], None]] = []  # in the compute thread
         self.json_topics: deque[tuple[str, int, dict[str, Any]]] = deque(maxlen=1024)
-        self.summary = RunSummary()
         self._lat: dict[str, deque[float]] = {k: deque(maxlen=4096) for k in (*STAGES, "total")}
         self._recent: deque[tuple[float, float | None, float]] = deque(maxlen=64)
-        self._faults: dict[str, str] = {}
         self._seq = 0
         self._error: BaseException | None = None
         self._capture_done = threading.Event()
