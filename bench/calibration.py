@@ -37,6 +37,11 @@ Headline: bands vs the best single-distance calibration (single@0.60 here: the m
 working range, the least flattering single baseline), RMS over all scenes 0.50 .. 0.70 m.
 
     .venv/bin/python bench/calibration.py [--port-mm 100] [--json bench/results/calibration.json]
+
+``--cal-distances 0.50,0.55,0.60,0.65,0.70`` calibrates denser bands (boards at the extra
+distances are a second render, seed + 1); the baselines (single@0.50/0.60/0.70, pooled over
+the boards at 0.50/0.60/0.70) stay the same calibrations, and a band outside those distances
+is evaluated only on the scenes the selector gives it.
 """
 
 from __future__ import annotations
@@ -63,13 +68,14 @@ from edge.geometry.calibrate import DEFAULT_FLAGS, BandResult, calibrate_folder 
 from edge.geometry.calibration import Band, CalibrationSet  # noqa: E402
 from edge.geometry.rectify import BandRectifier, BandSelector, band_maps  # noqa: E402
 from edge.geometry.refraction import FlatPort, FlatPortRig  # noqa: E402
-from edge.sim.boards import BOARDS_JSON, ChessBoard, write_board_set  # noqa: E402
+from edge.sim.boards import BOARDS_JSON, ChessBoard, distance_folder, write_board_set  # noqa: E402
 from edge.sim.flatport_scene import Scene, render_pair, targets_scene  # noqa: E402
 from edge.stereo import StereoMatcher  # noqa: E402
 
 CAL_DISTANCES = (0.50, 0.60, 0.70)
 BOARD = ChessBoard(8, 6, 0.015)
 TEST_DISTANCES = (0.50, 0.55, 0.60, 0.65, 0.70)
+KINDS = ("matched_mm", "matched_median5_mm", "ideal_mm")
 BOARD_RAYS = 3
 CACHE_VERSION = 2  # bump when the board renderer or the pose generator changes
 
@@ -99,12 +105,14 @@ def frame_alignment(res: BandResult, gt_poses: dict[str, list]) -> tuple[np.ndar
     return kabsch(np.concatenate(src), np.concatenate(dst))
 
 
-def board_set(rig: FlatPortRig, args: argparse.Namespace) -> tuple[Path, dict[str, Any]]:
-    """The board images (rendered once per parameter set into the cache) and boards.json."""
+def _render_boards(
+    rig: FlatPortRig, args: argparse.Namespace, distances: tuple[float, ...], seed: int
+) -> tuple[Path, dict[str, Any]]:
+    """Board images at ``distances`` (rendered once per parameter set into the cache)."""
     key = json.dumps(
         [CACHE_VERSION, rig.width, rig.height, rig.left.fx, rig.baseline_m, args.port_mm,
-         args.glass_mm, args.poses, args.seed, BOARD.cols, BOARD.rows, BOARD.square_m,
-         BOARD_RAYS, CAL_DISTANCES]
+         args.glass_mm, args.poses, seed, BOARD.cols, BOARD.rows, BOARD.square_m,
+         BOARD_RAYS, distances]
     )  # fmt: skip
     folder = args.cache / ("boards-" + hashlib.sha1(key.encode()).hexdigest()[:12])
     doc_path = folder / BOARDS_JSON
@@ -112,9 +120,44 @@ def board_set(rig: FlatPortRig, args: argparse.Namespace) -> tuple[Path, dict[st
         return folder, json.loads(doc_path.read_text())
     tmp = folder.with_name(folder.name + ".partial")
     doc = write_board_set(
-        tmp, rig, CAL_DISTANCES, board=BOARD, poses=args.poses, seed=args.seed, ss=BOARD_RAYS
+        tmp, rig, distances, board=BOARD, poses=args.poses, seed=seed, ss=BOARD_RAYS
     )
     tmp.rename(folder)
+    return folder, doc
+
+
+def board_set(rig: FlatPortRig, args: argparse.Namespace) -> tuple[Path, dict[str, Any]]:
+    """The board images at ``args.cal_distances`` and their boards.json.
+
+    The boards at the default distances (CAL_DISTANCES) are always the same render, so
+    single@0.50/0.60/0.70 and pooled are the same calibrations whatever ``--cal-distances``
+    adds; other distances are rendered as a second set (seed + 1, its own poses and noise)
+    and the two are joined in a folder of symlinks with a merged boards.json.
+    """
+    base, base_doc = _render_boards(rig, args, CAL_DISTANCES, args.seed)
+    wanted = tuple(sorted(args.cal_distances))
+    if wanted == CAL_DISTANCES:
+        return base, base_doc
+    extra = tuple(d for d in wanted if d not in CAL_DISTANCES)
+    parts = [(base, base_doc)]
+    if extra:
+        parts.append(_render_boards(rig, args, extra, args.seed + 1))
+    names = {distance_folder(d) for d in wanted}
+    if len(names) != len(wanted):
+        raise SystemExit(f"--cal-distances {wanted}: two distances share a folder (0.01 m grid)")
+    tag = hashlib.sha1(json.dumps([str(f) for f, _ in parts] + sorted(names)).encode())
+    folder = args.cache / ("join-" + tag.hexdigest()[:12])
+    folder.mkdir(exist_ok=True)
+    poses: dict[str, list] = {}
+    for src, doc in parts:
+        for name, plist in doc["sim"]["poses"].items():
+            if name in names:
+                link = folder / name
+                if not link.exists():
+                    link.symlink_to(src / name, target_is_directory=True)
+                poses[name] = plist
+    doc = {**base_doc, "sim": {**base_doc["sim"], "poses": dict(sorted(poses.items()))}}
+    (folder / BOARDS_JSON).write_text(json.dumps(doc, indent=1) + "\n")
     return folder, doc
 
 
@@ -169,11 +212,19 @@ def evaluate(
     out: dict[str, float] = {"ideal_mm": rmse(points(xs, ys, d_ideal), p_true)}
     rl, rrimg = np.empty_like(imgs[0]), np.empty_like(imgs[1])
     rect.rectify(imgs[0], imgs[1], 0, rl, rrimg)
-    disp = matcher.compute(rl, rrimg)[ys, xs]
+    full = matcher.compute(rl, rrimg)
+    disp = full[ys, xs]
     valid = np.isfinite(disp)
     out["matched_mm"] = rmse(points(xs[valid], ys[valid], disp[valid].astype(np.float64)),
                              p_true[valid])  # fmt: skip
     out["density"] = float(valid.mean())
+    # the same disparities after a 5x5 median, where all 25 are valid: less matching noise,
+    # same calibration -- shows how the gap closes towards the ideal figures
+    ok = np.isfinite(full)
+    med = cv2.medianBlur(np.where(ok, full, 0.0).astype(np.float32), 5)[ys, xs]
+    full5 = cv2.erode(ok.astype(np.uint8), np.ones((5, 5), np.uint8))[ys, xs].astype(bool)
+    out["matched_median5_mm"] = rmse(points(xs[full5], ys[full5], med[full5].astype(np.float64)),
+                                     p_true[full5])  # fmt: skip
     return out
 
 
@@ -197,13 +248,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     t_render = time.perf_counter() - t0
     gt = doc["sim"]["poses"]
     bands = calibrate_folder(folder, flags=args.flags)
-    pooled = calibrate_folder(folder, flags=args.flags, pooled=True)
+    # pooled: always the boards at CAL_DISTANCES (the same baseline whatever the bands are)
+    base, base_doc = _render_boards(rig, args, CAL_DISTANCES, args.seed)
+    pooled = calibrate_folder(base, flags=args.flags, pooled=True)
     t_cal = time.perf_counter() - t0 - t_render
     # every distinct calibration: each band alone (= single@D) and the pooled one
     results = {f"single@{r.band.distance_m:.2f}": r for r in bands.bands}
     results["pooled"] = pooled.bands[0]
     cals = {n: single(r.band, bands.calibration.image_size) for n, r in results.items()}
-    aligns = {n: frame_alignment(r, gt) for n, r in results.items()}
+    aligns = {n: frame_alignment(r, base_doc["sim"]["poses"] if n == "pooled" else gt)
+              for n, r in results.items()}  # fmt: skip
+    # the baselines evaluated on every scene: single@CAL_DISTANCES and pooled; a band outside
+    # CAL_DISTANCES is evaluated only on the scenes it is selected for
+    baselines = [n for n in [*(f"single@{d:.2f}" for d in CAL_DISTANCES), "pooled"] if n in cals]
     rects = {n: BandRectifier(c) for n, c in cals.items()}
     # one disparity search range for all: the rig's depths 0.40 .. 0.90 m, widest calibration
     fb = [c.bands[0].rectified_focal_px * c.bands[0].baseline_m for c in cals.values()]
@@ -220,29 +277,33 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             bi = sel.update(depth)
         used = f"single@{bands.calibration.bands[bi].distance_m:.2f}"
         row: dict[str, Any] = {"distance_m": dist, "target_depth_m": depth, "band": used[7:]}
-        for name in cals:
+        for name in dict.fromkeys([*baselines, used]):
             row[name] = evaluate(rig, scene, imgs, cals[name].bands[0], rects[name],
                                  aligns[name], matcher)  # fmt: skip
         row["bands"] = row[used]
+        if used not in baselines:
+            del row[used]
         rows.append(row)
         print(
             f"{dist:.3f} m (median {depth:.3f}) band {used[7:]}: "
-            + ", ".join(f"{n} {row[n]['matched_mm']:.2f}/{row[n]['ideal_mm']:.2f}" for n in cals),
+            + ", ".join(
+                f"{n} {row[n]['matched_mm']:.2f}/{row[n]['ideal_mm']:.2f}"
+                for n in ["bands", *baselines]
+            ),
             file=sys.stderr,
             flush=True,
         )
-    names = ["bands", *cals]
-    summary = {
-        n: {k: rms([r[n][k] for r in rows]) for k in ("matched_mm", "ideal_mm")} for n in names
-    }
-    singles = [n for n in cals if n.startswith("single@")]
+    names = ["bands", *baselines]
+    summary = {n: {k: rms([r[n][k] for r in rows]) for k in KINDS} for n in names}
+    singles = [n for n in baselines if n.startswith("single@")]
     ratios: dict[str, dict[str, float]] = {}
-    for k in ("matched_mm", "ideal_mm"):
-        s = {n: summary[n][k] for n in names}
-        best = min([*singles, "pooled"], key=lambda n: s[n])
-        ratios[k] = {f"bands / {n}": s["bands"] / s[n] for n in [*singles, "pooled"]}
-        ratios[k]["bands / mean of single@D"] = s["bands"] / float(np.mean([s[n] for n in singles]))
-        ratios[k][f"bands / best single ({best})"] = s["bands"] / s[best]
+    best: dict[str, str] = {}
+    for k in KINDS:
+        e = {n: summary[n][k] for n in names}
+        best[k] = min([*singles, "pooled"], key=lambda n: e[n])
+        ratios[k] = {f"bands / {n}": e["bands"] / e[n] for n in [*singles, "pooled"]}
+        ratios[k]["bands / mean of single@D"] = e["bands"] / float(np.mean([e[n] for n in singles]))
+        ratios[k]["bands / best single"] = e["bands"] / e[best[k]]
     n_water = port.n_water
     calib = [
         {"calibration": n, "distance_m": r.band.distance_m, "n_pairs": r.band.n_pairs,
@@ -263,6 +324,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "n_water": n_water,
             "n_glass": port.n_glass,
         },
+        "cal_distances_m": [b.distance_m for b in bands.calibration.bands],
+        "baselines": baselines,
         "board": BOARD.describe(),
         "poses_per_distance": args.poses,
         "scene_rays_per_pixel": args.rays**2,
@@ -272,6 +335,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "rows": rows,
         "summary_rms_over_scenes": summary,
         "ratios": ratios,
+        "best_single": best,
         "total_s": time.perf_counter() - t0,
         "machine": machine(),
     }
@@ -279,34 +343,31 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def render(doc: dict[str, Any]) -> str:
     """Markdown: RMSE (mm) per distance for each calibration, ratios, calibration facts."""
-    names = ["bands", *[c["calibration"] for c in doc["calibrations"]]]
-    head = ["target front m", "median depth m", "band"]
-    head += [f"{n} matched" for n in names] + [f"{n} ideal" for n in names]
+    names = ["bands", *doc["baselines"]]
+    head = ["target front m", "median depth m", "band", *names]
     body = []
     for r in doc["rows"]:
         body.append(
-            [f"{r['distance_m']:.2f}", f"{r['target_depth_m']:.3f}", r["band"]]
-            + [f"{r[n]['matched_mm']:.2f}" for n in names]
-            + [f"{r[n]['ideal_mm']:.2f}" for n in names]
+            [f"{r['distance_m']:.3f}", f"{r['target_depth_m']:.3f}", r["band"]]
+            + [f"{r[n]['matched_mm']:.2f} / {r[n]['ideal_mm']:.2f}" for n in names]
         )
     s = doc["summary_rms_over_scenes"]
     body.append(
-        ["all (RMS)", "", ""]
-        + [f"**{s[n]['matched_mm']:.2f}**" for n in names]
-        + [f"**{s[n]['ideal_mm']:.2f}**" for n in names]
+        ["**all (RMS)**", "", ""]
+        + [f"**{s[n]['matched_mm']:.2f} / {s[n]['ideal_mm']:.2f}**" for n in names]
+    )
+    body.append(
+        ["all (RMS), 5x5 median", "", ""] + [f"{s[n]['matched_median5_mm']:.2f}" for n in names]
     )
     t1 = md_table(head, body, "lll" + "r" * (len(head) - 3))
-    rat = doc["ratios"]
+    rat, best = doc["ratios"], doc["best_single"]
+    label = {"bands / best single": "bands / best single ("
+             + ", ".join(f"{k[:-3]}: {best[k]}" for k in KINDS) + ")"}  # fmt: skip
     t2 = md_table(
-        ["ratio of RMS 3-D error", "matched", "ideal"],
-        [[k, f"{rat['matched_mm'][k]:.2f}", f"{rat['ideal_mm'][k]:.2f}"] for k in rat["ideal_mm"]
-         if k in rat["matched_mm"]]
-        + [[f"best single: matched {k1[17:-1]} / ideal {k2[17:-1]}", f"{rat['matched_mm'][k1]:.2f}",
-            f"{rat['ideal_mm'][k2]:.2f}"]
-           for k1 in rat["matched_mm"] if k1.startswith("bands / best")
-           for k2 in rat["ideal_mm"] if k2.startswith("bands / best")],
-        "lrr",
-    )  # fmt: skip
+        ["ratio of RMS 3-D error", "matched", "matched + 5x5 median", "ideal"],
+        [[label.get(k, k), *(f"{rat[kind][k]:.2f}" for kind in KINDS)] for k in rat["ideal_mm"]],
+        "lrrr",
+    )
     rig = doc["rig"]
     t3 = md_table(
         ["calibration", "distance m", "pairs", "reprojection error px", "fx px", "k1", "|T| m"],
@@ -319,13 +380,16 @@ def render(doc: dict[str, Any]) -> str:
         "lrrrrrr",
     )  # fmt: skip
     note = (
-        f"Rig {rig['size'][0]}x{rig['size'][1]}, f = {rig['focal_px_air']:.0f} px in air "
-        f"(paraxial in water n f = {rig['paraxial_focal_px_water']:.1f} px), port "
-        f"{rig['port_mm']:.0f} mm + {rig['glass_mm']:.0f} mm acrylic, {doc['board']}, "
-        f"{doc['poses_per_distance']} poses per distance; total {doc['total_s']:.0f} s "
-        f"(boards {doc['render_boards_s']:.0f} s, calibration {doc['calibration_s']:.0f} s)."
+        f"3-D RMSE in mm, matched (StereoMatcher) / ideal correspondences. Rig "
+        f"{rig['size'][0]}x{rig['size'][1]}, f = {rig['focal_px_air']:.0f} px in air "
+        f"(paraxial in water n f = {rig['paraxial_focal_px_water']:.1f} px), baseline 0.10 m, "
+        f"port {rig['port_mm']:.0f} mm + {rig['glass_mm']:.0f} mm acrylic, fresh water; "
+        f"bands at {', '.join(f'{d:.2f}' for d in doc['cal_distances_m'])} m; "
+        f"{doc['board']}, {doc['poses_per_distance']} poses per distance; total "
+        f"{doc['total_s']:.0f} s (boards {doc['render_boards_s']:.0f} s, calibration "
+        f"{doc['calibration_s']:.0f} s)."
     )
-    return f"{t1}\n\n{t2}\n\n{t3}\n\n{note}"
+    return f"{note}\n\n{t1}\n\n{t2}\n\n{t3}"
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -346,6 +410,12 @@ def main() -> int:
     p.add_argument(
         "--distances", type=lambda s: tuple(float(x) for x in s.split(",")),
         default=TEST_DISTANCES, help="target distances (m), comma-separated",
+    )  # fmt: skip
+    p.add_argument(
+        "--cal-distances", type=lambda s: tuple(float(x) for x in s.split(",")),
+        default=CAL_DISTANCES,
+        help="board distances (m) = bands, comma-separated; single@ and pooled baselines stay "
+        "at 0.50,0.60,0.70",
     )  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
