@@ -24,7 +24,7 @@ from edge.stereo import SGMParams, StereoMatcher
 if TYPE_CHECKING:
     from edge.infer import ModelFile
 
-DEFAULT_CNN = "msnet3"  # ms-cnn-fcn-3 (the transfer-learned one is msnet3_trans)
+DEFAULT_CNN = "msnet3_trans"  # ms-cnn-fcn-3 (trans): better than msnet3 clean and with bubbles
 DEFAULT_SEG = "unet"
 # SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE): the best of a grid on five
 # training scenes with one bubble condition each (bench/tune_cnn.py --model msnet3
