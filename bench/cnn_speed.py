@@ -30,14 +30,14 @@ import numpy as np  # noqa: E402
 from bench._common import load_pair, machine, md_table, write_json  # noqa: E402
 from bench.speed import build_opencv  # noqa: E402
 from edge.eval.baselines import best_params  # noqa: E402
-from edge.pipeline import StereoPipeline  # noqa: E402
+from edge.pipeline import DEFAULT_CNN, StereoPipeline  # noqa: E402
 
 W, H, D = 640, 480, 128
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default="msnet3")
+    ap.add_argument("--model", default=DEFAULT_CNN)
     ap.add_argument("--calls", type=int, default=7)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None, help="default bench/results/cnn_speed.json")

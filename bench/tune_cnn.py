@@ -28,7 +28,7 @@ from edge.eval.metrics import score  # noqa: E402
 from edge.eval.runner import condition_seed  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
 from edge.infer import FeatureExtractor, SessionConfig, load_model  # noqa: E402
-from edge.pipeline import FEATURE_SCALE  # noqa: E402
+from edge.pipeline import DEFAULT_CNN, FEATURE_SCALE  # noqa: E402
 from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # noqa: E402
 from edge.stereo import SGMParams, StereoMatcher  # noqa: E402
 from models.stereo_data import split_scenes  # noqa: E402
@@ -36,7 +36,7 @@ from models.stereo_data import split_scenes  # noqa: E402
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default="msnet3")
+    ap.add_argument("--model", default=DEFAULT_CNN)
     ap.add_argument("--scenes", type=int, default=6, help="training scenes used (spread out)")
     ap.add_argument("--conditions", type=int, default=3, help="bubble conditions per scene")
     ap.add_argument("--p1", type=int, nargs="+", default=[2, 4, 8])
