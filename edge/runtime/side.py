@@ -47,6 +47,7 @@ class ProjectorLoop:
         self.intensity_pct, self.pattern_id = float(intensity_pct), int(pattern_id)
         self.driver = ProjectorDriver(port, keepalive_s=keepalive_s)
         self._want: bool | None = None
+        self._opened = False
 
     def open(self) -> None:
         from firmware_interface.projector import ProjectorError
@@ -55,12 +56,14 @@ class ProjectorLoop:
             self.driver.open(require=False, background=True)
         except ProjectorError as exc:
             self.runtime.fault("projector", str(exc))
+        self._opened = True
 
     def follow(self, recording: bool) -> None:
-        """Output on while recording (called from the supervisor at 1 Hz and on changes)."""
+        """Output on while recording (called from the supervisor at 1 Hz and on changes;
+        before ``open`` it only waits for the first supervisor tick)."""
         from firmware_interface.projector import ProjectorError
 
-        if recording == self._want:
+        if recording == self._want or not self._opened:
             return
         try:
             self.driver.set_output(recording, self.intensity_pct, self.pattern_id)
