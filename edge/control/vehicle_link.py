@@ -108,6 +108,7 @@ class VehicleLinkConfig:
     allow_unsigned_telemetry: bool = True
     max_reads_per_step: int = 256
     poll_period_s: float = 0.01
+    thread_nice: int = 10  # the link thread's niceness above the pipeline's (0: same)
     camera: CameraConfig = field(default_factory=CameraConfig)
     policy: CapturePolicyConfig = field(default_factory=CapturePolicyConfig)
 
@@ -273,6 +274,7 @@ class VehicleLinkLoop:
             source_component=config.component_id,
             signing=signing,
             keep=self._keep,
+            keep_command=self._keep_command,
             wall_clock=wall_clock,
         )
         self.guard = CommandGuard(
@@ -317,6 +319,14 @@ class VehicleLinkLoop:
         if msgid in TELEMETRY_IDS:
             return self.tracker.is_autopilot(sysid, compid)
         return False
+
+    def _keep_command(self, target_system: int, target_component: int) -> bool:
+        """Payload filter of commands: for our system (or all) and our component (or all);
+        the camera protocol still checks broadcasts (``CameraProtocol.addressed``)."""
+        own = self.link.system_id if hasattr(self, "link") else 0
+        if target_system not in (0, own) and own:
+            return False
+        return target_component in (0, self.config.component_id)
 
     def _emit(self, msg: Outbound) -> None:
         self._out.append(msg)
@@ -507,7 +517,19 @@ class VehicleLinkLoop:
 
     # --- running ---------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
-        """Step until ``stop`` is set; errors are counted, backed off, never raised."""
+        """Step until ``stop`` is set; errors are counted, backed off, never raised.
+
+        The thread lowers its own scheduling priority by ``config.thread_nice`` (Linux
+        threads are tasks): under a flood it yields the cores to the pipeline, the socket
+        buffer overflows and the kernel drops the excess (a ground station resends a
+        command it saw no ACK for)."""
+        if self.config.thread_nice and hasattr(os, "setpriority"):
+            try:
+                tid = threading.get_native_id()
+                os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid)
+                               + self.config.thread_nice)  # fmt: skip
+            except OSError:
+                pass
         try:
             while not stop.is_set():
                 try:

@@ -29,11 +29,24 @@ class FramerCounters:
     garbage_bytes: int = 0
 
 
-class Framer:
-    """Stream framer; ``keep(sysid, compid, msgid) -> bool`` decides what is decoded."""
+COMMAND_IDS = (75, 76)  # COMMAND_INT, COMMAND_LONG: target_system / _component at payload 30 / 31
 
-    def __init__(self, keep: Callable[[int, int, int], bool] = lambda s, c, m: True) -> None:
+
+class Framer:
+    """Stream framer; ``keep(sysid, compid, msgid) -> bool`` decides what is decoded.
+
+    ``keep_command(target_system, target_component) -> bool`` (optional) also drops
+    COMMAND_INT / COMMAND_LONG packets for other systems or components by their payload
+    bytes (a truncated MAVLink 2 payload means 0 there: a broadcast).
+    """
+
+    def __init__(
+        self,
+        keep: Callable[[int, int, int], bool] = lambda s, c, m: True,
+        keep_command: Callable[[int, int], bool] | None = None,
+    ) -> None:
         self.keep = keep
+        self.keep_command = keep_command
         self.counters = FramerCounters()
         self._buf = bytearray()
 
@@ -72,7 +85,13 @@ class Framer:
                 break
             c.packets += 1
             msgid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
-            if self.keep(buf[i + 5], buf[i + 6], msgid):
+            keep = self.keep(buf[i + 5], buf[i + 6], msgid)
+            if keep and self.keep_command is not None and msgid in COMMAND_IDS:
+                plen = buf[i + 1]
+                ts = buf[i + HEADER_LEN + 30] if plen > 30 else 0
+                tc = buf[i + HEADER_LEN + 31] if plen > 31 else 0
+                keep = self.keep_command(ts, tc)
+            if keep:
                 c.kept += 1
                 out.append(bytes(buf[i : i + total]))
             else:

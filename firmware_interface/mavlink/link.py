@@ -125,6 +125,7 @@ class MavlinkLink:
         source_component: int = 100,
         signing: SigningSetup | None = None,
         keep: Callable[[int, int, int], bool] | None = None,
+        keep_command: Callable[[int, int], bool] | None = None,
         wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.url = parse_url(url)
@@ -134,7 +135,7 @@ class MavlinkLink:
         self._compid = source_component
         self.signing = signing
         self._wall = wall_clock
-        self.framer = Framer(keep or (lambda s, c, m: True))
+        self.framer = Framer(keep or (lambda s, c, m: True), keep_command)
         self.counters = LinkCounters()
         self._conn: Any = None
         self._next_ts_save = 0.0

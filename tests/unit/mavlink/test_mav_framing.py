@@ -60,3 +60,20 @@ def test_random_garbage_never_raises_and_real_packets_survive() -> None:
             good += m is not None and m.get_type() == "ATTITUDE"
     # a 0xFD inside the garbage can swallow the packet after it; rarely
     assert good >= 280
+
+
+def test_command_payload_filter_drops_other_targets() -> None:
+    """COMMAND_LONG for another component is dropped by its payload bytes, before decoding;
+    a truncated payload (MAVLink 2 trims trailing zeros) counts as a broadcast."""
+    from firmware_interface.mavlink.framing import Framer
+
+    def packet(msgid: int, payload: bytes) -> bytes:
+        hdr = bytes([0xFD, len(payload), 0, 0, 0, 7, 1]) + msgid.to_bytes(3, "little")
+        return hdr + payload + b"\x00\x00"
+
+    ours = bytes(28) + b"\x00\x02" + bytes([1, 100, 0])  # target 1/100
+    other = bytes(28) + b"\x00\x02" + bytes([1, 154, 0])  # target 1/154 (a gimbal)
+    broadcast = bytes(28) + b"\x00\x02"  # trimmed: target 0/0
+    f = Framer(keep_command=lambda ts, tc: ts in (0, 1) and tc in (0, 100))
+    out = f.feed(packet(76, ours) + packet(76, other) + packet(76, broadcast) + packet(0, bytes(9)))
+    assert len(out) == 3 and f.counters.filtered == 1

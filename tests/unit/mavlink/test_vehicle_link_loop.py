@@ -140,4 +140,5 @@ def test_step_keeps_up_with_a_flood_and_counts_drops(tmp_path: Path) -> None:
     assert r["framed_packets"] >= 0.95 * r["sent"]["messages"]  # nearly all read and framed
     d = r["dropped"]
     assert d["filtered"] > 0.5 * r["sent"]["messages"] and d["garbage_bytes"] > 10_000
-    assert d["commands_not_for_us"] > 0
+    # commands for other components go with the framer's payload filter, never decoded
+    assert d["commands_not_for_us"] == 0 and d["filtered"] > 0.6 * r["sent"]["messages"]
