@@ -188,6 +188,8 @@ class Runtime:
             min_neighbours=p.min_neighbours,
             neighbour_tol_px=p.neighbour_tol_px,
         )
+        self._valid = np.zeros((H, W), bool)  # per-frame masks of compute(), reused
+        self._valid_on = np.zeros((H, W), bool)
         rt = cfg.runtime
         count = rt.queue_frames + rt.record_queue_frames + 2  # + one capturing, one computing
         self.pool = SlotPool(count, (H, W), self.points.xyz.shape[0])
@@ -363,12 +365,13 @@ class Runtime:
             "points": t2 - t1,
             "total": t2 - t0,
         }
-        valid = np.isfinite(slot.disparity)
-        mask = getattr(pipe, "last_mask", None)
+        valid = np.isfinite(slot.disparity, out=self._valid)
+        mask = pipe.last_mask
         if mask is not None and mask.any():
             on = mask.view(bool)
-            valid_ratio = float(np.count_nonzero(valid & on)) / float(np.count_nonzero(on))
-            d = slot.disparity[valid & on]
+            sel = np.logical_and(valid, on, out=self._valid_on)
+            valid_ratio = float(np.count_nonzero(sel)) / float(np.count_nonzero(on))
+            d = slot.disparity[sel]
         else:
             valid_ratio = float(np.count_nonzero(valid)) / valid.size
             d = slot.disparity[valid]

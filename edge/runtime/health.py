@@ -57,12 +57,18 @@ def cpu_temp_c(root: Path = THERMAL) -> float | None:
     return best
 
 
-def disk_free_mb(path: str | Path) -> float | None:
+def disk_usage(path: str | Path) -> shutil._ntuple_diskusage:
+    """shutil.disk_usage of ``path``, or of its nearest existing parent (a recording folder
+    not created yet). Raises OSError."""
     p = Path(path)
     while not p.exists() and p != p.parent:
         p = p.parent
+    return shutil.disk_usage(p)
+
+
+def disk_free_mb(path: str | Path) -> float | None:
     try:
-        return shutil.disk_usage(p).free / 2**20
+        return disk_usage(path).free / 2**20
     except OSError:
         return None
 
@@ -95,4 +101,4 @@ class HealthMonitor:
         return out
 
 
-__all__ = ["HealthMonitor", "cpu_temp_c", "disk_free_mb", "rss_mb"]
+__all__ = ["HealthMonitor", "cpu_temp_c", "disk_free_mb", "disk_usage", "rss_mb"]

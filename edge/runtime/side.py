@@ -18,7 +18,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import shutil
 import threading
 import time
 from collections.abc import Mapping
@@ -106,12 +105,10 @@ class RuntimeBackend:
         return self.runtime.healthy()
 
     def storage(self) -> Any:
+        from edge.runtime.health import disk_usage
         from firmware_interface.mavlink.messages import StorageInfo
 
-        p = self.recording_dir
-        while not p.exists() and p != p.parent:
-            p = p.parent
-        u = shutil.disk_usage(p)
+        u = disk_usage(self.recording_dir)
         mib = 2**20
         return StorageInfo(u.total / mib, (u.total - u.free) / mib, u.free / mib)
 

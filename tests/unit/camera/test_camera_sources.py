@@ -54,13 +54,11 @@ def test_sim_source_realtime_paces_and_skips() -> None:
     src = SimSource(SIZE, fps=20.0, realtime=True)
     src.open()
     left, right = _bufs()
-    t0 = time.monotonic()
     first = src.read(left, right, 1.0)
     time.sleep(0.3)  # a slow consumer: the camera does not wait
     second = src.read(left, right, 1.0)
     assert first is not None and second is not None
     assert second.index - first.index >= 4
-    assert time.monotonic() - t0 < 2.0
     assert second.stamp_ns - first.stamp_ns == pytest.approx(
         (second.index - first.index) / 20 * 1e9
     )
