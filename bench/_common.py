@@ -25,6 +25,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "bench" / "results"
 DATA_DIR = REPO.parent / "shared" / "data" / "stereo"
+# real pairs outside ../shared, kept for blind evaluation (bench/data/blind/README.md)
+BLIND_DIR = REPO / "bench" / "data" / "blind"
 PAIR = "middlebury2014/Adirondack"  # real images for speed/memory (quarter size, 718x496)
 
 

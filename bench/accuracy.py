@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench._common import DATA_DIR, machine, md_table, write_json  # noqa: E402
+from bench._common import BLIND_DIR, DATA_DIR, machine, md_table, write_json  # noqa: E402
 from edge.eval.runner import evaluate  # noqa: E402
 
 METHODS = ("ours", "opencv-hh", "opencv-sgbm")
@@ -77,7 +77,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--validation", action="store_true", help="only the networks' validation scenes"
     )
+    ap.add_argument(
+        "--blind", action="store_true",
+        help=f"the blind pairs in {BLIND_DIR.relative_to(REPO)} (never trained, tuned or "
+        "validated on) instead of --data-dir",
+    )  # fmt: skip
     args = ap.parse_args(argv)
+    if args.blind:
+        args.data_dir = BLIND_DIR
     if args.validation:
         from models.stereo_data import VALIDATION
 

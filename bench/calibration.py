@@ -64,18 +64,19 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench._common import machine, md_table  # noqa: E402
+from edge.core.config import StereoConfig  # noqa: E402
 from edge.geometry.calibrate import DEFAULT_FLAGS, BandResult, calibrate_folder  # noqa: E402
 from edge.geometry.calibration import Band, CalibrationSet  # noqa: E402
 from edge.geometry.rectify import BandRectifier, BandSelector, band_maps  # noqa: E402
 from edge.geometry.refraction import FlatPort, FlatPortRig  # noqa: E402
 from edge.sim.boards import BOARDS_JSON, ChessBoard, distance_folder, write_board_set  # noqa: E402
 from edge.sim.flatport_scene import Scene, render_pair, targets_scene  # noqa: E402
-from edge.stereo import StereoMatcher  # noqa: E402
+from edge.stereo import SGMParams, StereoMatcher  # noqa: E402
 
 CAL_DISTANCES = (0.50, 0.60, 0.70)
 BOARD = ChessBoard(8, 6, 0.015)
 TEST_DISTANCES = (0.50, 0.55, 0.60, 0.65, 0.70)
-KINDS = ("matched_mm", "matched_median5_mm", "ideal_mm")
+KINDS = ("matched_mm", "matched_nomedian_mm", "ideal_mm")
 BOARD_RAYS = 3
 CACHE_VERSION = 2  # bump when the board renderer or the pose generator changes
 
@@ -180,8 +181,10 @@ def evaluate(
     rect: BandRectifier,
     align: tuple[np.ndarray, np.ndarray],
     matcher: StereoMatcher,
+    plain: StereoMatcher,
 ) -> dict[str, float]:
-    """RMSE (mm) of the matched and ideal reconstructions of one scene with one calibration."""
+    """RMSE (mm) of the matched and ideal reconstructions of one scene with one calibration
+    (``plain``: the same matcher without its median filter)."""
     w, h = rig.width, rig.height
     (lx, ly), _ = band_maps(band, (w, h), fixed_point=False)
     raw = np.stack([lx, ly], -1).reshape(-1, 2).astype(np.float64)
@@ -218,13 +221,11 @@ def evaluate(
     out["matched_mm"] = rmse(points(xs[valid], ys[valid], disp[valid].astype(np.float64)),
                              p_true[valid])  # fmt: skip
     out["density"] = float(valid.mean())
-    # the same disparities after a 5x5 median, where all 25 are valid: less matching noise,
-    # same calibration -- shows how the gap closes towards the ideal figures
-    ok = np.isfinite(full)
-    med = cv2.medianBlur(np.where(ok, full, 0.0).astype(np.float32), 5)[ys, xs]
-    full5 = cv2.erode(ok.astype(np.uint8), np.ones((5, 5), np.uint8))[ys, xs].astype(bool)
-    out["matched_median5_mm"] = rmse(points(xs[full5], ys[full5], med[full5].astype(np.float64)),
-                                     p_true[full5])  # fmt: skip
+    # the same matcher without its median filter: how much of the error is matching noise
+    raw_full = plain.compute(rl, rrimg)[ys, xs]
+    ok = np.isfinite(raw_full)
+    out["matched_nomedian_mm"] = rmse(points(xs[ok], ys[ok], raw_full[ok].astype(np.float64)),
+                                      p_true[ok])  # fmt: skip
     return out
 
 
@@ -266,7 +267,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     fb = [c.bands[0].rectified_focal_px * c.bands[0].baseline_m for c in cals.values()]
     lo = int(min(fb) / 0.90) // 2 * 2
     hi = int(np.ceil(max(fb) / 0.40))
-    matcher = StereoMatcher((h, w), hi, lo)
+    # the runtime's census matcher: SGMParams as edge.pipeline builds them from [stereo]
+    params = dataclasses.replace(SGMParams(), median=args.median)
+    matcher = StereoMatcher((h, w), hi, lo, params=params)
+    plain = StereoMatcher((h, w), hi, lo, params=dataclasses.replace(params, median=0))
     rows: list[dict[str, Any]] = []
     for dist in args.distances:
         scene = targets_scene(dist, rig)
@@ -279,7 +283,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         row: dict[str, Any] = {"distance_m": dist, "target_depth_m": depth, "band": used[7:]}
         for name in dict.fromkeys([*baselines, used]):
             row[name] = evaluate(rig, scene, imgs, cals[name].bands[0], rects[name],
-                                 aligns[name], matcher)  # fmt: skip
+                                 aligns[name], matcher, plain)  # fmt: skip
         row["bands"] = row[used]
         if used not in baselines:
             del row[used]
@@ -328,6 +332,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "baselines": baselines,
         "board": BOARD.describe(),
         "poses_per_distance": args.poses,
+        "median": args.median,
         "scene_rays_per_pixel": args.rays**2,
         "render_boards_s": t_render,
         "calibration_s": t_cal,
@@ -357,14 +362,20 @@ def render(doc: dict[str, Any]) -> str:
         + [f"**{s[n]['matched_mm']:.2f} / {s[n]['ideal_mm']:.2f}**" for n in names]
     )
     body.append(
-        ["all (RMS), 5x5 median", "", ""] + [f"{s[n]['matched_median5_mm']:.2f}" for n in names]
+        ["all (RMS), matched without the median", "", ""]
+        + [f"{s[n]['matched_nomedian_mm']:.2f}" for n in names]
     )
     t1 = md_table(head, body, "lll" + "r" * (len(head) - 3))
     rat, best = doc["ratios"], doc["best_single"]
     label = {"bands / best single": "bands / best single ("
              + ", ".join(f"{k[:-3]}: {best[k]}" for k in KINDS) + ")"}  # fmt: skip
     t2 = md_table(
-        ["ratio of RMS 3-D error", "matched", "matched + 5x5 median", "ideal"],
+        [
+            "ratio of RMS 3-D error",
+            f"matched ({doc['median']}x{doc['median']} median)",
+            "matched, no median",
+            "ideal",
+        ],
         [[label.get(k, k), *(f"{rat[kind][k]:.2f}" for kind in KINDS)] for k in rat["ideal_mm"]],
         "lrrr",
     )
@@ -417,6 +428,11 @@ def main() -> int:
         help="board distances (m) = bands, comma-separated; single@ and pooled baselines stay "
         "at 0.50,0.60,0.70",
     )  # fmt: skip
+    p.add_argument(
+        "--median", type=int, default=StereoConfig().median,
+        help="the matcher's median filter (default: the runtime's stereo.median)",
+    )  # fmt: skip
+
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--flags", type=int, default=DEFAULT_FLAGS,

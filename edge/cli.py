@@ -74,6 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--color", type=Path, help="also write a colour-mapped PNG")
     s.add_argument("--fill", action="store_true", help="fill invalid pixels (dense output)")
     s.add_argument(
+        "--median", type=int, choices=(0, 3, 5), default=0,
+        help="k x k median of the valid disparities after the checks (0: off)",
+    )  # fmt: skip
+    s.add_argument(
         "--workspace-mb", type=float, default=160.0, help="memory bound of the matcher (MB)"
     )
 
@@ -82,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--method",
         default="ours",
-        help="ours | ours-cnn[:MODEL] | opencv-hh | opencv-sgbm",
+        help="ours | ours-median | ours-cnn[:MODEL] | opencv-hh | opencv-sgbm",
     )
     e.add_argument("--bubbles", action="store_true", help="overlay the 8 bubble conditions")
     e.add_argument("--scenes", help="comma-separated scene names (dataset/scene)")
@@ -121,7 +125,7 @@ def _cmd_stereo(args: argparse.Namespace) -> int:
             args.min_disp,
             cost="cnn",
             model=args.model or DEFAULT_CNN,
-            params=dataclasses.replace(CNN_PARAMS, fill=args.fill),
+            params=dataclasses.replace(CNN_PARAMS, fill=args.fill, median=args.median),
             paths=args.paths,
             threads=args.threads,
             workspace_mb=args.workspace_mb,
@@ -135,7 +139,7 @@ def _cmd_stereo(args: argparse.Namespace) -> int:
             args.max_disp,
             args.min_disp,
             paths=args.paths,
-            params=SGMParams(fill=args.fill),
+            params=SGMParams(fill=args.fill, median=args.median),
             workspace_mb=args.workspace_mb,
         )
         disp = matcher.compute(left, right)

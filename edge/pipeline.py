@@ -5,7 +5,7 @@
 
 Stages: grey conversion -> [segmentation -> per-pixel disparity range] -> matching cost
 (census, or the multi-scale CNN's features, tiled) -> SGM -> WTA + subpixel -> LR check ->
-speckles [-> fill]. Models are verified ``ModelFile`` objects, or names / paths that are
+speckles [-> median] [-> fill]. Models are verified ``ModelFile`` objects, or names / paths that are
 read and checked once here at construction; images are arrays. The stage timings of the
 last frame are in ``timings`` (seconds), for the health monitor and the benchmarks.
 """
@@ -13,7 +13,7 @@ last frame are in ``timings`` (seconds), for the health monitor and the benchmar
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -65,6 +65,7 @@ class StereoPipeline:
     model: str | Path | ModelFile = DEFAULT_CNN
     params: SGMParams | None = None
     paths: int = 8
+    median: int | None = None  # overrides params.median (the runtime's stereo.median)
     threads: int = 2
     tile_rows: int | None = 400  # rows kept per feature tile: one window up to 480 rows
     workspace_mb: float = 160.0
@@ -97,7 +98,11 @@ class StereoPipeline:
             seg = _verified(self.seg_model or DEFAULT_SEG)
             self.segmenter = Segmenter(seg, (H, W), SessionConfig(threads=self.threads))
             self._range = (np.empty((H, W), np.int32), np.empty((H, W), np.int32))
+        self._has_range = np.empty((H, W), bool)  # scratch: rows that need features
+        self._rows = np.empty(H, bool)
         params = self.params or (CNN_PARAMS if self.cost == "cnn" else SGMParams())
+        if self.median is not None:
+            params = replace(params, median=self.median)
         self.matcher = StereoMatcher(
             (H, W),
             self.max_disp,
@@ -133,7 +138,8 @@ class StereoPipeline:
         if self.extractor is not None:
             rows = None
             if disp_range is not None:  # only the rows where some pixel has a range
-                rows = np.asarray((disp_range[0] <= disp_range[1]).any(axis=1))
+                np.less_equal(disp_range[0], disp_range[1], out=self._has_range)
+                rows = np.any(self._has_range, axis=1, out=self._rows)
             features = self.extractor(gl, gr, rows)
         t2 = time.perf_counter()
         t.features = t2 - t1b

@@ -92,48 +92,39 @@ def contrastive_loss(
     window is a negative, so far repetitions are penalised as well as near ones (what SGM
     needs), and every pixel of the crop is supervised. Returns (loss, fraction of pixels
     whose best candidate is within 1 px of the GT).
+
+    All rows at once: one batched product gives every left-right similarity of a row
+    (B, h, w, wr), the candidates are gathered from it (2x faster per training step than a
+    loop over candidates, same loss).
     """
     B, _, h, w = fl.shape
     wr = fr.shape[-1]
     K = 2 * half + 1
-    pad = 2 * half + w
-    losses, hits, count = [], 0.0, 0
-    ks = torch.arange(K, dtype=torch.float32)
-    xs = torch.arange(w)
-    for b in range(B):
-        c, dlo = int(offset[b]), int(centre[b]) - half
-        frp = torch.nn.functional.pad(fr[b], (pad, pad))
-        sims = []
-        valid_k = []
-        for k in range(K):
-            s = c - (dlo + k)  # right crop column of left x is x + s
-            sims.append((fl[b] * frp[:, :, pad + s : pad + s + w]).sum(0))
-            col = xs + s
-            valid_k.append((col >= 0) & (col < wr))
-        sim = torch.stack(sims)  # (K, h, w)
-        vk = torch.stack(valid_k)[:, None, :].expand(K, h, w)
-        logits = (sim / temp).masked_fill(~vk, -1e4)
-        t = gt[b] - dlo  # target index, float (h, w)
-        use = torch.isfinite(t) & (t >= 1) & (t <= K - 2)
-        use[:margin] = False
-        use[h - margin :] = False
-        use[:, :margin] = False
-        use[:, w - margin :] = False
-        if not bool(use.any()):
-            continue
-        tt = torch.nan_to_num(t, nan=0.0)
-        target = torch.exp(-((ks[:, None, None] - tt[None]) ** 2) / (2 * sigma**2))
-        target = target * vk
-        target = target / target.sum(0, keepdim=True).clamp(min=1e-6)
-        logp = torch.log_softmax(logits, dim=0)
-        ce = -(target * logp).sum(0)
-        losses.append(ce[use])
-        best = logits.argmax(0).float()
-        hits += float(((best - tt).abs() <= 1)[use].float().sum())
-        count += int(use.sum())
-    if not losses:
+    sim_full = torch.einsum("bfhw,bfhv->bhwv", fl, fr)
+    off = torch.as_tensor(list(offset), dtype=torch.int64).view(B, 1, 1)
+    dlo = torch.as_tensor(list(centre), dtype=torch.int64).view(B, 1, 1) - half
+    ks = torch.arange(K).view(1, 1, K)
+    xs = torch.arange(w).view(1, w, 1)
+    col = xs + off - (dlo + ks)  # (B, w, K): right crop column of left x at candidate k
+    vk = ((col >= 0) & (col < wr))[:, None].expand(B, h, w, K)
+    idx = col.clamp(0, wr - 1)[:, None].expand(B, h, w, K)
+    logits = (torch.gather(sim_full, 3, idx) / temp).masked_fill(~vk, -1e4)
+    t = gt - dlo  # target index, float (B, h, w)
+    use = torch.isfinite(t) & (t >= 1) & (t <= K - 2)
+    use[:, :margin] = False
+    use[:, h - margin :] = False
+    use[:, :, :margin] = False
+    use[:, :, w - margin :] = False
+    if not bool(use.any()):
         return fl.sum() * 0.0, 0.0
-    return torch.cat(losses).mean(), hits / max(count, 1)
+    tt = torch.nan_to_num(t, nan=0.0)
+    kf = torch.arange(K, dtype=torch.float32).view(1, 1, 1, K)
+    target = torch.exp(-((kf - tt[..., None]) ** 2) / (2 * sigma**2)) * vk
+    target = target / target.sum(-1, keepdim=True).clamp(min=1e-6)
+    ce = -(target * torch.log_softmax(logits, dim=-1)).sum(-1)
+    best = logits.argmax(-1).float()
+    acc = float(((best - tt).abs() <= 1)[use].float().mean())
+    return ce[use].mean(), acc
 
 
 def train(
@@ -147,8 +138,12 @@ def train(
     minutes: float | None = None,
     loss_kind: str = "ce",
     half: int = 32,
+    checkpoint: Path | None = None,
+    checkpoint_every: int = 0,
 ) -> list[dict[str, float]]:
-    """Adam with cosine decay; returns the log (step, loss, accuracy, seconds)."""
+    """Adam with cosine decay; returns the log (step, loss, accuracy, seconds). With
+    ``checkpoint``, the weights are saved there every ``checkpoint_every`` steps (to watch
+    the learning curve on validation while it trains)."""
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     t0 = time.perf_counter()
     log: list[dict[str, float]] = []
@@ -194,6 +189,8 @@ def train(
             log.append(entry)
             print(json.dumps(entry), flush=True)
             run_l = run_a = 0.0
+        if checkpoint is not None and checkpoint_every and step % checkpoint_every == 0:
+            torch.save(net.state_dict(), checkpoint)
         if minutes is not None and time.perf_counter() - t0 > minutes * 60:
             print(f"time budget reached at step {step}", flush=True)
             break
@@ -217,6 +214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--half", type=int, default=32, help="ce: candidates centre +- half")
     ap.add_argument("--bubbles", action="store_true", help="train on the bubble database")
     ap.add_argument("--init", type=Path, default=None, help="start from these weights (.pt)")
+    ap.add_argument("--checkpoint-every", type=int, default=0, help="save the .pt every N steps")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--data-dir", type=Path, default=DEFAULT_DATA)
@@ -251,6 +249,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         minutes=args.minutes,
         loss_kind=args.loss,
         half=args.half,
+        checkpoint=args.out.with_suffix(".pt"),
+        checkpoint_every=args.checkpoint_every,
     )
     torch.save(net.state_dict(), args.out.with_suffix(".pt"))
 

@@ -70,6 +70,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
     b.add_argument("--poses", type=int, default=8, help="board poses per distance")
     b.add_argument("--size", type=_size, default=(640, 480), help="WIDTHxHEIGHT")
     b.add_argument("--baseline-m", type=float, default=0.1, help="camera baseline (m)")
+    b.add_argument(
+        "--board", choices=("chessboard", "charuco"), default="chessboard",
+        help="9x6 inner corners, 30 mm squares (charuco: 22 mm DICT_4X4_50 markers)",
+    )  # fmt: skip
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--rays", type=int, choices=(1, 2, 3, 4), default=4,
                    help="antialiasing: N x N rays per pixel")  # fmt: skip
@@ -86,7 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
 def cmd_sim_boards(args: argparse.Namespace) -> int:
     """Render the board set; prints one line per distance."""
     from edge.geometry.refraction import WATER_PRESETS, FlatPort, FlatPortRig
-    from edge.sim.boards import ChessBoard, write_board_set
+    from edge.sim.boards import CharucoBoard, ChessBoard, write_board_set
 
     if not (0 <= args.port_mm <= 500 and 0 <= args.glass_mm <= 100):
         raise ConfigError("--port-mm/--glass-mm", "need 0..500 mm and 0..100 mm")
@@ -101,7 +105,12 @@ def cmd_sim_boards(args: argparse.Namespace) -> int:
     )
     w, h = args.size
     rig = FlatPortRig.parallel(w, h, baseline_m=args.baseline_m, port=port)
-    board = ChessBoard(9, 6, 0.03)  # fits the view at >= 0.4 m (focal 0.625 W: same field)
+    # 9x6 inner corners, 30 mm: fits the view at >= 0.4 m (focal 0.625 W: same field at any size)
+    board: ChessBoard = (
+        CharucoBoard(9, 6, 0.03, 0.022, "DICT_4X4_50")
+        if args.board == "charuco"
+        else ChessBoard(9, 6, 0.03)
+    )
     if min(args.distances) <= port.outer_z_m + 0.1:
         raise ConfigError("--distances", f"must exceed the port ({port.outer_z_m:.3f} m) by 0.1 m")
     try:
@@ -180,6 +189,8 @@ def _svg_errors(result: CalibrationResult) -> str:
 
 def _svg_coverage(result: CalibrationResult) -> str:
     """Detected corners of every used left image over the image frame, one colour a band."""
+    import numpy as np
+
     iw, ih = result.calibration.image_size
     scale = 480 / max(iw, ih)
     w, h = iw * scale, ih * scale
@@ -191,6 +202,7 @@ def _svg_coverage(result: CalibrationResult) -> str:
     for i, b in enumerate(result.bands):
         col = _COLOURS[i % len(_COLOURS)]
         pts = b.corners_left.reshape(-1, 2)
+        pts = pts[np.isfinite(pts).all(axis=1)]  # ChArUco: corners not seen are NaN
         step = max(1, math.ceil(len(pts) / 1500))  # keep the page small
         for x, yy in pts[::step]:
             parts.append(

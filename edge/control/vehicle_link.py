@@ -19,7 +19,6 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from edge.control.backend import CameraBackend, Projector
 from edge.control.policy import CapturePolicy, CapturePolicyConfig, Decision, PolicyInputs
@@ -87,7 +86,10 @@ HEALTH_NAMES = {
 
 @dataclass(frozen=True, slots=True)
 class VehicleLinkConfig:
-    """The ``[mavlink]`` table. ``system_id`` 0: the autopilot's, learned from its heartbeat
+    """The loop's parameters. The runtime builds them from the config tree's ``[mavlink]``
+    table (``edge.core.config.MavlinkConfig``, the one place a TOML file is read) in
+    ``edge.runtime.side``; the knobs not in that table (periods, reads per step, niceness)
+    are the loop's own. ``system_id`` 0: the autopilot's, learned from its heartbeat
     (``default_system_id`` until then). ``allowed_sysids`` empty: commands from anyone."""
 
     url: str
@@ -135,30 +137,6 @@ class VehicleLinkConfig:
             object.__setattr__(
                 self, "camera", dataclasses.replace(self.camera, component_id=self.component_id)
             )
-
-    @classmethod
-    def from_mapping(cls, table: Mapping[str, Any]) -> VehicleLinkConfig:
-        """From a TOML table; ``camera`` and ``capture`` sub-tables; unknown keys refused."""
-        t = dict(table)
-        cam = t.pop("camera", {})
-        pol = t.pop("capture", {})
-        names = {f.name for f in dataclasses.fields(cls)} - {"camera", "policy"}
-        unknown = set(t) - names
-        if unknown:
-            raise ConfigError("mavlink", f"unknown keys: {', '.join(sorted(unknown))}")
-        if "url" not in t:
-            raise ConfigError("mavlink.url", "missing")
-        if "allowed_sysids" in t:
-            t["allowed_sysids"] = tuple(t["allowed_sysids"])
-        try:
-            camera = CameraConfig(**cam)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError("mavlink.camera", str(exc)) from exc
-        try:
-            policy = CapturePolicyConfig(**pol)
-        except TypeError as exc:
-            raise ConfigError("mavlink.capture", str(exc)) from exc
-        return cls(**t, camera=camera, policy=policy)
 
 
 class ImageIndexStore:

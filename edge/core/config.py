@@ -115,6 +115,7 @@ class StereoConfig:
     segment: bool = True
     seg_model: str = "unet"
     paths: int = 8
+    median: int = 5  # k x k median of the valid disparities (0 off, 3, 5)
     threads: int = 2
     tile_rows: int = 400
     workspace_mb: float = 160.0
@@ -124,6 +125,8 @@ class StereoConfig:
         _range("stereo.min_disp", self.min_disp, 0, self.max_disp - 1)
         _choice("stereo.cost", self.cost, ("census", "cnn"))
         _check("stereo.paths", self.paths in (4, 8), f"must be 4 or 8; got {self.paths!r}")
+        _check("stereo.median", self.median in (0, 3, 5),
+               f"must be 0 (off), 3 or 5; got {self.median!r}")  # fmt: skip
         _range("stereo.threads", self.threads, 1, 64)
         _range("stereo.tile_rows", self.tile_rows, 16, 4096)
         _range("stereo.workspace_mb", self.workspace_mb, 8.0, 65536.0)

@@ -60,11 +60,11 @@ def _opencv(mode: Mode, bubbles: bool = False) -> Method:
     return Method(settings=settings, build=build)
 
 
-def _ours() -> Method:
+def _ours(median: int = 0) -> Method:
     from edge.stereo import SGMParams, StereoMatcher
 
     # dense output, as the metric counts invalid pixels as bad (OpenCV's best is dense too)
-    params = SGMParams(fill=True)
+    params = SGMParams(fill=True, median=median)
 
     def build(shape: tuple[int, int], max_disp: int) -> DisparityFn:
         return StereoMatcher(shape=shape, max_disp=max_disp, paths=8, params=params).compute
@@ -91,6 +91,7 @@ METHODS: dict[str, Callable[[], Method]] = {
     "opencv-hh": lambda: _opencv("hh"),
     "opencv-sgbm": lambda: _opencv("sgbm"),
     "ours": _ours,
+    "ours-median": lambda: _ours(median=5),  # + the runtime's 5x5 median (stereo.median)
     "ours-cnn": _ours_cnn,  # "ours-cnn:NAME" picks models/NAME.onnx (or a path)
 }
 # Factories used instead of METHODS' in bubble runs (settings tuned under the bubble overlays).

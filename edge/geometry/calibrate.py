@@ -4,11 +4,16 @@ Input folder (written by ``auv-edge sim boards``, or by hand from a real capture
 
     DIR/boards.json          {"board": {"type": "chessboard", "inner_corners": [cols, rows],
                                         "square_m": 0.03}, ...}   (other keys are ignored)
+                             or {"board": {"type": "charuco", "squares": [9, 7],
+                                 "square_m": 0.03, "marker_m": 0.022,
+                                 "dictionary": "DICT_5X5_100"}}  (OpenCV's ChArUco board)
     DIR/d0.50/left_000.png   one folder per capture distance d<metres>; pairs left_NNN/right_NNN
     DIR/d0.50/right_000.png  (any image suffix of edge.formats.images)
 
-Per band: the board is detected in both views of each pair (cv2.findChessboardCorners, then
-cv2.cornerSubPix), each camera is calibrated alone (cv2.calibrateCamera, a first guess; by
+Per band: the board is detected in both views of each pair (chessboard:
+cv2.findChessboardCorners, then cv2.cornerSubPix; ChArUco: cv2.aruco.CharucoDetector, which
+identifies each corner, so a board partly hidden or cut off by the image border still gives
+the corners both views see), each camera is calibrated alone (cv2.calibrateCamera, a first guess; by
 default radial k1, k2 only, see DEFAULT_FLAGS), then both jointly (cv2.stereoCalibrate with
 the intrinsic guess), and rectified (cv2.stereoRectify, zero disparity at infinity,
 alpha = 0: only valid pixels). Bands' depth
@@ -48,16 +53,41 @@ _FOLDER = re.compile(r"^d(\d+(?:\.\d+)?)$")
 _PAIR = re.compile(r"^(left|right)_(\d+)$")
 
 
+BOARD_TYPES = ("chessboard", "charuco")
+MIN_CHARUCO_CORNERS = 12  # corners both views must share for a ChArUco pair to count
+
+
 @dataclass(frozen=True, slots=True)
 class Board:
-    """Chessboard: cols x rows inner corners, square side square_m (m)."""
+    """A calibration target with cols x rows inner corners, square side square_m (m).
+
+    ``kind`` "chessboard", or "charuco": OpenCV's ChArUco board of (cols + 1) x (rows + 1)
+    squares with ArUco markers of side ``marker_m`` from the predefined ``dictionary`` in its
+    white squares (``cv2.aruco.CharucoBoard``; corner id k is inner corner (k % cols,
+    k // cols)).
+    """
 
     cols: int
     rows: int
     square_m: float
+    kind: str = "chessboard"
+    marker_m: float = 0.0
+    dictionary: str = "DICT_5X5_100"
+
+    def __post_init__(self) -> None:
+        if self.kind not in BOARD_TYPES:
+            raise ValueError(f"board type {self.kind!r} is not one of {BOARD_TYPES}")
+        if self.kind == "charuco":
+            if not 0 < self.marker_m < self.square_m:
+                raise ValueError(
+                    f"marker side {self.marker_m} m must be in (0, square side {self.square_m})"
+                )
+            if not self.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, self.dictionary):
+                raise ValueError(f"{self.dictionary!r} is not an OpenCV ArUco dictionary")
 
     def object_points(self) -> np.ndarray:
-        """float32 (rows * cols, 3) inner corners (u, v, 0), metres, OpenCV's order."""
+        """float32 (rows * cols, 3) inner corners (u, v, 0), metres, OpenCV's order (the
+        ChArUco corner ids' order too)."""
         u, v = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
         pts = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], axis=1) * self.square_m
         return pts.astype(np.float32)
@@ -65,7 +95,20 @@ class Board:
     def describe(self) -> str:
         """e.g. "chessboard 9x6 inner corners, 30.00 mm squares"."""
         mm = 1e3 * self.square_m
+        if self.kind == "charuco":
+            return (
+                f"ChArUco {self.cols + 1}x{self.rows + 1} squares ({self.cols}x{self.rows} "
+                f"inner corners), {mm:.2f} mm squares, {1e3 * self.marker_m:.2f} mm "
+                f"{self.dictionary} markers"
+            )
         return f"chessboard {self.cols}x{self.rows} inner corners, {mm:.2f} mm squares"
+
+    def cv_board(self) -> cv2.aruco.CharucoBoard:
+        """The OpenCV ChArUco board (charuco only)."""
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        return cv2.aruco.CharucoBoard(
+            (self.cols + 1, self.rows + 1), self.square_m, self.marker_m, d
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,7 +124,8 @@ class BandInput:
 class BandResult:
     """What calibrating one band found, besides the :class:`Band` itself.
 
-    corners_left: float32 (n_used, rows * cols, 2) detections in the left images (px);
+    corners_left: float32 (n_used, rows * cols, 2) detections in the left images (px; NaN
+    where a ChArUco corner was not seen in both views);
     used: indices of the pairs used (board found in both views); rvecs, tvecs: float64
     (n_used, 3) board poses in the (calibrated) left camera frame; per_view_error_px: RMS
     reprojection error of each used pair (px).
@@ -122,17 +166,39 @@ def read_board(root: Path) -> Board:
         raise FormatError(
             str(path), "board: missing (an object with type, inner_corners, square_m)"
         )
-    if b.get("type") != "chessboard":
-        raise FormatError(str(path), f"board.type: {b.get('type')!r} is not supported (chessboard)")
+    kind = b.get("type")
+    if kind not in BOARD_TYPES:
+        raise FormatError(str(path), f"board.type: {kind!r} is not supported {BOARD_TYPES}")
+    sq_any = b.get("square_m")
+    bad_square = (
+        isinstance(sq_any, bool) or not isinstance(sq_any, (int, float)) or not 0 < sq_any < 1
+    )
+    sq = float(sq_any) if isinstance(sq_any, (int, float)) and not bad_square else 0.0
+    square_error = "board.square_m: expected a square side in metres (0 < s < 1)"
+    if kind == "charuco":
+        n = b.get("squares")
+        if not (
+            isinstance(n, list) and len(n) == 2 and all(isinstance(k, int) and k >= 4 for k in n)
+        ):
+            raise FormatError(str(path), "board.squares: expected [cols, rows] squares, ints >= 4")
+        if bad_square:
+            raise FormatError(str(path), square_error)
+        mk = b.get("marker_m")
+        if isinstance(mk, bool) or not isinstance(mk, (int, float)) or not (0 < mk < sq):
+            raise FormatError(str(path), "board.marker_m: expected a marker side < square_m (m)")
+        dictionary = b.get("dictionary", "DICT_5X5_100")
+        try:
+            return Board(n[0] - 1, n[1] - 1, sq, "charuco", float(mk), str(dictionary))
+        except ValueError as exc:
+            raise FormatError(str(path), f"board.dictionary: {exc}") from exc
     ic = b.get("inner_corners")
     if not (
         isinstance(ic, list) and len(ic) == 2 and all(isinstance(n, int) and n >= 3 for n in ic)
     ):
         raise FormatError(str(path), "board.inner_corners: expected [cols, rows], ints >= 3")
-    sq = b.get("square_m")
-    if isinstance(sq, bool) or not isinstance(sq, (int, float)) or not (0 < sq < 1):
-        raise FormatError(str(path), "board.square_m: expected a square side in metres (0 < s < 1)")
-    return Board(int(ic[0]), int(ic[1]), float(sq))
+    if bad_square:
+        raise FormatError(str(path), square_error)
+    return Board(int(ic[0]), int(ic[1]), sq)
 
 
 def scan_bands(root: Path) -> list[BandInput]:
@@ -194,6 +260,32 @@ def detect_corners(img: np.ndarray, board: Board) -> np.ndarray | None:
     return corners.reshape(-1, 2).astype(np.float32)
 
 
+_DETECTORS: dict[Board, cv2.aruco.CharucoDetector] = {}
+
+
+def detect_board(img: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray] | None:
+    """uint8 grey (H, W) -> (ids int64 (N,) ascending, float32 (N, 2) sub-pixel corners), or
+    None. A chessboard gives all its corners or none (ids 0 .. N - 1, in the order
+    findChessboardCorners found them); a ChArUco board the corners whose neighbouring markers
+    were found (cv2.aruco.CharucoDetector: corners interpolated from the markers and refined
+    to sub-pixel)."""
+    if board.kind == "chessboard":
+        pts = detect_corners(img, board)
+        return None if pts is None else (np.arange(len(pts)), pts)
+    det = _DETECTORS.get(board)
+    if det is None:
+        det = _DETECTORS[board] = cv2.aruco.CharucoDetector(board.cv_board())
+    corners, ids, _, _ = det.detectBoard(img)
+    if ids is None or len(ids) < 4:
+        return None
+    ids = ids.ravel().astype(np.int64)
+    order = np.argsort(ids)
+    # (cornerSubPix on top, with the chessboard's window rule, measured worse: 0.29 / 0.45 px
+    # against 0.15 / 0.30 px reprojection error at 0.5 / 0.7 m, 640x480: the markers'
+    # edges near each corner pull it)
+    return ids[order], corners.reshape(-1, 2)[order].astype(np.float32)
+
+
 def _same_order(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     """Right corners in the left's order (findChessboardCorners may start from either end)."""
     dl = left[-1] - left[0]
@@ -221,6 +313,7 @@ def calibrate_band(
     obj: list[np.ndarray] = []
     cl: list[np.ndarray] = []
     cr: list[np.ndarray] = []
+    cids: list[np.ndarray] = []
     used: list[int] = []
     size = image_size
     for i, (lp, rp) in enumerate(inp.pairs):
@@ -233,12 +326,21 @@ def calibrate_band(
             raise ShapeMismatchError(
                 f"{lp} (all images must have one size)", left.shape, (size[1], size[0])
             )
-        a, b = detect_corners(left, board), detect_corners(right, board)
-        if a is None or b is None:
+        da, db = detect_board(left, board), detect_board(right, board)
+        if da is None or db is None:
             continue
-        obj.append(objp)
+        if board.kind == "chessboard":
+            ids, a, b = da[0], da[1], _same_order(da[1], db[1])
+        else:  # the corners both views identified
+            ids = np.intersect1d(da[0], db[0])
+            if ids.size < MIN_CHARUCO_CORNERS:
+                continue
+            a = da[1][np.searchsorted(da[0], ids)]
+            b = db[1][np.searchsorted(db[0], ids)]
+        obj.append(objp[ids])
         cl.append(a)
-        cr.append(_same_order(a, b))
+        cr.append(b)
+        cids.append(ids)
         used.append(i)
     assert size is not None  # at least one pair was read (scan_bands guarantees it)
     if len(used) < min_pairs:
@@ -274,12 +376,20 @@ def calibrate_band(
         band=band,
         n_pairs=len(inp.pairs),
         used=tuple(used),
-        corners_left=np.stack(cl),
+        corners_left=_by_id(cl, cids, len(objp)),
         rvecs=np.array([r.ravel() for r in rv], np.float64),
         tvecs=np.array([t.ravel() for t in tv], np.float64),
         per_view_error_px=np.sqrt(np.mean(np.square(per_view), axis=1)).ravel(),
     )
     return res, size
+
+
+def _by_id(points: list[np.ndarray], ids: list[np.ndarray], n: int) -> np.ndarray:
+    """float32 (views, n, 2): each view's points at their corner ids, NaN where not seen."""
+    out = np.full((len(points), n, 2), np.nan, np.float32)
+    for k, (p, i) in enumerate(zip(points, ids, strict=True)):
+        out[k, i] = p
+    return out
 
 
 def calibrate_folder(

@@ -36,6 +36,7 @@ from edge.camera import EndOfStream, PinholeRig, SourceError, StereoSource
 from edge.core.config import Config, to_dict
 from edge.runtime.health import HealthMonitor, rss_mb
 from edge.runtime.pool import FrameSlot, SlotPool, SlotQueue
+from edge.stereo.postprocess import masked_median
 
 log = logging.getLogger("edge.runtime")
 
@@ -149,6 +150,7 @@ class Runtime:
             cost=st.cost,
             model=st.model,
             paths=st.paths,
+            median=st.median,
             threads=st.threads,
             tile_rows=st.tile_rows,
             workspace_mb=st.workspace_mb,
@@ -188,8 +190,9 @@ class Runtime:
             min_neighbours=p.min_neighbours,
             neighbour_tol_px=p.neighbour_tol_px,
         )
-        self._valid = np.zeros((H, W), bool)  # per-frame masks of compute(), reused
-        self._valid_on = np.zeros((H, W), bool)
+        # compute()'s target-median histogram (1/16 px bins over the search range)
+        self._hist = np.zeros(16 * (cfg.stereo.max_disp - cfg.stereo.min_disp + 1), np.int64)
+        self._no_mask = np.zeros((1, 1), np.uint8)
         rt = cfg.runtime
         count = rt.queue_frames + rt.record_queue_frames + 2  # + one capturing, one computing
         self.pool = SlotPool(count, (H, W), self.points.xyz.shape[0])
@@ -365,20 +368,13 @@ class Runtime:
             "points": t2 - t1,
             "total": t2 - t0,
         }
-        valid = np.isfinite(slot.disparity, out=self._valid)
-        mask = pipe.last_mask
-        if mask is not None and mask.any():
-            on = mask.view(bool)
-            sel = np.logical_and(valid, on, out=self._valid_on)
-            valid_ratio = float(np.count_nonzero(sel)) / float(np.count_nonzero(on))
-            d = slot.disparity[sel]
-        else:
-            valid_ratio = float(np.count_nonzero(valid)) / valid.size
-            d = slot.disparity[valid]
-        target_m = None
-        if d.size:
-            dm = float(np.median(d))
-            target_m = cal.focal_px * cal.baseline_m / dm if dm > 0 else None
+        # the target's median disparity from a histogram: no per-frame copy of the selection
+        mask = pipe.last_mask if pipe.last_mask is not None else self._no_mask
+        masked = pipe.last_mask is not None and bool(mask.any())
+        dm, n = masked_median(slot.disparity, mask, masked, float(pipe.min_disp), self._hist)
+        denom = float(np.count_nonzero(mask)) if masked else float(slot.disparity.size)
+        valid_ratio = n / denom
+        target_m = cal.focal_px * cal.baseline_m / dm if n and dm > 0 else None
         if self.selector is not None:
             new_band = self.selector.update(target_m)
             slot.stats["band"] = band

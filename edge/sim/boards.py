@@ -1,4 +1,4 @@
-"""Chessboard calibration images rendered through the flat-port model (projector off).
+"""Chessboard and ChArUco calibration images rendered through the flat-port model (projector off).
 
 :func:`write_board_set` writes the folder layout ``auv-edge calibrate`` reads::
 
@@ -11,6 +11,8 @@
 
     {"schema_version": 1,
      "board": {"type": "chessboard", "inner_corners": [cols, rows], "square_m": 0.03},
+        (or {"type": "charuco", "squares": [cols + 1, rows + 1], "square_m": ...,
+             "marker_m": ..., "dictionary": "DICT_5X5_100"})
      "sim": {"rig": {...FlatPortRig fields...},
              "poses": {"d0.50": [{"R": 3x3, "t": [x, y, z]}, ...], ...}}}
 
@@ -24,8 +26,9 @@ stratified over the field (corners, edges, centre), the whole board in both view
 
 Rendering: every pixel's ss x ss rays (default 4 x 4) are traced through the port onto the
 board plane and the chessboard (black 0.1, white 0.9, one square of white margin) is
-evaluated exactly -- only inside the board's bounding box, the rest is background; rays that
-miss see dark water; 1 grey level of Gaussian noise.
+evaluated exactly (a ChArUco board: OpenCV's own drawing of it at 64 texels per square,
+looked up nearest, so the squares' edges stay exact) -- only inside the board's bounding
+box, the rest is background; rays that miss see dark water; 1 grey level of Gaussian noise.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +102,65 @@ class ChessBoard:
         """One line, e.g. "chessboard 9x6 inner corners, 30.00 mm squares"."""
         mm = 1e3 * self.square_m
         return f"chessboard {self.cols}x{self.rows} inner corners, {mm:.2f} mm squares"
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``board`` entry of boards.json."""
+        return {"type": "chessboard", "inner_corners": [self.cols, self.rows],
+                "square_m": self.square_m}  # fmt: skip
+
+
+_TEXELS = 64  # ChArUco texture: texels per square
+
+
+@dataclass(frozen=True, slots=True)
+class CharucoBoard(ChessBoard):
+    """OpenCV's ChArUco board: (cols + 1) x (rows + 1) squares (cols x rows inner corners)
+    with ArUco markers of side marker_m from ``dictionary`` in the white squares, one square
+    of white margin. Same board coordinates as :class:`ChessBoard` (origin at the first
+    inner corner), so corner id k sits at (k % cols, k // cols) x square_m."""
+
+    marker_m: float = 0.022
+    dictionary: str = "DICT_5X5_100"
+    _texture: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        ChessBoard.__post_init__(self)
+        import cv2
+
+        if not 0 < self.marker_m < self.square_m:
+            raise ValueError(f"marker_m must be in (0, square_m), got {self.marker_m}")
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        brd = cv2.aruco.CharucoBoard(
+            (self.cols + 1, self.rows + 1), self.square_m, self.marker_m, d
+        )
+        size = ((self.cols + 1) * _TEXELS, (self.rows + 1) * _TEXELS)
+        tex = brd.generateImage(size, marginSize=0, borderBits=1)
+        object.__setattr__(self, "_texture", np.where(tex > 127, 0.9, 0.1).astype(np.float32))
+
+    def value(self, uv: np.ndarray) -> np.ndarray:
+        s = self.square_m
+        tx = np.floor((uv[:, 0] + s) / s * _TEXELS)
+        ty = np.floor((uv[:, 1] + s) / s * _TEXELS)
+        th, tw = self._texture.shape
+        inside = (tx >= 0) & (tx < tw) & (ty >= 0) & (ty < th)
+        board = (uv[:, 0] >= -2 * s) & (uv[:, 0] <= (self.cols + 1) * s)
+        board &= (uv[:, 1] >= -2 * s) & (uv[:, 1] <= (self.rows + 1) * s)
+        ix = np.clip(tx, 0, tw - 1).astype(np.intp)
+        iy = np.clip(ty, 0, th - 1).astype(np.intp)
+        val = np.where(inside, self._texture[iy, ix], 0.9)
+        return np.where(board, val, np.nan)
+
+    def describe(self) -> str:
+        return (
+            f"ChArUco {self.cols + 1}x{self.rows + 1} squares ({self.cols}x{self.rows} inner "
+            f"corners), {1e3 * self.square_m:.2f} mm squares, {1e3 * self.marker_m:.2f} mm "
+            f"{self.dictionary} markers"
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": "charuco", "squares": [self.cols + 1, self.rows + 1],
+                "square_m": self.square_m, "marker_m": self.marker_m,
+                "dictionary": self.dictionary}  # fmt: skip
 
 
 def _rot(ax: float, ay: float, az: float) -> np.ndarray:
@@ -267,11 +329,7 @@ def write_board_set(
             all_poses[name].append({"R": R.tolist(), "t": t.tolist()})
     doc = {
         "schema_version": BOARDS_SCHEMA,
-        "board": {
-            "type": "chessboard",
-            "inner_corners": [brd.cols, brd.rows],
-            "square_m": brd.square_m,
-        },
+        "board": brd.to_json(),
         "sim": {"rig": rig_to_json(rig), "poses": all_poses},
     }
     (root / BOARDS_JSON).write_text(json.dumps(doc, indent=1) + "\n")

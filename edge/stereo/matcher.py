@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 from edge.stereo.census import CENSUS_BLOCKS, census_transform
-from edge.stereo.postprocess import fill_invalid, remove_speckles, to_grey_into
+from edge.stereo.postprocess import MedianFilter, fill_invalid, remove_speckles, to_grey_into
 from edge.stereo.sgm import COST_CENSUS, COST_FEATURES, sgm_strips
 from edge.stereo.wta import lr_check
 
@@ -44,6 +44,7 @@ class SGMParams:
     lr_max_diff: float = 1.0  # px; negative disables the left-right check
     speckle_size: int = 50  # px; 0 disables speckle removal
     speckle_range: float = 1.0  # px: neighbours closer than this join a speckle region
+    median: int = 0  # k x k median of the valid disparities after the checks (3 or 5); 0 = off
     fill: bool = False  # fill invalid pixels from the background side of each row (dense output)
     census_window: tuple[int, int] = (9, 7)
 
@@ -56,6 +57,8 @@ class SGMParams:
             raise ValueError(f"uniqueness must be in [0, 100), got {self.uniqueness}")
         if self.speckle_size < 0:
             raise ValueError(f"speckle_size must be >= 0, got {self.speckle_size}")
+        if self.median not in (0, 3, 5):
+            raise ValueError(f"median must be 0 (off), 3 or 5, got {self.median}")
 
     def p2_lut(self) -> np.ndarray:
         """int16 (256,): P2 for each absolute intensity step along a path."""
@@ -155,6 +158,7 @@ class StereoMatcher:
         # the budget covers every buffer: what is not S (per image and per worker) first
         fw = W + D + abs(int(min_disp)) if feature_dim else 1
         per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4)  # grey, census, range, disp x2, ...
+        per_image += H * W * 14 if self.params.median else 0  # the median filter's buffers
         per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
         per_worker += max(int(feature_dim), 1) * (fw + W) * 4
         fixed = per_image + workers * per_worker
@@ -189,6 +193,7 @@ class StereoMatcher:
         self._range = np.zeros((2, H, W), np.int32)
         self._disp = np.empty((H, W), np.float32)
         self._disp_r = np.empty((H, W), np.float32)
+        self._median = MedianFilter((H, W), self.params.median) if self.params.median else None
         self._labels = np.empty((H, W), np.int32)
         self._queue = np.empty(H * W, np.int32)
         self._no_volume = np.zeros((1, 1, 1), np.uint8)
@@ -223,7 +228,7 @@ class StereoMatcher:
                 self._labels,
                 self._queue,
             )
-        )
+        ) + (self._median.nbytes if self._median is not None else 0)
 
     @property
     def right_disparity(self) -> np.ndarray:
@@ -307,9 +312,12 @@ class StereoMatcher:
             remove_speckles(
                 self._disp, p.speckle_size, np.float32(p.speckle_range), self._labels, self._queue
             )
+        disp = self._disp
+        if self._median is not None:
+            disp = self._median(disp)
         if p.fill:
-            fill_invalid(self._disp)
+            fill_invalid(disp)
         if out is None:
-            return self._disp
-        np.copyto(out, self._disp)
+            return disp
+        np.copyto(out, disp)
         return out

@@ -1,7 +1,8 @@
-"""Post-processing kernels: small-speckle removal, colour to grey."""
+"""Post-processing kernels: small-speckle removal, median filter, fill, colour to grey."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numba import njit, prange
 
@@ -93,3 +94,118 @@ def fill_invalid(disp):  # pragma: no cover
                 filled[y] += x1 - x
             x = x1
     return filled.sum()
+
+
+@njit(cache=True, parallel=True, boundscheck=False)
+def _zero_invalid(disp, zeroed, valid):  # pragma: no cover
+    H, W = disp.shape
+    for y in prange(H):
+        for x in range(W):
+            v = disp[y, x]
+            ok = not np.isnan(v)
+            valid[y, x] = 1 if ok else 0
+            zeroed[y, x] = v if ok else np.float32(0.0)
+
+
+@njit(cache=True, parallel=True, boundscheck=False)
+def _merge_medians(disp, med_k, full_k, k, out):  # pragma: no cover
+    """out: med_k where the k x k window is all valid; else, at a valid pixel, the median of
+    the valid pixels of its window when they are more than half of it (a per-pixel sort: the
+    slow path, taken only next to holes and borders); else the pixel's own value."""
+    H, W = disp.shape
+    r = k // 2
+    need = (k * k) // 2 + 1
+    for y in prange(H):
+        buf = np.empty(k * k, np.float32)
+        for x in range(W):
+            v = disp[y, x]
+            if full_k[y, x]:
+                out[y, x] = med_k[y, x]
+                continue
+            out[y, x] = v
+            if np.isnan(v):
+                continue
+            n = 0
+            for yy in range(max(y - r, 0), min(y + r + 1, H)):
+                for xx in range(max(x - r, 0), min(x + r + 1, W)):
+                    u = disp[yy, xx]
+                    if not np.isnan(u):
+                        i = n  # insertion into the sorted buf[:n]
+                        while i > 0 and buf[i - 1] > u:
+                            buf[i] = buf[i - 1]
+                            i -= 1
+                        buf[i] = u
+                        n += 1
+            if n >= need:
+                out[y, x] = (
+                    buf[n // 2] if n % 2 else np.float32(0.5) * (buf[n // 2 - 1] + buf[n // 2])
+                )
+
+
+class MedianFilter:
+    """k x k median of a disparity map (k = 3 or 5) that never mixes invalid pixels in.
+
+    The post-filter of Hirschmueller's SGM (TPAMI 2008): it removes most of the matching
+    noise of a smooth surface (about 0.2 px after subpixel interpolation) and isolated
+    outliers. Each valid pixel takes the median of the valid pixels of its window when they
+    are more than half of it, else keeps its value; invalid pixels stay invalid and no hole
+    is filled. Where the whole window is valid (most pixels) OpenCV's sorting-network median
+    does it; only pixels next to holes or the border are sorted one by one in Numba (that
+    for every pixel measured 156 ms at 640x480 for 5x5; this ~10 ms on a map with few holes).
+    Every buffer is allocated here, once.
+    """
+
+    def __init__(self, shape: tuple[int, int], k: int) -> None:
+        if k not in (3, 5):
+            raise ValueError(f"median window must be 3 or 5, got {k}")
+        H, W = shape
+        self.k = k
+        self._zeroed = np.empty((H, W), np.float32)
+        self._valid = np.empty((H, W), np.uint8)
+        self._full = np.empty((H, W), np.uint8)
+        self._med = np.empty((H, W), np.float32)
+        self.out = np.empty((H, W), np.float32)
+        self._kernel = np.ones((k, k), np.uint8)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self._zeroed, self._valid, self._full, self._med, self.out))
+
+    def __call__(self, disp: np.ndarray) -> np.ndarray:
+        """float32 (H, W), NaN invalid -> the filtered map (``self.out``, reused)."""
+        _zero_invalid(disp, self._zeroed, self._valid)
+        cv2.erode(self._valid, self._kernel, dst=self._full, borderType=cv2.BORDER_CONSTANT,
+                  borderValue=0)  # fmt: skip
+        cv2.medianBlur(self._zeroed, self.k, dst=self._med)
+        _merge_medians(disp, self._med, self._full, self.k, self.out)
+        return self.out
+
+
+@njit(cache=True, boundscheck=False)
+def masked_median(disp, mask, use_mask, d0, hist):  # pragma: no cover
+    """(median, count) of the valid disparities (where ``mask`` is nonzero when
+    ``use_mask``), from a histogram of ``hist.size`` bins of 1/16 px starting at ``d0``
+    (values outside are clamped into the end bins): no copy of the selection, no sort.
+    The lower median, as the centre of its bin (1/32 px at most from the exact value); NaN when
+    no pixel counts."""
+    hist[:] = 0
+    H, W = disp.shape
+    nb = hist.size
+    n = 0
+    for y in range(H):
+        for x in range(W):
+            v = disp[y, x]
+            if np.isnan(v) or (use_mask and mask[y, x] == 0):
+                continue
+            b = int((v - d0) * 16.0)
+            hist[min(max(b, 0), nb - 1)] += 1
+            n += 1
+    if n == 0:
+        return np.nan, 0
+    half = (n + 1) // 2
+    acc = 0
+    for b in range(nb):
+        acc += hist[b]
+        if acc >= half:
+            return d0 + (b + 0.5) / 16.0, n
+    return d0 + (nb - 0.5) / 16.0, n

@@ -131,3 +131,23 @@ def test_sim_boards_bad_options(tmp_path, capsys) -> None:
     assert exc.value.code == 2
     assert main(["sim", "boards", "-o", str(tmp_path), "--distances", "0.12"]) == 2
     assert "--distances" in capsys.readouterr().err
+
+
+def test_charuco_boards_calibrate(tmp_path, capsys) -> None:
+    """sim boards --board charuco, then calibrate: every band from identified corners."""
+    out = tmp_path / "charuco"
+    assert main(["sim", "boards", "-o", str(out), "--board", "charuco", "--poses", "5",
+                 "--rays", "2", "--distances", "0.5,0.7"]) == 0  # fmt: skip
+    assert "ChArUco 10x7 squares" in capsys.readouterr().out
+    assert main(["calibrate", str(out), "-o", str(tmp_path / "c.toml")]) == 0
+    text = capsys.readouterr().out
+    assert "d0.50: 5/5 pairs" in text and "d0.70: 5/5 pairs" in text
+    cal = read_calibration(tmp_path / "c.toml")
+    assert len(cal.bands) == 2
+    assert all(b.reprojection_error_px < 0.5 for b in cal.bands)  # 0.15 / 0.30 measured
+    assert "ChArUco" in cal.board
+    # a marker side that does not fit the square: a clear error naming the key
+    doc = (out / "boards.json").read_text().replace('"marker_m": 0.022', '"marker_m": 0.05')
+    (out / "boards.json").write_text(doc)
+    assert main(["calibrate", str(out), "-o", str(tmp_path / "c2.toml")]) == 2
+    assert "board.marker_m" in capsys.readouterr().err

@@ -30,6 +30,23 @@ def test_stereo_writes_pfm_and_colour_png(tmp_path, capsys) -> None:
     assert "d.pfm" in capsys.readouterr().out
 
 
+def test_stereo_median_keeps_holes_and_smooths(tmp_path) -> None:
+    args = ["stereo", str(SAMPLE / "left.png"), str(SAMPLE / "right.png"), "--max-disp", "64"]
+    assert main([*args, "-o", str(tmp_path / "a.pfm")]) == 0
+    assert main([*args, "-o", str(tmp_path / "b.pfm"), "--median", "5"]) == 0
+    a, b = read_pfm(tmp_path / "a.pfm"), read_pfm(tmp_path / "b.pfm")
+    np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))  # no hole filled or made
+    both = np.isfinite(a)
+    assert np.mean(a[both] != b[both]) > 0.5  # subpixel values move a little ...
+    assert np.median(np.abs(a[both] - b[both])) < 0.3  # ... not far
+
+    # smoother: smaller differences between horizontal neighbours
+    def rough(d: np.ndarray) -> float:
+        return float(np.nanmedian(np.abs(np.diff(d, axis=1))))
+
+    assert rough(b) <= rough(a)
+
+
 def test_stereo_accepts_grey_ppm_pgm(tmp_path) -> None:
     left = read_image(SAMPLE / "left.png", grey=True)[100:200, 100:260]
     right = read_image(SAMPLE / "right.png", grey=True)[100:200, 100:260]

@@ -110,13 +110,9 @@ def test_config_errors(tmp_path: Path) -> None:
         VehicleLinkConfig(url="udpin:nowhere")
     with pytest.raises(ConfigError, match=r"mavlink\.url"):
         VehicleLinkConfig(url="http://x:1")
-    with pytest.raises(ConfigError, match="unknown keys: colour"):
-        VehicleLinkConfig.from_mapping({"url": "udpout:127.0.0.1:14550", "colour": 1})
-    c = VehicleLinkConfig.from_mapping(
-        {"url": "udpout:127.0.0.1:14550", "component_id": 101, "allowed_sysids": [255],
-         "capture": {"mode": "auto"}, "camera": {"model_name": "x"}}
-    )  # fmt: skip
-    assert c.camera.component_id == 101 and c.policy.mode == "auto" and c.allowed_sysids == (255,)
+    # the camera's component id follows the link's
+    c = VehicleLinkConfig(url="udpout:127.0.0.1:14550", component_id=101, allowed_sysids=(255,))
+    assert c.camera.component_id == 101 and c.allowed_sysids == (255,)
 
 
 def test_port_in_use_is_a_link_error(tmp_path: Path) -> None:

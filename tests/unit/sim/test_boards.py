@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from edge.formats.images import read_image
-from edge.geometry.calibrate import Board, detect_corners
+from edge.geometry.calibrate import Board, detect_board, detect_corners
 from edge.geometry.refraction import FlatPort, FlatPortRig
 from edge.sim.boards import (
+    CharucoBoard,
     ChessBoard,
     render_board,
     rig_from_json,
@@ -117,3 +118,42 @@ def test_targets_scene_places_bodies_across_the_field() -> None:
     px = RIG.left.project(np.array([s.centre_m for s in scene.surfaces]))
     assert px[:, 0].min() < 100 and px[:, 0].max() > 220  # left and right of the image
     assert px[:, 1].min() < 80 and px[:, 1].max() > 160
+
+
+def test_charuco_corners_are_identified_and_land_where_the_port_model_projects_them() -> None:
+    """Each ChArUco corner the detector reports has the right id and sits < 0.3 px from the
+    exact projection; a board partly outside the image still gives the corners it shows."""
+    rig = FlatPortRig.parallel(640, 480, port=FlatPort(0.03, 0.01))
+    brd = CharucoBoard(9, 6, 0.03, 0.022, "DICT_4X4_50")
+    board = Board(9, 6, 0.03, "charuco", 0.022, "DICT_4X4_50")
+    objp = brd.object_points().astype(np.float64)
+    R, t = sample_poses(rig, brd, 0.55, 1, seed=2)[0]
+    # moved right until a third of its corners leave the view
+    for dx in np.arange(0.0, 0.4, 0.01):
+        if (rig.left.project(objp @ R.T + t + [dx, 0, 0])[:, 0] > 639).mean() > 0.33:
+            break
+    for shift in (0.0, dx):
+        tt = t + np.array([shift, 0.0, 0.0])
+        img = np.clip(render_board(rig.left, (640, 480), brd, R, tt, ss=3) * 255, 0, 255)
+        found = detect_board(np.rint(img).astype(np.uint8), board)
+        assert found is not None
+        ids, pts = found
+        truth = rig.left.project(objp @ R.T + tt)
+        inside = (truth[:, 0] > 0) & (truth[:, 0] < 639)
+        assert np.abs(pts - truth[ids]).max() < 0.3
+        if shift:
+            assert not inside.all() and 20 <= ids.size < len(objp)
+            assert inside[ids].all()
+        else:
+            assert ids.size == len(objp)
+
+
+def test_charuco_board_validation() -> None:
+    with pytest.raises(ValueError, match="marker"):
+        CharucoBoard(9, 6, 0.03, 0.04)
+    with pytest.raises(ValueError, match="marker side"):
+        Board(9, 6, 0.03, "charuco", 0.0)
+    with pytest.raises(ValueError, match="dictionary"):
+        Board(9, 6, 0.03, "charuco", 0.02, "DICT_NOPE")
+    with pytest.raises(ValueError, match="board type"):
+        Board(9, 6, 0.03, "circles")

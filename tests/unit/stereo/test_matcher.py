@@ -56,6 +56,16 @@ def test_subpixel_refinement_tracks_fractional_shift() -> None:
     assert np.nanmedian(np.abs(on - 6.4)) < np.nanmedian(np.abs(off - 6.4))
 
 
+def test_matcher_median_option_reduces_noise_and_is_validated() -> None:
+    left, right = textured_pair(64, 96, 6.4, seed=2)
+    plain = StereoMatcher((64, 96), 16).compute(left, right)[6:-6, 24:-6].copy()
+    med = StereoMatcher((64, 96), 16, params=SGMParams(median=5)).compute(left, right)
+    med = med[6:-6, 24:-6]
+    assert np.nanstd(med) < np.nanstd(plain)
+    with pytest.raises(ValueError, match="median"):
+        SGMParams(median=4)
+
+
 def test_min_disp_offsets_the_search() -> None:
     left, right = textured_pair(48, 96, 20.0, seed=4)
     disp = StereoMatcher((48, 96), max_disp=28, min_disp=16).compute(left, right)
