@@ -28,9 +28,11 @@ DEFAULT_CNN = "msnet3_trans"  # ms-cnn-fcn-3 (trans): better than msnet3 clean a
 DEFAULT_SEG = "unet"
 # SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE): the best of a grid on five
 # training scenes with one bubble condition each (bench/tune_cnn.py --model msnet3
-# --scenes 5 --conditions 1 --p1 4 8 16 --p2 64 128 256 --gamma 8); the result is flat
-# within 1 % over the grid (28.6 .. 29.5 % bad-2). Census defaults are tuned for Hamming
-# costs 0..63.
+# --scenes 5 --conditions 1 --p1 4 8 16 --p2 64 128 256 --gamma 8; flat within 1 %). For
+# the retrained msnet3_trans the same grid (--p1 4 8 16 32 --p2 64 128 256 512) is as flat
+# (23.75 .. 25.55 %) with p1 8 / p2 512 first and 16 / 256 at 24.40 %; kept, as 8 / 512 did
+# worse on the validation and blind pairs (BENCHMARKS.md). Census defaults are tuned for
+# Hamming costs 0..63.
 FEATURE_SCALE = 32.0
 CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 

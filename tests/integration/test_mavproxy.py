@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -20,23 +19,10 @@ REPO = Path(__file__).resolve().parents[2]
 MAVPROXY = REPO / ".venv-mavproxy" / "bin" / "mavproxy.py"
 sys.path.insert(0, str(REPO / "tests" / "unit" / "mavlink"))
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0", reason="pip install 'mavsdk>=4'")
-from mavlink_kit import DirBackend, LoopThread, free_udp_port  # noqa: E402
+from mavlink_kit import DirBackend, LoopThread, free_udp_port, poll  # noqa: E402
 from mavsdk.plugins.camera import Camera  # noqa: E402
 
 from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop  # noqa: E402
-
-
-def _poll(fn: Any, timeout_s: float, what: str) -> Any:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        try:
-            v = fn()
-            if v:
-                return v
-        except Exception:  # MAVSDK raises until the camera is known
-            pass
-        time.sleep(0.1)
-    pytest.fail(f"{what}: nothing after {timeout_s} s")
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason=f"{MAVPROXY} absent: run deploy/mavproxy-venv.sh")
@@ -69,7 +55,7 @@ def test_mavsdk_takes_a_photo_through_mavproxy(tmp_path: Path) -> None:
                 sdk.add_any_connection(f"udpin://127.0.0.1:{out}")
                 == mavsdk.ConnectionResult.SUCCESS
             )
-            system = _poll(
+            system = poll(
                 lambda: next((s for s in sdk.get_systems() if s.has_camera()), None),
                 30,
                 "our camera seen through MAVProxy",
@@ -77,9 +63,9 @@ def test_mavsdk_takes_a_photo_through_mavproxy(tmp_path: Path) -> None:
             camera = Camera(system)
             caps: list[Any] = []
             handle = camera.subscribe_capture_info(lambda ci, _ud: caps.append(ci))
-            _poll(lambda: camera.camera_list().cameras, 20, "camera information")
+            poll(lambda: camera.camera_list().cameras, 20, "camera information")
             camera.take_photo(100)
-            _poll(lambda: caps, 10, "capture info")
+            poll(lambda: caps, 10, "capture info")
             camera.unsubscribe_capture_info(handle)
             assert caps[0].is_success and caps[0].index == 0
             assert len(be.photos()) == 1

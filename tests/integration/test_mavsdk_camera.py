@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,28 +19,13 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit" / "mavlink"))
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0", reason="pip install 'mavsdk>=4'")
-from mavlink_kit import DirBackend, FakeAutopilot, LoopThread, free_udp_port  # noqa: E402
-from mavsdk.plugins.camera import Camera, CameraError  # noqa: E402
+from mavlink_kit import DirBackend, FakeAutopilot, LoopThread, free_udp_port, poll  # noqa: E402
+from mavsdk.plugins.camera import Camera  # noqa: E402
 
 from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop  # noqa: E402
 from firmware_interface.mavlink import messages as M  # noqa: E402
 
 CAM = 100
-
-
-def poll(fn: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    """``fn()`` until it returns something truthy without raising; fails after a timeout."""
-    end = time.monotonic() + timeout_s
-    last: object = None
-    while time.monotonic() < end:
-        try:
-            v = fn()
-            if v:
-                return v
-        except CameraError as exc:
-            last = exc
-        time.sleep(0.1)
-    pytest.fail(f"{what}: nothing after {timeout_s} s (last: {last})")
 
 
 @dataclass

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +12,8 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit" / "mavlink"))
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0", reason="pip install 'mavsdk>=4'")
-from mavlink_kit import FakeAutopilot, free_udp_port  # noqa: E402
-from mavsdk.plugins.camera import Camera, CameraError  # noqa: E402
+from mavlink_kit import FakeAutopilot, free_udp_port, poll  # noqa: E402
+from mavsdk.plugins.camera import Camera  # noqa: E402
 
 from edge.core.config import Config, with_overrides  # noqa: E402
 from edge.log.reader import open_recording  # noqa: E402
@@ -24,19 +23,6 @@ from edge.runtime.app import Runtime  # noqa: E402
 from edge.runtime.sink import McapSink, recorder_config  # noqa: E402
 
 CAM = 100
-
-
-def poll(fn: Any, timeout_s: float, what: str) -> Any:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        try:
-            v = fn()
-            if v:
-                return v
-        except CameraError:
-            pass
-        time.sleep(0.1)
-    pytest.fail(f"{what}: nothing after {timeout_s} s")
 
 
 def test_mavsdk_drives_the_runtime(tmp_path: Path) -> None:

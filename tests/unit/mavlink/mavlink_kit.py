@@ -26,6 +26,24 @@ from firmware_interface.mavlink.vehicle import VehicleState
 MiB = 1024 * 1024
 
 
+def poll(fn: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    """``fn()`` until it returns something truthy without raising (MAVSDK raises until the
+    camera is known); fails the test after ``timeout_s`` naming ``what`` and the last error."""
+    import pytest
+
+    end = time.monotonic() + timeout_s
+    last: object = None
+    while time.monotonic() < end:
+        try:
+            v = fn()
+            if v:
+                return v
+        except Exception as exc:
+            last = exc
+        time.sleep(0.1)
+    pytest.fail(f"{what}: nothing after {timeout_s} s (last: {last})")
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
