@@ -72,6 +72,7 @@ from edge.geometry.refraction import FlatPort, FlatPortRig  # noqa: E402
 from edge.sim.boards import BOARDS_JSON, ChessBoard, distance_folder, write_board_set  # noqa: E402
 from edge.sim.flatport_scene import Scene, render_pair, targets_scene  # noqa: E402
 from edge.stereo import SGMParams, StereoMatcher  # noqa: E402
+from edge.stereo.postprocess import MedianFilter  # noqa: E402
 
 CAL_DISTANCES = (0.50, 0.60, 0.70)
 BOARD = ChessBoard(8, 6, 0.015)
@@ -180,11 +181,14 @@ def evaluate(
     band: Band,
     rect: BandRectifier,
     align: tuple[np.ndarray, np.ndarray],
-    matcher: StereoMatcher,
     plain: StereoMatcher,
+    median: MedianFilter | None,
 ) -> dict[str, float]:
-    """RMSE (mm) of the matched and ideal reconstructions of one scene with one calibration
-    (``plain``: the same matcher without its median filter)."""
+    """RMSE (mm) of the matched and ideal reconstructions of one scene with one calibration.
+
+    ``plain`` matches once without the median; ``median`` (the runtime's post-filter, the
+    last step StereoMatcher would run with fill off) is applied to that same map, so the
+    runtime matcher's result and the no-median one come from one matching."""
     w, h = rig.width, rig.height
     (lx, ly), _ = band_maps(band, (w, h), fixed_point=False)
     raw = np.stack([lx, ly], -1).reshape(-1, 2).astype(np.float64)
@@ -215,14 +219,14 @@ def evaluate(
     out: dict[str, float] = {"ideal_mm": rmse(points(xs, ys, d_ideal), p_true)}
     rl, rrimg = np.empty_like(imgs[0]), np.empty_like(imgs[1])
     rect.rectify(imgs[0], imgs[1], 0, rl, rrimg)
-    full = matcher.compute(rl, rrimg)
-    disp = full[ys, xs]
+    raw_map = plain.compute(rl, rrimg)
+    raw_full = raw_map[ys, xs].copy()
+    disp = (median(raw_map) if median is not None else raw_map)[ys, xs]
     valid = np.isfinite(disp)
     out["matched_mm"] = rmse(points(xs[valid], ys[valid], disp[valid].astype(np.float64)),
                              p_true[valid])  # fmt: skip
     out["density"] = float(valid.mean())
-    # the same matcher without its median filter: how much of the error is matching noise
-    raw_full = plain.compute(rl, rrimg)[ys, xs]
+    # without the median filter: how much of the error is matching noise
     ok = np.isfinite(raw_full)
     out["matched_nomedian_mm"] = rmse(points(xs[ok], ys[ok], raw_full[ok].astype(np.float64)),
                                       p_true[ok])  # fmt: skip
@@ -267,10 +271,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     fb = [c.bands[0].rectified_focal_px * c.bands[0].baseline_m for c in cals.values()]
     lo = int(min(fb) / 0.90) // 2 * 2
     hi = int(np.ceil(max(fb) / 0.40))
-    # the runtime's census matcher: SGMParams as edge.pipeline builds them from [stereo]
-    params = dataclasses.replace(SGMParams(), median=args.median)
-    matcher = StereoMatcher((h, w), hi, lo, params=params)
-    plain = StereoMatcher((h, w), hi, lo, params=dataclasses.replace(params, median=0))
+    # the runtime's census matcher = StereoMatcher(SGMParams()) then its MedianFilter
+    plain = StereoMatcher((h, w), hi, lo, params=SGMParams())
+    median = MedianFilter((h, w), args.median) if args.median else None
     rows: list[dict[str, Any]] = []
     for dist in args.distances:
         scene = targets_scene(dist, rig)
@@ -283,7 +286,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         row: dict[str, Any] = {"distance_m": dist, "target_depth_m": depth, "band": used[7:]}
         for name in dict.fromkeys([*baselines, used]):
             row[name] = evaluate(rig, scene, imgs, cals[name].bands[0], rects[name],
-                                 aligns[name], matcher, plain)  # fmt: skip
+                                 aligns[name], plain, median)  # fmt: skip
         row["bands"] = row[used]
         if used not in baselines:
             del row[used]

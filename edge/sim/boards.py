@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from edge.formats.images import write_image
+from edge.geometry.calibrate import Board
 from edge.geometry.refraction import FlatPort, FlatPortCamera, FlatPortRig
 from edge.sim.flatport_scene import trace_image
 
@@ -98,10 +99,13 @@ class ChessBoard:
         black = sq & ((a + b) % 2 == 0)
         return np.where(board, np.where(black, 0.1, 0.9), np.nan)
 
+    def spec(self) -> Board:
+        """The calibrator's description of this board (edge.geometry.calibrate.Board)."""
+        return Board(self.cols, self.rows, self.square_m)
+
     def describe(self) -> str:
         """One line, e.g. "chessboard 9x6 inner corners, 30.00 mm squares"."""
-        mm = 1e3 * self.square_m
-        return f"chessboard {self.cols}x{self.rows} inner corners, {mm:.2f} mm squares"
+        return self.spec().describe()
 
     def to_json(self) -> dict[str, Any]:
         """The ``board`` entry of boards.json."""
@@ -125,17 +129,13 @@ class CharucoBoard(ChessBoard):
 
     def __post_init__(self) -> None:
         ChessBoard.__post_init__(self)
-        import cv2
-
-        if not 0 < self.marker_m < self.square_m:
-            raise ValueError(f"marker_m must be in (0, square_m), got {self.marker_m}")
-        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
-        brd = cv2.aruco.CharucoBoard(
-            (self.cols + 1, self.rows + 1), self.square_m, self.marker_m, d
-        )
+        brd = self.spec().cv_board()  # validates marker_m and dictionary
         size = ((self.cols + 1) * _TEXELS, (self.rows + 1) * _TEXELS)
         tex = brd.generateImage(size, marginSize=0, borderBits=1)
         object.__setattr__(self, "_texture", np.where(tex > 127, 0.9, 0.1).astype(np.float32))
+
+    def spec(self) -> Board:
+        return Board(self.cols, self.rows, self.square_m, "charuco", self.marker_m, self.dictionary)
 
     def value(self, uv: np.ndarray) -> np.ndarray:
         s = self.square_m
@@ -149,13 +149,6 @@ class CharucoBoard(ChessBoard):
         iy = np.clip(ty, 0, th - 1).astype(np.intp)
         val = np.where(inside, self._texture[iy, ix], 0.9)
         return np.where(board, val, np.nan)
-
-    def describe(self) -> str:
-        return (
-            f"ChArUco {self.cols + 1}x{self.rows + 1} squares ({self.cols}x{self.rows} inner "
-            f"corners), {1e3 * self.square_m:.2f} mm squares, {1e3 * self.marker_m:.2f} mm "
-            f"{self.dictionary} markers"
-        )
 
     def to_json(self) -> dict[str, Any]:
         return {"type": "charuco", "squares": [self.cols + 1, self.rows + 1],

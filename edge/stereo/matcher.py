@@ -158,7 +158,7 @@ class StereoMatcher:
         # the budget covers every buffer: what is not S (per image and per worker) first
         fw = W + D + abs(int(min_disp)) if feature_dim else 1
         per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4)  # grey, census, range, disp x2, ...
-        per_image += H * W * 14 if self.params.median else 0  # the median filter's buffers
+        per_image += H * W * MedianFilter.BYTES_PER_PIXEL if self.params.median else 0
         per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
         per_worker += max(int(feature_dim), 1) * (fw + W) * 4
         fixed = per_image + workers * per_worker

@@ -155,6 +155,8 @@ class MedianFilter:
     Every buffer is allocated here, once.
     """
 
+    BYTES_PER_PIXEL = 14  # float32 x 3 + uint8 x 2: what __init__ allocates
+
     def __init__(self, shape: tuple[int, int], k: int) -> None:
         if k not in (3, 5):
             raise ValueError(f"median window must be 3 or 5, got {k}")
