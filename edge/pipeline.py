@@ -24,15 +24,15 @@ from edge.stereo import SGMParams, StereoMatcher
 if TYPE_CHECKING:
     from edge.infer import ModelFile
 
-DEFAULT_CNN = "msnet3_trans"  # ms-cnn-fcn-3 (trans): better than msnet3 clean and with bubbles
+DEFAULT_CNN = "msnet1_trans"  # the best net measured, clean and with bubbles (BENCHMARKS.md)
 DEFAULT_SEG = "unet"
-# SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE): the best of a grid on five
-# training scenes with one bubble condition each (bench/tune_cnn.py --model msnet3
-# --scenes 5 --conditions 1 --p1 4 8 16 --p2 64 128 256 --gamma 8; flat within 1 %). For
-# the retrained msnet3_trans the same grid (--p1 4 8 16 32 --p2 64 128 256 512) is as flat
-# (23.75 .. 25.55 %) with p1 8 / p2 512 first and 16 / 256 at 24.40 %; kept, as 8 / 512 did
-# worse on the validation and blind pairs (BENCHMARKS.md). Census defaults are tuned for
-# Hamming costs 0..63.
+# SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE), tuned on training scenes
+# (bench/tune_cnn.py --scenes 5 --conditions 2 --gamma 8; never the validation or blind
+# pairs). For msnet1_trans after its first bubble stage, two grids (--p1 8 16 32 --p2 128
+# 256 512, then --p1 32 48 64 --p2 192 256 384) are flat (21.45 .. 22.55 %): p1 32 / p2 256
+# first, 16 / 256 at 21.72 %; 32 / 256 changed the validation and blind figures by less
+# than their noise (7.52 -> 7.49 % clean, 13.76 -> 13.85 % with bubbles), so 16 / 256
+# stays, as for the earlier nets. Census defaults are tuned for Hamming costs 0..63.
 FEATURE_SCALE = 32.0
 CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 

@@ -13,6 +13,12 @@ Input: (N, 1, H, W) float32, the grey image scaled to [0, 1] (g / 255). The firs
 normalises it locally (mean and standard deviation over a ``norm`` x ``norm`` window,
 borders not padded with zeros), so brightness, attenuation, vignetting and flicker do not
 reach the branches, and training crops see exactly what whole tiles see at run time.
+The window and ``eps`` (added to the standard deviation) matter more than any other
+setting measured: a 15 px window with eps 0.02 (1/50 of the grey range) fattened
+foreground edges and flattened the cost on faint texture, where SGM then carried the
+foreground's disparity across the background; 5 px with eps 0.001 (about a quarter of a
+grey level) keeps the faint texture census sees (validation bad-2 of the same weights 9.9
+-> 7.0 % before any fine-tuning; BENCHMARKS.md).
 Output: (N, F, H, W) float32, unit length along F.
 """
 
@@ -43,7 +49,7 @@ class LocalNorm(nn.Module):
     """(x - local mean) / (local std + eps) over a k x k window (mean over the pixels
     inside the image only, so a crop's border sees what the whole image's border sees)."""
 
-    def __init__(self, k: int = 15, eps: float = 0.02) -> None:
+    def __init__(self, k: int = 5, eps: float = 0.001) -> None:
         super().__init__()
         self.k, self.eps = k, eps
 
@@ -59,11 +65,24 @@ class MSNet(nn.Module):
     """ms-cnn-fcn-N: ``scales`` branches at x1, x2, x4 ... max-pooled inputs, fused."""
 
     def __init__(
-        self, scales: int = 3, ch: int = 32, depth: int = 4, feat: int = 32, norm: int = 15
+        self,
+        scales: int = 3,
+        ch: int = 32,
+        depth: int = 4,
+        feat: int = 32,
+        norm: int = 5,
+        eps: float = 0.001,
     ) -> None:
         super().__init__()
-        self.config = {"scales": scales, "ch": ch, "depth": depth, "feat": feat, "norm": norm}
-        self.norm = LocalNorm(norm)
+        self.config = {
+            "scales": scales,
+            "ch": ch,
+            "depth": depth,
+            "feat": feat,
+            "norm": norm,
+            "eps": eps,
+        }
+        self.norm = LocalNorm(norm, eps)
         if not 1 <= scales <= 4:
             raise ValueError(f"scales must be 1..4, got {scales}")
         self.scales = scales

@@ -4,13 +4,16 @@
     .venv/bin/python -m models.train_msnet --scales 3 --init models/msnet3.pt --bubbles \\
         --steps 200 --lr 3e-4 --out models/msnet3_trans.onnx      # transfer learning
 
-Recipe (the same for every variant of the ablation): dense crops of the real training
-scenes (``models.stereo_data``: all shared scenes but the validation families), photometric
-and water augmentation, and a hinge (margin) loss on cosine similarities: for each sampled
-left pixel the similarity to its GT match must exceed the similarity to each negative
-(matches 2..10 px off, both sides) by ``margin``. Adam, cosine-decayed learning rate, one
-thread (``--threads``). ``--bubbles`` draws the pairs from the bubble database (the paper's 8
-conditions plus the clean pair): the transfer-learning stage, started from ``--init``.
+Recipe (the same for every variant of the ablation): the input locally normalised over
+5 x 5 px with eps 0.001 (``--norm``, ``--eps``; the nets of earlier sessions used 15 / 0.02
+and were fine-tuned from there, as their cards' ``init_card`` chain says), dense crops of
+the real training scenes (``models.stereo_data``: all shared scenes but the validation
+families), photometric and water augmentation, and the dense contrastive loss (``--loss
+ce``: softmax over the candidate disparities, soft target at the GT) or a hinge on cosine
+similarities (``--loss hinge``: the GT match must beat each negative 2..10 px off by
+``margin``). Adam, cosine-decayed learning rate, ``--threads`` threads. ``--bubbles``
+draws the pairs from the bubble database (the paper's 8 conditions plus the clean pair):
+the transfer-learning stage, started from ``--init``.
 The weights are saved next to the ONNX file as ``.pt`` (for ``--init``; not shipped).
 """
 
@@ -178,8 +181,10 @@ def train(
         opt.step()
         run_l += float(loss.detach())
         run_a += acc
-        if step % log_every == 0 or step == steps:
-            n = log_every if step % log_every == 0 else step % log_every
+        out_of_time = minutes is not None and time.perf_counter() - t0 > minutes * 60
+        if step % log_every == 0 or step == steps or out_of_time:
+            # the log's last entry is the last step done, also when the time budget ends it
+            n = step % log_every or log_every
             entry = {
                 "step": step,
                 "loss": round(run_l / n, 4),
@@ -191,11 +196,28 @@ def train(
             run_l = run_a = 0.0
         if checkpoint is not None and checkpoint_every and step % checkpoint_every == 0:
             torch.save(net.state_dict(), checkpoint)
-        if minutes is not None and time.perf_counter() - t0 > minutes * 60:
+        if out_of_time:
             print(f"time budget reached at step {step}", flush=True)
             break
     net.eval()
     return log
+
+
+def _init_card(init: Path | None) -> dict[str, object] | None:
+    """What the ``--init`` weights were: their card's recipe (the card beside the .pt), so a
+    fine-tuned net's card tells the whole chain of commands that reproduces it."""
+    if init is None or not init.with_suffix(".json").is_file():
+        return None
+    card = json.loads(init.with_suffix(".json").read_text())
+    tr = card.get("training", {})
+    return {
+        "name": card.get("name"),
+        "architecture": card.get("architecture"),
+        "steps_done": tr.get("steps_done"),
+        "bubble_database": tr.get("bubble_database"),
+        "init_card": tr.get("init_card"),
+        "reproduce": card.get("reproduce"),
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -204,6 +226,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--ch", type=int, default=32)
     ap.add_argument("--depth", type=int, default=4)
     ap.add_argument("--feat", type=int, default=32)
+    ap.add_argument("--norm", type=int, default=5, help="local normalisation window (px)")
+    ap.add_argument("--eps", type=float, default=0.001, help="local normalisation: std + eps")
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--minutes", type=float, default=None, help="stop early after this")
     ap.add_argument("--batch", type=int, default=6)
@@ -235,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"{len(pairs)} training pairs in {time.perf_counter() - t0:.0f}s", flush=True)
     sampler = CropSampler(pairs, h=args.crop, w=args.crop, seed=args.seed)
 
-    net = MSNet(args.scales, args.ch, args.depth, args.feat)
+    net = MSNet(args.scales, args.ch, args.depth, args.feat, args.norm, args.eps)
     if args.init is not None:
         state = torch.load(args.init, map_location="cpu", weights_only=True)
         net.load_state_dict(state)
@@ -275,6 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "validation_scenes": list(VALIDATION),
             "bubble_database": bool(args.bubbles),
             "init": str(args.init) if args.init else None,
+            "init_card": _init_card(args.init),
             "steps_done": int(log[-1]["step"]) if log else 0,
             "batch": args.batch,
             "crop": args.crop,

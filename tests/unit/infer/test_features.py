@@ -68,7 +68,8 @@ def test_features_equal_torch_on_the_whole_image(model3: Path) -> None:
     card = json.loads(model3.with_suffix(".json").read_text())
     cfg = card["architecture"]
     torch.manual_seed(0)
-    net = MSNet(cfg["scales"], cfg["ch"], cfg["depth"], cfg["feat"]).eval()
+    keys = ("scales", "ch", "depth", "feat", "norm", "eps")
+    net = MSNet(**{k: cfg[k] for k in keys if k in cfg}).eval()
     left, right = _pair(96, 128)  # multiples of 4: no padding
     fx = FeatureExtractor(load_model(model3), (96, 128), tile_rows=24, config=SessionConfig(1))
     fl, _ = fx(left, right)

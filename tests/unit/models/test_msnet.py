@@ -87,3 +87,13 @@ def test_shipped_models_match_their_cards() -> None:
         assert card["sha256"] == sha256_file(path), path.name
         assert path.stat().st_size <= MAX_BYTES, path.name
         assert card.get("reproduce"), f"{path.name}: card lacks the command that reproduces it"
+
+
+def test_time_budget_logs_the_last_step_done() -> None:
+    """A run cut by --minutes reports the step it stopped at (the card's steps_done)."""
+    torch.manual_seed(0)
+    net = MSNet(1, ch=8, depth=2, feat=8)
+    sampler = CropSampler(_tiny_pairs(), h=48, w=64, slack=32, n_pix=256, seed=1)
+    log = train(net, sampler, steps=50, lr=3e-3, batch=2, margin=0.3, log_every=20,
+                minutes=1e-9, half=12)  # fmt: skip
+    assert [e["step"] for e in log] == [1]
