@@ -69,7 +69,7 @@ class StereoPipeline:
     paths: int = 8
     median: int | None = None  # overrides params.median (the runtime's stereo.median)
     threads: int = 2
-    tile_rows: int | None = 400  # rows kept per feature tile: one window up to 480 rows
+    tile_rows: int | None = 480  # rows kept per feature tile: one window for 480 rows
     workspace_mb: float = 160.0
     segment: bool = False
     seg_model: str | Path | ModelFile | None = None
