@@ -117,7 +117,7 @@ class StereoConfig:
     paths: int = 8
     median: int = 5  # k x k median of the valid disparities (0 off, 3, 5)
     threads: int = 2
-    tile_rows: int = 480  # one feature window for a 480-row frame (2 windows cost 1.8x)
+    tile_rows: int = 480  # one feature window for a 480-row frame
     workspace_mb: float = 160.0
 
     def __post_init__(self) -> None:

@@ -61,8 +61,9 @@ def plan_windows(height: int, win: int, halo: int, align: int) -> list[tuple[int
 class FeatureExtractor:
     """Features of a rectified pair of fixed ``shape`` (H, W) with a verified model.
 
-    tile_rows: rows kept per window (the window adds the halo above and below); None or
-    >= H runs the whole image at once. ``features`` is (2, F, H, W): left, right.
+    tile_rows: at most this many rows kept per window (the window adds the halo above and
+    below; the fewest windows that allows, rows shared evenly); None or >= H runs the whole
+    image at once. ``features`` is (2, F, H, W): left, right.
     """
 
     def __init__(
@@ -90,7 +91,11 @@ class FeatureExtractor:
         self.shape = (H, W)
         a = self.align
         self._H, self._W = -(-H // a) * a, -(-W // a) * a
-        rows = self._H if tile_rows is None else int(tile_rows) + 2 * self.halo
+        # As few windows as tile_rows allows, then the rows shared out evenly: a fixed
+        # tile_rows + 2 * halo window would leave the last one mostly halo and repeat work
+        # (480 rows at tile_rows 400, halo 10: 2 x 424 rows computed instead of 2 x 260).
+        n = 1 if tile_rows is None else -(-self._H // max(int(tile_rows), 1))
+        rows = -(-self._H // n) + (2 * self.halo if n > 1 else 0)
         self.win = min(-(-rows // a) * a, self._H)
         self.windows = plan_windows(self._H, self.win, self.halo, a)
         self.session = make_session(model, config)
