@@ -248,6 +248,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
+    net = MSNet(args.scales, args.ch, args.depth, args.feat, args.norm, args.eps)
+    if args.init is not None:
+        state = torch.load(args.init, map_location="cpu", weights_only=True)
+        try:
+            net.load_state_dict(state)
+        except RuntimeError as exc:  # another architecture: say which file, not a traceback
+            first = str(exc).strip().splitlines()[-1].strip()
+            print(f"error: {args.init} does not fit this architecture: {first}", file=sys.stderr)
+            return 2
     train_paths, _ = split_scenes(args.data_dir)
     if not train_paths:
         print(f"error: no scenes under {args.data_dir}", file=sys.stderr)
@@ -258,11 +267,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         pairs = bubble_database(pairs, seed=args.seed)
     print(f"{len(pairs)} training pairs in {time.perf_counter() - t0:.0f}s", flush=True)
     sampler = CropSampler(pairs, h=args.crop, w=args.crop, seed=args.seed)
-
-    net = MSNet(args.scales, args.ch, args.depth, args.feat, args.norm, args.eps)
-    if args.init is not None:
-        state = torch.load(args.init, map_location="cpu", weights_only=True)
-        net.load_state_dict(state)
     log = train(
         net,
         sampler,

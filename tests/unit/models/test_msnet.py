@@ -97,3 +97,18 @@ def test_time_budget_logs_the_last_step_done() -> None:
     log = train(net, sampler, steps=50, lr=3e-3, batch=2, margin=0.3, log_every=20,
                 minutes=1e-9, half=12)  # fmt: skip
     assert [e["step"] for e in log] == [1]
+
+
+def test_init_weights_of_another_architecture_are_one_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from models.train_msnet import main
+
+    other = tmp_path / "other.pt"
+    torch.save(MSNet(2, ch=8, depth=2, feat=8).state_dict(), other)
+    argv = ["--scales", "1", "--ch", "8", "--depth", "2", "--feat", "8", "--init", str(other),
+            "--data-dir", str(tmp_path), "--out", str(tmp_path / "m.onnx")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert str(other) in err and "does not fit this architecture" in err
+    assert not (tmp_path / "m.onnx").exists()
