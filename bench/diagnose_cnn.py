@@ -8,7 +8,7 @@ within 4 px (9 x 9 dilation); "too near" counts the errors with disparity > GT +
 foreground carried outward). Validation scenes only (never trained on), clean pairs, SGM
 with the evaluation's settings (fill on; CNN_PARAMS for the learned costs).
 
-    .venv/bin/python bench/diagnose_cnn.py [--models msnet1_trans msnet3_trans]
+    .venv/bin/python bench/diagnose_cnn.py [--models msnet1_trans msnet1w_trans]
 """
 
 from __future__ import annotations

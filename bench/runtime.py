@@ -1,7 +1,8 @@
 """`auv-edge run` throughput and memory: frames per second, per-stage latency, peak RSS.
 
-    .venv/bin/python bench/runtime.py [--frames 300] [--cost cnn] [--width 640 --height 480
-                                       --max-disp 128] [--realtime] [--json OUT]
+    .venv/bin/python bench/runtime.py [--frames 300] [--cost cnn] [--model msnet1_trans]
+                                       [--width 640 --height 480 --max-disp 128]
+                                       [--realtime] [--json OUT]
 
 Runs the real runtime in this process (sim source, the configured pipeline, the MCAP
 recorder into a temporary folder) and reports: frames per second over the steady state
@@ -46,6 +47,8 @@ def measure(args: argparse.Namespace) -> dict:
         "camera.sim.realtime": args.realtime,
         "camera.fps": args.fps,
     }
+    if args.model:
+        over["stereo.model"] = args.model
     cfg = with_overrides(Config(), over)
     tmp = Path(tempfile.mkdtemp(prefix="auv-edge-bench-"))
     sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp / "bench.mcap")))
@@ -91,6 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--cost", choices=("cnn", "census"), default="cnn")
     ap.add_argument("--no-segment", action="store_true")
+    ap.add_argument("--model", default=None, help="stereo.model (default: the config's)")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--max-disp", type=int, default=128)

@@ -24,7 +24,7 @@ from edge.stereo import SGMParams, StereoMatcher
 if TYPE_CHECKING:
     from edge.infer import ModelFile
 
-DEFAULT_CNN = "msnet1_trans"  # the best net measured, clean and with bubbles (BENCHMARKS.md)
+DEFAULT_CNN = "msnet1w_trans"  # the best net measured, clean and with bubbles (BENCHMARKS.md)
 DEFAULT_SEG = "unet"
 # SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE), tuned on training scenes
 # (bench/tune_cnn.py --scenes 5 --conditions 2 --gamma 8; never the validation or blind
@@ -32,7 +32,9 @@ DEFAULT_SEG = "unet"
 # 256 512, then --p1 32 48 64 --p2 192 256 384) are flat (21.45 .. 22.55 %): p1 32 / p2 256
 # first, 16 / 256 at 21.72 %; 32 / 256 changed the validation and blind figures by less
 # than their noise (7.52 -> 7.49 % clean, 13.76 -> 13.85 % with bubbles), so 16 / 256
-# stays, as for the earlier nets. Census defaults are tuned for Hamming costs 0..63.
+# stays, as for the earlier nets. The same grid for msnet1w_trans (the default since
+# session 6) is as flat (21.04 .. 22.32 %, 32 / 256 first, 16 / 256 at 21.42 %).
+# Census defaults are tuned for Hamming costs 0..63.
 FEATURE_SCALE = 32.0
 CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 

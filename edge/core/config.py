@@ -111,7 +111,7 @@ class StereoConfig:
     max_disp: int = 128
     min_disp: int = 0
     cost: str = "cnn"  # census | cnn
-    model: str = "msnet1_trans"  # a name in models/ or a path to an .onnx with its card
+    model: str = "msnet1w_trans"  # a name in models/ or a path to an .onnx with its card
     segment: bool = True
     seg_model: str = "unet"
     paths: int = 8
