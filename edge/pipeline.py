@@ -19,13 +19,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from edge.core.config import DEFAULT_CNN, DEFAULT_SEG
 from edge.stereo import SGMParams, StereoMatcher
 
 if TYPE_CHECKING:
     from edge.infer import ModelFile
 
-DEFAULT_CNN = "msnet1w_trans"  # the best net measured, clean and with bubbles (BENCHMARKS.md)
-DEFAULT_SEG = "unet"
 # SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE), tuned on training scenes
 # (bench/tune_cnn.py --scenes 5 --conditions 2 --gamma 8; never the validation or blind
 # pairs). For msnet1_trans after its first bubble stage, two grids (--p1 8 16 32 --p2 128
@@ -152,4 +151,4 @@ class StereoPipeline:
         return disp
 
 
-__all__ = ["CNN_PARAMS", "DEFAULT_CNN", "StageTimes", "StereoPipeline"]
+__all__ = ["CNN_PARAMS", "DEFAULT_CNN", "DEFAULT_SEG", "StageTimes", "StereoPipeline"]

@@ -106,14 +106,22 @@ class CameraConfig:
         _range("camera.fps", self.fps, 0.1, 120.0)
 
 
+# The shipped networks used when nothing names one (models/NAME.onnx with its card); the
+# one place these names live: edge.pipeline, the CLI, the evaluation and the benches take
+# them from here. msnet1w_trans: the best measured clean and with bubbles; msnet1_trans is
+# 1.4x faster and a little less accurate (BENCHMARKS.md).
+DEFAULT_CNN = "msnet1w_trans"
+DEFAULT_SEG = "unet"
+
+
 @dataclass(frozen=True, slots=True)
 class StereoConfig:
     max_disp: int = 128
     min_disp: int = 0
     cost: str = "cnn"  # census | cnn
-    model: str = "msnet1w_trans"  # a name in models/ or a path to an .onnx with its card
+    model: str = DEFAULT_CNN  # a name in models/ or a path to an .onnx with its card
     segment: bool = True
-    seg_model: str = "unet"
+    seg_model: str = DEFAULT_SEG
     paths: int = 8
     median: int = 5  # k x k median of the valid disparities (0 off, 3, 5)
     threads: int = 2
@@ -371,6 +379,8 @@ def with_overrides(cfg: Config, overrides: dict[str, Any]) -> Config:
 
 
 __all__ = [
+    "DEFAULT_CNN",
+    "DEFAULT_SEG",
     "SCHEMA_VERSION",
     "CalibrationConfig",
     "CameraConfig",
