@@ -28,7 +28,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from edge.core.config import Config, to_dict
 from edge.runtime.health import HealthMonitor, rss_mb
 from edge.runtime.pool import FrameSlot, SlotPool, SlotQueue
 from edge.stereo.postprocess import masked_median
+
+if TYPE_CHECKING:
+    from edge.runtime.side import ProjectorLoop, VehicleLink
 
 log = logging.getLogger("edge.runtime")
 
@@ -130,9 +133,7 @@ class Runtime:
         frames: int | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
     ) -> None:
-        from edge.pipeline import StereoPipeline
         from edge.runtime.memory import pin_malloc
-        from edge.stereo.points import PointCloudBuilder
 
         pin_malloc()  # large blocks from mmap: the heap does not creep (see edge.runtime.memory)
         self.cfg = cfg
@@ -140,6 +141,22 @@ class Runtime:
         self._faults: dict[str, str] = {}
         self.clock_ns = clock_ns
         self.source = source if source is not None else open_source(cfg, frames)
+        self.projector: ProjectorLoop | None = None
+        self.vehicle: VehicleLink | None = None
+        try:
+            self._build(cfg, sink, frames)
+        except BaseException:
+            # a bad model, calibration or port after the source started: end what was
+            # started (the sim's process and shared memory), then say why
+            self._close_side()
+            if source is None:
+                self.source.close()
+            raise
+
+    def _build(self, cfg: Config, sink: FrameSink | None, frames: int | None) -> None:
+        from edge.pipeline import StereoPipeline
+        from edge.stereo.points import PointCloudBuilder
+
         self.frames = frames  # stop after this many processed frames (None: until stopped)
         H, W = self.source.size
         st = cfg.stereo
@@ -165,7 +182,6 @@ class Runtime:
             self.recording.set()
         self._photos: deque[dict[str, Any]] = deque()
         self._photo_lock = threading.Lock()
-        self.projector = None
         if cfg.projector.port:
             from edge.runtime.side import ProjectorLoop
 
@@ -176,7 +192,6 @@ class Runtime:
                 )
             except (OSError, ValueError) as exc:  # no pty, a bad URL: run without it
                 self.fault("projector", f"{pc.port}: {exc}")
-        self.vehicle = None
         if cfg.mavlink.url:
             from edge.runtime.side import VehicleLink
 
@@ -200,7 +215,7 @@ class Runtime:
         self.capture_q = SlotQueue(rt.queue_frames, self.pool, drop_oldest=live)
         self.record_q = SlotQueue(rt.record_queue_frames, self.pool, drop_oldest=live)
         self.sink = sink
-        self.health = HealthMonitor(cfg.recorder.directory, clock_ns)
+        self.health = HealthMonitor(cfg.recorder.directory, self.clock_ns)
         self.on_health: list[Callable[[dict[str, Any]], None]] = []
         self.on_frame: list[Callable[[FrameSlot], None]] = []  # in the compute thread
         self.json_topics: deque[tuple[str, int, dict[str, Any]]] = deque(maxlen=1024)

@@ -190,6 +190,21 @@ def test_bad_input_is_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert not list(tmp_path.glob("o*.mcap"))  # nothing half-written
 
 
+def test_bad_model_after_the_sim_started_leaks_nothing(tmp_path: Path) -> None:
+    """The sim's process and shared memory start before the models load: a missing model is
+    still one line, and the renderer and its shared memory end with the run."""
+    shm = Path("/dev/shm")
+    before = set(os.listdir(shm)) if shm.is_dir() else set()
+    args = _small(stereo__cost="cnn", stereo__model="no_such_net")
+    cmd = [sys.executable, "-m", "edge.cli", "run", "--frames", "1", "-o",
+           str(tmp_path / "r.mcap"), *args]  # fmt: skip
+    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert "no_such_net.onnx" in p.stderr and p.stderr.strip().count("\n") == 0, p.stderr
+    after = set(os.listdir(shm)) if shm.is_dir() else set()
+    assert not [n for n in after - before if n.startswith("psm_")]
+
+
 def _spawn_run(tmp_path: Path, *extra: str) -> subprocess.Popen[str]:
     args = _small(camera__sim__realtime="true", camera__fps="10")
     cmd = [sys.executable, "-m", "edge.cli", "run", "--duration", "60", "-o",
