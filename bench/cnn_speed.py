@@ -39,7 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=DEFAULT_CNN)
     ap.add_argument("--calls", type=int, default=7)
-    ap.add_argument("--tile-rows", type=int, default=None, help="default: the pipeline's")
+    ap.add_argument("--tile-rows", type=int, default=StereoPipeline.tile_rows)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None, help="default bench/results/cnn_speed.json")
     args = ap.parse_args(argv)
@@ -47,8 +47,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     info = machine()
     left, right = load_pair(W, H)
     threads = numba.get_num_threads()
-    extra = {} if args.tile_rows is None else {"tile_rows": args.tile_rows}
-    cnn = StereoPipeline((H, W), D, cost="cnn", model=args.model, threads=threads, **extra)
+    cnn = StereoPipeline(
+        (H, W), D, cost="cnn", model=args.model, threads=threads, tile_rows=args.tile_rows
+    )
     census = StereoPipeline((H, W), D, cost="census")
     hh = build_opencv("hh", best_params("hh"), D)
     fx = cnn.extractor

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from edge.core.config import DEFAULT_CNN, DEFAULT_SEG
+from edge.core.config import DEFAULT_CNN, DEFAULT_SEG, StereoConfig
 from edge.stereo import SGMParams, StereoMatcher
 
 if TYPE_CHECKING:
@@ -57,6 +57,11 @@ class StageTimes:
         return self.grey + self.segment + self.features + self.match
 
 
+# The runtime's defaults (edge.core.config) for what the CLI, the evaluation and the
+# runtime share; cost, segment and median differ on purpose (the CLI's plain defaults).
+_RUN = StereoConfig()
+
+
 @dataclass
 class StereoPipeline:
     """shape (H, W); disparities min_disp .. max_disp - 1; cost "census" or "cnn"."""
@@ -67,11 +72,11 @@ class StereoPipeline:
     cost: str = "census"
     model: str | Path | ModelFile = DEFAULT_CNN
     params: SGMParams | None = None
-    paths: int = 8
+    paths: int = _RUN.paths
     median: int | None = None  # overrides params.median (the runtime's stereo.median)
-    threads: int = 2
-    tile_rows: int | None = 480  # rows kept per feature tile: one window for 480 rows
-    workspace_mb: float = 160.0
+    threads: int = _RUN.threads
+    tile_rows: int | None = _RUN.tile_rows  # rows kept per feature tile (None: whole image)
+    workspace_mb: float = _RUN.workspace_mb
     segment: bool = False
     seg_model: str | Path | ModelFile | None = None
     target_disp: tuple[int, int] | None = None  # the target's disparity band; None: all
