@@ -80,6 +80,7 @@ class StereoSource(Protocol):
     live: bool
     size: tuple[int, int]
     calibration: PinholeRig
+    calibrated: bool  # is ``calibration`` real (metric output), or a placeholder pinhole?
 
     def open(self) -> None: ...
 

@@ -47,6 +47,7 @@ class McapSource:
             )
         self.size = (h, w)
         cal = first.calibration
+        self.calibrated = cal is not None  # recorded uncalibrated: no calibration topic
         if cal is not None:
             K = cal.K
             self.calibration = PinholeRig(

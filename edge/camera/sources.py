@@ -40,6 +40,7 @@ class SimSource:
     """
 
     name = "sim"
+    calibrated = True  # the rig's own pinhole: exact by construction
 
     def __init__(
         self,
@@ -168,6 +169,7 @@ class FilesSource:
 
     name = "files"
     live = False
+    calibrated = False  # rectified pairs of unknown rig: metric output needs calibration.file
 
     def __init__(
         self,
@@ -233,6 +235,7 @@ class OpenCVSource:
 
     name = "opencv"
     live = True
+    calibrated = False  # an invented pinhole: metric output needs calibration.file
 
     def __init__(
         self,

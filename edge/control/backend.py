@@ -7,6 +7,7 @@ calls it from its own thread, so each method must be quick and thread-safe.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Protocol
 
 from firmware_interface.mavlink.messages import PhotoRecord, StorageInfo
@@ -18,39 +19,27 @@ __all__ = ["HEALTH_KEYS", "CameraBackend", "PhotoRecord", "Pose", "Projector", "
            "VehicleState"]  # fmt: skip
 
 
+@dataclass(frozen=True, slots=True)
+class PhotoResult:
+    token: int
+    ok: bool
+    file_url: str = ""
+    stamp_ns: int = 0
+    time_utc_us: int = 0
+    reason: str = ""
+
+
 class CameraBackend(Protocol):
-    def healthy(self) -> bool:
-        """True while the pipeline runs as it should (the camera HEARTBEAT is sent only then)."""
-        ...
-
-    def storage(self) -> StorageInfo:
-        """Total / used / available MiB of the recording disk (real figures)."""
-        ...
-
-    def start_video(self) -> None:
-        """Continuous recording on (idempotent)."""
-        ...
-
-    def stop_video(self) -> None:
-        """Continuous recording off (idempotent)."""
-        ...
-
+    def healthy(self) -> bool: ...
+    def storage(self) -> StorageInfo: ...
     def recording(self) -> bool: ...
-
-    def take_photo(self) -> PhotoRecord | None:
-        """Record the next stereo frame with its disparity and points; None if it cannot.
-        Should return within ~0.3 s (the loop waits for it)."""
-        ...
-
-    def health(self) -> Mapping[str, float]:
-        """Keys of HEALTH_KEYS (missing or NaN: unknown): fps, latency_ms, valid_ratio,
-        target_range_m, cpu_temp_c, disk_free_mb."""
-        ...
-
-    def on_vehicle_state(self, state: VehicleState) -> None:
-        """The latest vehicle state, on every new pose sample (for /vehicle/state and /tf)."""
-        ...
+    def set_recording(self, on: bool, reason: str) -> None: ...
+    def request_photo(self, token: int) -> None: ...
+    def poll_photos(self) -> list[PhotoResult]: ...
+    def notices(self) -> list[tuple[int, str]]: ...
+    def health(self) -> Mapping[str, float]: ...
+    def on_vehicle_state(self, state: VehicleState) -> None: ...
 
 
-class Projector(Protocol):
+class Projector(Protocol):  # provisional until the link branch lands
     def set_on(self, on: bool) -> None: ...

@@ -17,6 +17,24 @@ Determinism: compute is a pure function of the config and the frame, so a replay
 recorded frames with the same config gives the same disparity bit for bit. Finite sources
 (files, mcap, the sim with ``realtime = false``) are pulled at the pipeline's pace and lose
 nothing, so a run of them is reproducible as a whole.
+
+Who owns what (every object shared between threads has one owner or a lock):
+
+==================  ===========  ============================================================
+object              owner        how others reach it
+==================  ===========  ============================================================
+source              capture      ``reopens`` / ``losses`` counted in ``state`` (lock)
+pipeline, points,   compute      results travel in the slot; figures in ``_recent`` and
+selector, hist                   ``_lat`` (``_stats_lock``)
+sink (recorder)     record       ``_sink_status``: a dict replaced after every write
+slots               pool         one thread holds a slot at a time (capture -> compute ->
+                                 record -> pool), handed over through the queues
+faults, state       (lock)       ``fault()`` and ``_set_state()`` from any thread
+recording switch,   (own lock)   edge.runtime.channels; the side loops see only these, the
+photo desk,                      ``SideReport`` (publish, fault) and the health board
+notices, health
+json_topics         (deque)      append / popleft are atomic; the record thread drains it
+==================  ===========  ============================================================
 """
 
 from __future__ import annotations
@@ -28,12 +46,21 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from edge.camera import EndOfStream, PinholeRig, SourceError, StereoSource
+from edge.control.backend import PhotoResult
 from edge.core.config import Config, to_dict
+from edge.runtime.channels import (
+    WARNING,
+    HealthBoard,
+    NoticeBoard,
+    PhotoDesk,
+    RecordingSwitch,
+)
 from edge.runtime.health import HealthMonitor, rss_mb
 from edge.runtime.pool import FrameSlot, SlotPool, SlotQueue
 from edge.stereo.postprocess import masked_median
@@ -49,7 +76,18 @@ STAGES = ("rectify", "grey", "segment", "features", "match", "points")
 class FrameSink(Protocol):
     """Where frames and JSON messages go (the MCAP recorder, or nothing)."""
 
-    def write_frame(self, slot: FrameSlot, calibration: PinholeRig, pose: Any = None) -> None: ...
+    def write_frame(
+        self,
+        slot: FrameSlot,
+        calibration: PinholeRig | None,
+        pose: Any = None,
+        *,
+        durable: bool = False,
+    ) -> bool:
+        """True only when the frame is in the file (``durable``: its chunk ended and, with
+        ``recorder.fsync = "chunk"``, fsynced, before returning). ``calibration`` None: the
+        rig is uncalibrated (no calibration topic)."""
+        ...
 
     def write_json(self, topic: str, stamp_ns: int, obj: dict[str, Any]) -> None: ...
 
@@ -121,6 +159,14 @@ def open_source(cfg: Config, frames: int | None = None) -> StereoSource:
     return McapSource(cam.path, size, frames=frames)
 
 
+class _Report:
+    """The side loops' way to tell the runtime something (edge.runtime.side.SideReport)."""
+
+    def __init__(self, rt: Runtime) -> None:
+        self.publish = rt.publish
+        self.fault = rt.fault
+
+
 class Runtime:
     """Builds every stage from ``cfg`` at construction (all buffers), then ``run()``."""
 
@@ -138,8 +184,11 @@ class Runtime:
         pin_malloc()  # large blocks from mmap: the heap does not creep (see edge.runtime.memory)
         self.cfg = cfg
         self.summary = RunSummary()
+        self._lock = threading.Lock()  # guards _faults, state and summary.faults
         self._faults: dict[str, str] = {}
+        self.state: dict[str, Any] = {}  # extra health fields (band, projector, link, ...)
         self.clock_ns = clock_ns
+        self.json_topics: deque[tuple[str, int, dict[str, Any]]] = deque(maxlen=1024)
         self.source = source if source is not None else open_source(cfg, frames)
         self.projector: ProjectorLoop | None = None
         self.vehicle: VehicleLink | None = None
@@ -174,28 +223,39 @@ class Runtime:
             segment=st.segment,
             seg_model=st.seg_model,
         )
-        self.state: dict[str, Any] = {}  # extra health fields (band, projector, link, ...)
         self.last_health: dict[str, Any] = {}
+        self.health_board = HealthBoard()
+        self.notices = NoticeBoard()
+        self.photos = PhotoDesk(self.clock_ns)
         # recording: always on without a vehicle link; with one, the capture policy decides
-        self.recording = threading.Event()
-        if not cfg.mavlink.url:
-            self.recording.set()
-        self._photos: deque[dict[str, Any]] = deque()
-        self._photo_lock = threading.Lock()
+        self.recording = RecordingSwitch(
+            not cfg.mavlink.url, self.clock_ns, on_change=self._recording_changed
+        )
+        report = _Report(self)
         if cfg.projector.port:
             from edge.runtime.side import ProjectorLoop
 
             pc = cfg.projector
             try:
                 self.projector = ProjectorLoop(
-                    self, pc.port, pc.intensity_pct, pc.pattern_id, pc.keepalive_s
-                )
+                    pc.port, pc.intensity_pct, pc.pattern_id, pc.keepalive_s,
+                    report=report, clock_ns=self.clock_ns,
+                )  # fmt: skip
             except (OSError, ValueError) as exc:  # no pty, a bad URL: run without it
                 self.fault("projector", f"{pc.port}: {exc}")
         if cfg.mavlink.url:
-            from edge.runtime.side import VehicleLink
+            from edge.runtime.side import RuntimeBackend, VehicleLink
 
-            self.vehicle = VehicleLink(self)
+            backend = RuntimeBackend(
+                switch=self.recording,
+                photos=self.photos,
+                notices=self.notices,
+                health=self.health_board,
+                report=report,
+                healthy=self.healthy,
+                recording_dir=cfg.recorder.directory,
+            )
+            self.vehicle = VehicleLink(cfg.mavlink, (H, W), backend)
         self._setup_calibration(cfg, (H, W))
         p = cfg.points
         self.points = PointCloudBuilder(
@@ -215,21 +275,33 @@ class Runtime:
         self.capture_q = SlotQueue(rt.queue_frames, self.pool, drop_oldest=live)
         self.record_q = SlotQueue(rt.record_queue_frames, self.pool, drop_oldest=live)
         self.sink = sink
+        self._sink_status: dict[str, Any] = sink.status() if sink is not None else {}
         self.health = HealthMonitor(cfg.recorder.directory, self.clock_ns)
         self.on_health: list[Callable[[dict[str, Any]], None]] = []
         self.on_frame: list[Callable[[FrameSlot], None]] = []  # in the compute thread
-        self.json_topics: deque[tuple[str, int, dict[str, Any]]] = deque(maxlen=1024)
+        self._stats_lock = threading.Lock()  # _lat and _recent: compute writes, health reads
         self._lat: dict[str, deque[float]] = {k: deque(maxlen=4096) for k in (*STAGES, "total")}
         self._recent: deque[tuple[float, float | None, float]] = deque(maxlen=64)
         self._seq = 0
         self._error: BaseException | None = None
         self._capture_done = threading.Event()
+        self._set_state("calibrated", self.calibrated)
+        self._set_state("recording", self.recording.is_set())
+        if not self.calibrated:
+            self.notices.post(WARNING, "uncalibrated: disparity only, no ranges")
 
     def _setup_calibration(self, cfg: Config, shape: tuple[int, int]) -> None:
         """Depth-band rectification (edge.geometry) when ``calibration.file`` is set: all
-        bands' maps are built here; the band follows the target's median depth."""
+        bands' maps are built here; the band follows the target's median depth.
+
+        Metric output (points, ranges) needs a real calibration: the file, or a source that
+        knows its own rig (the simulator; a recording made calibrated). Without one the
+        runtime records disparity only, and health says ``calibrated: false``."""
         self.rectifier = self.selector = None
         self.band_rigs: list[PinholeRig] = []
+        self.calibrated = bool(cfg.calibration.file) or bool(
+            getattr(self.source, "calibrated", False)
+        )
         if not cfg.calibration.file:
             return
         from edge.core.errors import ShapeMismatchError
@@ -252,7 +324,7 @@ class Runtime:
             base = abs(float(b.P2[0, 3]) / float(b.P2[0, 0]))
             self.band_rigs.append(PinholeRig(f, float(b.P1[0, 2]), float(b.P1[1, 2]), base, shape))
         self._rect = (np.zeros(shape, np.uint8), np.zeros(shape, np.uint8))
-        self.state["band"] = self.selector.band
+        self._set_state("band", self.selector.band)
 
     def rig(self) -> PinholeRig:
         """The rectified rig in use: the current band's, or the source's."""
@@ -260,46 +332,67 @@ class Runtime:
             return self.band_rigs[self.selector.band]
         return self.source.calibration
 
-    # -- loops ---------------------------------------------------------------------------
+    # -- shared state (any thread) -------------------------------------------------------
 
     def fault(self, key: str, message: str | None) -> None:
         """Set (or clear with None) a named fault; it shows in health until cleared."""
-        old = self._faults.get(key)
-        if message is None:
-            if old is not None:
-                log.info("%s: recovered", key)
+        with self._lock:
+            old = self._faults.get(key)
+            if message is None:
+                if old is None:
+                    return
                 self._faults.pop(key, None)
-            return
-        if old != message:
+            elif old == message:
+                return
+            else:
+                self._faults[key] = message
+                self.summary.faults.append(f"{key}: {message}")
+        if message is None:
+            log.info("%s: recovered", key)
+        else:
             log.warning("%s: %s", key, message)
-            self.summary.faults.append(f"{key}: {message}")
-        self._faults[key] = message
+
+    def _set_state(self, key: str, value: Any) -> None:
+        with self._lock:
+            self.state[key] = value
+
+    def _bump_state(self, key: str) -> None:
+        with self._lock:
+            self.state[key] = int(self.state.get(key, 0)) + 1
 
     def set_recording(self, on: bool, reason: str) -> None:
-        """Continuous recording on or off (the vehicle link's video commands, the policy)."""
-        if on != self.recording.is_set():
+        """Continuous recording on or off (tests and benches; the vehicle link uses its
+        backend, which sets the same switch)."""
+        if self.recording.set(on, reason):
             log.info("recording %s (%s)", "on" if on else "off", reason)
-            if on:
-                self.recording.set()
-            else:
-                self.recording.clear()
-            if self.projector is not None:
-                self.projector.follow(on)
 
-    def request_photo(self, timeout_s: float) -> tuple[str, int, int] | None:
-        """Record the next frame that reaches the recorder, whatever the recording state;
-        -> (file, seq, stamp_ns) once written, None if no frame came within ``timeout_s``."""
-        req: dict[str, Any] = {"done": threading.Event()}
-        with self._photo_lock:
-            self._photos.append(req)
-        if req["done"].wait(timeout_s):
-            return req.get("result")
-        with self._photo_lock:
-            if req in self._photos:
-                self._photos.remove(req)
-                return None
-        req["done"].wait(1.0)  # taken just now: being written
-        return req.get("result")
+    def _recording_changed(self, on: bool) -> None:
+        """The switch's listener (any thread): the projector follows; never blocks."""
+        self._set_state("recording", on)
+        if self.projector is not None:
+            self.projector.follow(on)
+
+    def publish(self, topic: str, obj: dict[str, Any], stamp_ns: int | None = None) -> None:
+        """Queue a JSON message for the recorder (thread-safe; oldest dropped when full)."""
+        self.json_topics.append((topic, self.clock_ns() if stamp_ns is None else stamp_ns, obj))
+
+    # -- loops ---------------------------------------------------------------------------
+
+    def _reopen(self, stop: threading.Event, reason: str) -> None:
+        """A live camera failed: say so, wait, close and open it again (counted)."""
+        self.fault("camera", reason)
+        self._bump_state("camera_losses")
+        stop.wait(1.0)
+        if stop.is_set():
+            return
+        src = self.source
+        try:
+            src.close()
+            src.open()
+        except SourceError as exc:
+            self.fault("camera", str(exc))
+            return
+        self._bump_state("camera_reopens")
 
     def _capture(self, stop: threading.Event) -> None:
         src = self.source
@@ -317,27 +410,24 @@ class Runtime:
                     return
                 except SourceError as exc:
                     self.pool.put(slot)
-                    self.fault("camera", str(exc))
                     if not src.live:
+                        self.fault("camera", str(exc))
                         raise
-                    stop.wait(1.0)  # then try to reopen the device
-                    try:
-                        src.close()
-                        src.open()
-                    except SourceError as exc2:
-                        self.fault("camera", str(exc2))
+                    self._reopen(stop, str(exc))
+                    last_frame = time.monotonic()
                     continue
                 if info is None:
                     self.pool.put(slot)
                     idle = time.monotonic() - last_frame
-                    self.state["camera_idle_s"] = round(idle, 1)
+                    self._set_state("camera_idle_s", round(idle, 1))
                     if idle > stall_s:
                         self.fault("camera", f"no frame for over {stall_s:.1f} s")
                     continue
                 last_frame = time.monotonic()
-                self.state["camera_idle_s"] = 0.0
+                self._set_state("camera_idle_s", 0.0)
                 self.fault("camera", None)
                 slot.info = info
+                slot.captured_ns = self.clock_ns()
                 slot.seq = self._seq
                 self._seq += 1
                 self.summary.frames_captured += 1
@@ -366,12 +456,15 @@ class Runtime:
         t1 = time.perf_counter()
         np.copyto(slot.disparity, disp)
         cal = self.rig()
-        slot.n_points = self.points.build(
-            slot.disparity, left, cal.focal_px, cal.cx, cal.cy, cal.baseline_m
-        )
-        n = slot.n_points
-        slot.xyz[:n] = self.points.xyz[:n]
-        slot.rgb[:n] = self.points.rgb[:n]
+        if self.calibrated:  # metric points only from a real calibration
+            slot.n_points = self.points.build(
+                slot.disparity, left, cal.focal_px, cal.cx, cal.cy, cal.baseline_m
+            )
+            n = slot.n_points
+            slot.xyz[:n] = self.points.xyz[:n]
+            slot.rgb[:n] = self.points.rgb[:n]
+        else:
+            slot.n_points = 0
         t2 = time.perf_counter()
         tm = pipe.timings
         timings = {
@@ -389,13 +482,15 @@ class Runtime:
         dm, n = masked_median(slot.disparity, mask, masked, float(pipe.min_disp), self._hist)
         denom = float(np.count_nonzero(mask)) if masked else float(slot.disparity.size)
         valid_ratio = n / denom
-        target_m = cal.focal_px * cal.baseline_m / dm if n and dm > 0 else None
+        target_m = None
+        if self.calibrated and n and dm > 0:
+            target_m = cal.focal_px * cal.baseline_m / dm
         if self.selector is not None:
             new_band = self.selector.update(target_m)
             slot.stats["band"] = band
             if new_band != band:
                 b = self.calibration_set.bands[new_band]
-                self.state["band"] = new_band
+                self._set_state("band", new_band)
                 self.publish(
                     "/stereo/band",
                     {"band": new_band, "previous": band, "distance_m": b.distance_m,
@@ -406,11 +501,12 @@ class Runtime:
             "timings_ms": {k: round(v * 1e3, 2) for k, v in timings.items()},
             "valid_ratio": round(valid_ratio, 4),
             "target_range_m": None if target_m is None else round(target_m, 3),
-            "points": n,
+            "points": slot.n_points,
         }
-        for k, v in timings.items():
-            self._lat[k].append(v)
-        self._recent.append((time.monotonic(), target_m, valid_ratio))
+        with self._stats_lock:
+            for k, v in timings.items():
+                self._lat[k].append(v)
+            self._recent.append((time.monotonic(), target_m, valid_ratio))
 
     def _compute_loop(self, stop: threading.Event) -> None:
         """Until the capture queue is closed and drained (capture ends on stop), or the
@@ -438,46 +534,87 @@ class Runtime:
             self.record_q.close()
 
     def _record_loop(self) -> None:
+        """The recorder's one thread: frames, JSON, photos. A frame is written when recording
+        was on at its capture time, or when a photo asked before its capture waits for it
+        (written durably: the photo is reported only once it is in the file)."""
         while True:
             self._drain_json()
+            self.photos.expire()
             slot = self.record_q.get(timeout_s=0.2)
             if slot is None:
                 if self.record_q.closed:
                     self._drain_json()
+                    self.photos.fail_all("recording ended")
                     return
                 if self.sink is not None:
-                    self.sink.poll()
+                    self._sink_call(self.sink.poll)
                 continue
-            with self._photo_lock:
-                photos = list(self._photos)
-                self._photos.clear()
             try:
-                if self.sink is not None and (self.recording.is_set() or photos):
-                    band = slot.stats.get("band")
-                    cal = self.source.calibration if band is None else self.band_rigs[band]
-                    assert slot.info is not None
-                    pose = (
-                        None if self.vehicle is None else self.vehicle.pose_at(slot.info.stamp_ns)
-                    )
-                    self.sink.write_frame(slot, cal, pose)
-                    self.summary.frames_recorded += 1
-                    st = self.sink.status()
-                    for req in photos:
-                        req["result"] = (st.get("file") or "", slot.seq, slot.info.stamp_ns)
-                        self.publish(
-                            "/camera/capture",
-                            {
-                                "seq": slot.seq,
-                                "file": st.get("file"),
-                                "stamp_ns": slot.info.stamp_ns,
-                            },
-                        )
-            except Exception as exc:  # the recorder reports its own state; keep computing
-                self.fault("recorder", f"{type(exc).__name__}: {exc}")
+                self._record(slot)
             finally:
-                for req in photos:
-                    req["done"].set()
                 self.pool.put(slot)
+
+    def _record(self, slot: FrameSlot) -> None:
+        assert slot.info is not None
+        photos = self.photos.take(slot.captured_ns)
+        if self.sink is None:
+            self.photos.finish([PhotoResult(r.token, False, reason="not recording")
+                                for r in photos])  # fmt: skip
+            return
+        if not (photos or self.recording.at(slot.captured_ns)):
+            return
+        band = slot.stats.get("band")
+        cal: PinholeRig | None = None
+        if self.calibrated:
+            cal = self.source.calibration if band is None else self.band_rigs[band]
+        pose = None if self.vehicle is None else self.vehicle.pose_at(slot.info.stamp_ns)
+        ok = False
+        try:
+            ok = bool(self.sink.write_frame(slot, cal, pose, durable=bool(photos)))
+        except Exception as exc:  # the recorder reports its own state; keep computing
+            self.fault("recorder", f"{type(exc).__name__}: {exc}")
+        self._note_sink_status()
+        st = self._sink_status
+        if ok:
+            self.summary.frames_recorded += 1
+        results = []
+        for req in photos:
+            if not ok:
+                why = st.get("reason") or st.get("state") or "not written"
+                results.append(PhotoResult(req.token, False, reason=f"photo failed: {why}"))
+                continue
+            path = Path(st.get("file") or "").resolve()
+            results.append(
+                PhotoResult(
+                    req.token,
+                    True,
+                    file_url=f"file://{path}#seq={slot.seq}",
+                    stamp_ns=slot.info.stamp_ns,
+                    time_utc_us=slot.info.stamp_ns // 1000,
+                )
+            )
+            self.publish("/camera/capture",
+                         {"seq": slot.seq, "file": str(path), "stamp_ns": slot.info.stamp_ns})  # fmt: skip
+        if results:
+            self.photos.finish(results)
+
+    def _sink_call(self, fn: Callable[[], Any]) -> None:
+        try:
+            fn()
+        except Exception as exc:
+            self.fault("recorder", f"{type(exc).__name__}: {exc}")
+        self._note_sink_status()
+
+    def _note_sink_status(self) -> None:
+        """Refresh the recorder's status (record thread only); a stop becomes a notice."""
+        assert self.sink is not None
+        old = self._sink_status
+        st = self.sink.status()
+        self._sink_status = st
+        state = st.get("state")
+        if state != old.get("state") and state not in ("recording", "closed", None):
+            self.notices.post(WARNING, f"recorder stopped: {st.get('reason') or state}")
+            self.fault("recorder", f"{state}: {st.get('reason')}")
 
     def _drain_json(self) -> None:
         while self.json_topics:
@@ -488,18 +625,18 @@ class Runtime:
                 except Exception as exc:
                     self.fault("recorder", f"{type(exc).__name__}: {exc}")
 
-    def publish(self, topic: str, obj: dict[str, Any], stamp_ns: int | None = None) -> None:
-        """Queue a JSON message for the recorder (thread-safe; oldest dropped when full)."""
-        self.json_topics.append((topic, self.clock_ns() if stamp_ns is None else stamp_ns, obj))
-
     # -- supervision ---------------------------------------------------------------------
 
     def health_snapshot(self) -> dict[str, Any]:
         now = time.monotonic()
-        recent = [r for r in self._recent if now - r[0] <= 5.0]
+        with self._stats_lock:
+            recent = [r for r in self._recent if now - r[0] <= 5.0]
+            lat = {k: round(1e3 * v[-1], 1) if v else None for k, v in self._lat.items()}
         fps = (len(recent) - 1) / (recent[-1][0] - recent[0][0]) if len(recent) >= 2 else 0.0
-        lat = {k: round(1e3 * self._lat[k][-1], 1) if self._lat[k] else None for k in self._lat}
         ranges = [r[1] for r in recent if r[1] is not None]
+        with self._lock:
+            faults = dict(self._faults)
+            state = dict(self.state)
         runtime = {
             "fps": round(fps, 3),
             "latency_ms": lat,
@@ -508,20 +645,20 @@ class Runtime:
             "dropped_record": self.record_q.dropped,
             "valid_ratio": round(recent[-1][2], 4) if recent else None,
             "target_range_m": round(float(np.median(ranges)), 3) if ranges else None,
-            "faults": dict(self._faults),
+            "faults": faults,
         }
         if self.sink is not None:
-            runtime["recorder"] = self.sink.status()
-        runtime.update(self.state)
+            runtime["recorder"] = self._sink_status
+        runtime.update(state)
         return self.health.snapshot(runtime)
 
     def _side_tick(self) -> None:
         if self.projector is not None:
             self.projector.follow(self.recording.is_set())
-            self.state["projector"] = self.projector.publish()
+            self._set_state("projector", self.projector.publish())
         if self.vehicle is not None:
-            self.state["link"] = self.vehicle.status()
-        self.state["recording"] = self.recording.is_set()
+            self._set_state("link", self.vehicle.status())
+        self._set_state("recording", self.recording.is_set())
 
     def _close_side(self) -> None:
         for part in (self.vehicle, self.projector):
@@ -570,6 +707,7 @@ class Runtime:
                     self._side_tick()
                     h = self.health_snapshot()
                     self.last_health = h
+                    self.health_board.set(h)
                     self.publish("/health", h, h["stamp_ns"])
                     for cb in self.on_health:
                         try:

@@ -73,13 +73,56 @@ def disk_free_mb(path: str | Path) -> float | None:
         return None
 
 
+def memory_mib(path: Path = Path("/proc/meminfo")) -> tuple[float | None, float | None]:
+    """(used, total) RAM of the machine in MiB (used = total - available), Linux."""
+    info: dict[str, int] = {}
+    try:
+        for line in path.read_text().splitlines():
+            key, _, rest = line.partition(":")
+            if key in ("MemTotal", "MemAvailable"):
+                info[key] = int(rest.split()[0])
+    except (OSError, ValueError, IndexError):
+        return None, None
+    if "MemTotal" not in info or "MemAvailable" not in info:
+        return None, None
+    return (info["MemTotal"] - info["MemAvailable"]) / 1024, info["MemTotal"] / 1024
+
+
+class CpuLoad:
+    """Busy share of all cores (0-100 %) between two calls, from /proc/stat's first line."""
+
+    def __init__(self, path: Path = Path("/proc/stat")) -> None:
+        self.path = path
+        self._last = self._read()
+
+    def _read(self) -> tuple[int, int] | None:
+        try:
+            f = [int(x) for x in self.path.read_text().split("\n", 1)[0].split()[1:]]
+        except (OSError, ValueError):
+            return None
+        if len(f) < 4:
+            return None
+        idle = f[3] + (f[4] if len(f) > 4 else 0)  # idle + iowait
+        return sum(f[:8]), idle  # user..steal (guest is inside user)
+
+    def pct(self) -> float | None:
+        now = self._read()
+        last, self._last = self._last, now
+        if now is None or last is None or now[0] <= last[0]:
+            return None
+        total, idle = now[0] - last[0], now[1] - last[1]
+        return round(100.0 * (total - idle) / total, 1)
+
+
 class HealthMonitor:
-    """``snapshot(extra)`` -> the /health dict; ``recording_dir`` is where free space counts."""
+    """``snapshot(extra)`` -> the /health dict; ``recording_dir`` is where free space counts.
+    One caller (the supervisor): the CPU load is the share since the previous snapshot."""
 
     def __init__(self, recording_dir: str | Path, clock_ns: Callable[[], int]) -> None:
         self.recording_dir = Path(recording_dir)
         self.clock_ns = clock_ns
         self.ncpu = os.cpu_count() or 1
+        self.cpu = CpuLoad()
 
     def snapshot(self, runtime: dict[str, Any]) -> dict[str, Any]:
         try:
@@ -87,9 +130,13 @@ class HealthMonitor:
         except OSError:
             load1 = None
         cur, peak = rss_mb()
+        used, total = memory_mib()
         out: dict[str, Any] = {
             "stamp_ns": self.clock_ns(),
             "cpu_load": None if load1 is None else round(load1 / self.ncpu, 3),
+            "cpu_load_pct": self.cpu.pct(),
+            "ram_used_mib": None if used is None else round(used, 1),
+            "ram_total_mib": None if total is None else round(total, 1),
             "cpu_temp_c": cpu_temp_c(),
             "rss_mb": None if cur is None else round(cur, 1),
             "peak_rss_mb": None if peak is None else round(peak, 1),
@@ -101,4 +148,12 @@ class HealthMonitor:
         return out
 
 
-__all__ = ["HealthMonitor", "cpu_temp_c", "disk_free_mb", "disk_usage", "rss_mb"]
+__all__ = [
+    "CpuLoad",
+    "HealthMonitor",
+    "cpu_temp_c",
+    "disk_free_mb",
+    "disk_usage",
+    "memory_mib",
+    "rss_mb",
+]

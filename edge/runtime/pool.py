@@ -30,6 +30,7 @@ class FrameSlot:
     rgb: np.ndarray
     n_points: int = 0
     seq: int = -1
+    captured_ns: int = 0  # when capture took it (the runtime's clock, Unix ns)
     info: FrameInfo | None = None
     stats: dict[str, Any] = field(default_factory=dict)  # timings, valid ratio, band, ...
 
@@ -68,7 +69,7 @@ class SlotPool:
 
     def put(self, slot: FrameSlot) -> None:
         with self._cond:
-            slot.info, slot.seq, slot.n_points = None, -1, 0
+            slot.info, slot.seq, slot.n_points, slot.captured_ns = None, -1, 0, 0
             slot.stats = {}
             self._free.append(slot)
             self._cond.notify()

@@ -1,16 +1,24 @@
 """Side loops of the runtime: the pattern projector and the vehicle link (MAVLink).
 
-:class:`ProjectorLoop` keeps the projector's output on exactly while the runtime records
-(the driver sends keepalives; the firmware switches off by itself if this process dies),
-and publishes its status to ``/projector/status`` and health once per health period.
-``port = "emulator"`` serves the reference firmware on a pty in this process (the
-simulated rig's projector). Faults (unplugged, no answer) go to health; the driver
-reconnects by itself.
+Neither sees the :class:`~edge.runtime.app.Runtime`. Each gets a narrow interface:
+
+- what it may *tell*: a :class:`SideReport` (``publish`` a JSON message to the recording,
+  set or clear a named ``fault`` in health), both of which only append to a queue;
+- what it may *read and ask*: the shared objects of :mod:`edge.runtime.channels` (the
+  recording switch, the photo desk, the notice board, the latest health snapshot).
+
+Every call a peer's thread makes into the runtime returns at once; work that can wait on a
+line (the projector's retries) runs in a thread of its own.
+
+:class:`ProjectorLoop` keeps the projector's output on exactly while the runtime records.
+``follow(on)`` only records the wish; the loop's ``projector-apply`` thread sends it (the
+driver's own thread sends keepalives, and the firmware switches off by itself after 2 s of
+silence, so a crashed host never leaves it on). Its status goes to ``/projector/status`` and
+health once per health period. ``port = "emulator"`` serves the reference firmware on a pty
+in this process (the simulated rig's projector).
 
 :class:`RuntimeBackend` is the runtime seen by the vehicle link (edge.control's
-``CameraBackend``): recording on/off, photos (the next frame recorded with its disparity
-and points, announced on ``/camera/capture``), storage figures of the recording disk,
-health, and the vehicle state into ``/vehicle/state``.
+``CameraBackend``). :class:`VehicleLink` runs the MAVLink loop in its own thread.
 """
 
 from __future__ import annotations
@@ -20,22 +28,45 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
-if TYPE_CHECKING:
-    from edge.runtime.app import Runtime
+from edge.control.backend import PhotoResult
+from edge.runtime.channels import HealthBoard, NoticeBoard, PhotoDesk, RecordingSwitch
 
 log = logging.getLogger("edge.runtime")
 
 
+class SideReport(Protocol):
+    """What a side loop may tell the runtime (both calls only queue; thread-safe)."""
+
+    def publish(self, topic: str, obj: dict[str, Any], stamp_ns: int | None = None) -> None: ...
+
+    def fault(self, key: str, message: str | None) -> None: ...
+
+
 class ProjectorLoop:
-    def __init__(self, runtime: Runtime, port: str, intensity_pct: float, pattern_id: int,
-                 keepalive_s: float) -> None:  # fmt: skip
+    """The projector's output follows the recording state; see the module docstring.
+
+    ``clock_ns``: the runtime's clock (Unix ns): ``/projector/status`` is stamped with it, and
+    the driver's monotonic ``stamp_ns`` is converted to it, so the recording has one clock.
+    """
+
+    def __init__(
+        self,
+        port: str,
+        intensity_pct: float,
+        pattern_id: int,
+        keepalive_s: float,
+        *,
+        report: SideReport,
+        clock_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
         from firmware_interface.projector import ProjectorDriver
 
-        self.runtime = runtime
+        self.report = report
+        self.clock_ns = clock_ns
         self._stack = contextlib.ExitStack()
         if port == "emulator":
             from firmware_interface.projector.emulator import serve_emulator
@@ -45,8 +76,11 @@ class ProjectorLoop:
         self.port = port
         self.intensity_pct, self.pattern_id = float(intensity_pct), int(pattern_id)
         self.driver = ProjectorDriver(port, keepalive_s=keepalive_s)
-        self._want: bool | None = None
-        self._opened = False
+        self._cond = threading.Condition()
+        self._want: bool | None = None  # the wish (any thread)
+        self._applied: bool | None = None  # what the apply thread last sent (its own)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
 
     def open(self) -> None:
         from firmware_interface.projector import ProjectorError
@@ -54,31 +88,47 @@ class ProjectorLoop:
         try:
             self.driver.open(require=False, background=True)
         except ProjectorError as exc:
-            self.runtime.fault("projector", str(exc))
-        self._opened = True
+            self.report.fault("projector", str(exc))
+        self._thread = threading.Thread(target=self._apply_loop, name="projector-apply",
+                                        daemon=True)  # fmt: skip
+        self._thread.start()
 
     def follow(self, recording: bool) -> None:
-        """Output on while recording (called from the supervisor at 1 Hz and on changes;
-        before ``open`` it only waits for the first supervisor tick)."""
+        """Output on while recording: a wish, applied by the loop's thread; returns at once."""
+        with self._cond:
+            if self._want != recording:
+                self._want = recording
+                self._cond.notify()
+
+    def _apply_loop(self) -> None:
         from firmware_interface.projector import ProjectorError
 
-        if recording == self._want or not self._opened:
-            return
-        try:
-            self.driver.set_output(recording, self.intensity_pct, self.pattern_id)
-            self._want = recording
-            self.runtime.fault("projector", None)
-        except ProjectorError as exc:  # remembered by the driver, applied on reconnect
-            self._want = recording
-            self.runtime.fault("projector", str(exc))
+        while not self._stop.is_set():
+            with self._cond:
+                self._cond.wait_for(
+                    lambda: self._stop.is_set() or self._want != self._applied, timeout=1.0
+                )
+                want = self._want
+            if self._stop.is_set() or want is None or want == self._applied:
+                continue
+            try:  # may take the driver's retries (seconds): only this thread waits
+                self.driver.set_output(want, self.intensity_pct, self.pattern_id)
+                self.report.fault("projector", None)
+            except ProjectorError as exc:  # remembered by the driver, applied on reconnect
+                self.report.fault("projector", str(exc))
+            self._applied = want
 
     def publish(self) -> dict[str, Any]:
+        """Status to ``/projector/status`` (and the projector's fault); the health summary."""
         st = self.driver.status().as_dict()
-        self.runtime.publish("/projector/status", st)
+        now = self.clock_ns()
+        if st.get("stamp_ns"):  # the driver's monotonic read time -> the runtime's clock
+            st["stamp_ns"] = now - (time.monotonic_ns() - int(st["stamp_ns"]))
+        self.report.publish("/projector/status", st, now)
         if st.get("connected"):
-            self.runtime.fault("projector", None)
+            self.report.fault("projector", None)
         else:
-            self.runtime.fault("projector", f"not connected ({st.get('last_error') or self.port})")
+            self.report.fault("projector", f"not connected ({st.get('last_error') or self.port})")
         return {
             "connected": st.get("connected"),
             "output_on": st.get("output_on"),
@@ -87,22 +137,71 @@ class ProjectorLoop:
         }
 
     def close(self) -> None:
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
         try:
             self.driver.close(turn_off=True)
         finally:
             self._stack.close()
 
 
-class RuntimeBackend:
-    """edge.control.backend.CameraBackend over a Runtime (called from the link's thread)."""
+# the health keys the vehicle link sends, from the /health snapshot (key there -> key here)
+_LINK_HEALTH = {
+    "fps": "fps",
+    "valid_ratio": "valid_ratio",
+    "target_range_m": "target_range_m",
+    "cpu_temp_c": "cpu_temp_c",
+    "disk_free_mb": "disk_free_mb",
+    "cpu_load_pct": "cpu_load_pct",
+    "ram_used_mib": "ram_used_mib",
+    "ram_total_mib": "ram_total_mib",
+}
 
-    def __init__(self, runtime: Runtime, recording_dir: str | Path) -> None:
-        self.runtime = runtime
+
+def link_health(h: Mapping[str, Any]) -> dict[str, float]:
+    """The /health snapshot as the link's figures: only keys with a real value (no NaN)."""
+    out: dict[str, float] = {}
+    for src, dst in _LINK_HEALTH.items():
+        v = h.get(src)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out[dst] = float(v)
+    lat = (h.get("latency_ms") or {}).get("total")
+    if isinstance(lat, (int, float)) and math.isfinite(lat):
+        out["latency_ms"] = float(lat)
+    if "calibrated" in h:
+        out["calibrated"] = 1.0 if h["calibrated"] else 0.0
+    return out
+
+
+class RuntimeBackend:
+    """edge.control.backend.CameraBackend over the runtime's shared objects; every method
+    returns at once (the link's thread calls them)."""
+
+    def __init__(
+        self,
+        *,
+        switch: RecordingSwitch,
+        photos: PhotoDesk,
+        notices: NoticeBoard,
+        health: HealthBoard,
+        report: SideReport,
+        healthy: Callable[[], bool],
+        recording_dir: str | Path,
+    ) -> None:
+        self._switch = switch
+        self._photos = photos
+        self._notices = notices
+        self._health = health
+        self._report = report
+        self._healthy = healthy
         self.recording_dir = Path(recording_dir)
         self._last_state_ns = 0
 
     def healthy(self) -> bool:
-        return self.runtime.healthy()
+        return self._healthy()
 
     def storage(self) -> Any:
         from edge.runtime.health import disk_usage
@@ -112,40 +211,24 @@ class RuntimeBackend:
         mib = 2**20
         return StorageInfo(u.total / mib, (u.total - u.free) / mib, u.free / mib)
 
-    def start_video(self) -> None:
-        self.runtime.set_recording(True, "video start")
-
-    def stop_video(self) -> None:
-        self.runtime.set_recording(False, "video stop")
-
     def recording(self) -> bool:
-        return self.runtime.recording.is_set()
+        return self._switch.is_set()
 
-    def take_photo(self) -> Any:
-        from firmware_interface.mavlink.messages import PhotoRecord
+    def set_recording(self, on: bool, reason: str) -> None:
+        if self._switch.set(on, reason):
+            log.info("recording %s (%s)", "on" if on else "off", reason)
 
-        shot = self.runtime.request_photo(timeout_s=1.5)
-        if shot is None:
-            return None
-        path, seq, stamp_ns = shot
-        return PhotoRecord(
-            file_url=f"file://{Path(path).resolve()}#seq={seq}",
-            stamp_ns=stamp_ns,
-            time_utc_us=time.time_ns() // 1000,
-        )
+    def request_photo(self, token: int) -> None:
+        self._photos.request(token)
+
+    def poll_photos(self) -> list[PhotoResult]:
+        return self._photos.poll()
+
+    def notices(self) -> list[tuple[int, str]]:
+        return self._notices.drain()
 
     def health(self) -> Mapping[str, float]:
-        h = self.runtime.last_health
-        lat = (h.get("latency_ms") or {}).get("total")
-        out = {
-            "fps": h.get("fps"),
-            "latency_ms": lat,
-            "valid_ratio": h.get("valid_ratio"),
-            "target_range_m": h.get("target_range_m"),
-            "cpu_temp_c": h.get("cpu_temp_c"),
-            "disk_free_mb": h.get("disk_free_mb"),
-        }
-        return {k: (math.nan if v is None else float(v)) for k, v in out.items()}
+        return link_health(self._health.get())
 
     def on_vehicle_state(self, state: Any) -> None:
         now = time.monotonic_ns()
@@ -153,7 +236,7 @@ class RuntimeBackend:
             return
         self._last_state_ns = now
         p = state.pose
-        self.runtime.publish(
+        self._report.publish(
             "/vehicle/state",
             {
                 "autopilot_sysid": state.autopilot_sysid,
@@ -175,15 +258,16 @@ class RuntimeBackend:
 
 
 class VehicleLink:
-    """The MAVLink loop (edge.control.VehicleLinkLoop) in its own thread."""
+    """The MAVLink loop (edge.control.VehicleLinkLoop) in its own thread.
 
-    def __init__(self, runtime: Runtime) -> None:
+    ``mavlink``: the config tree's ``[mavlink]`` table; ``size``: (H, W) of the camera."""
+
+    def __init__(self, mavlink: Any, size: tuple[int, int], backend: RuntimeBackend) -> None:
         from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop
         from firmware_interface.mavlink.camera import CameraConfig
 
-        cfg = runtime.cfg
-        m = cfg.mavlink
-        h, w = runtime.source.size
+        m = mavlink
+        h, w = size
         link_cfg = VehicleLinkConfig(
             url=m.url,
             component_id=m.component_id,
@@ -197,8 +281,8 @@ class VehicleLink:
             camera=CameraConfig(component_id=m.component_id, resolution_h_px=w, resolution_v_px=h),
             policy=m.capture,
         )
-        self.backend = RuntimeBackend(runtime, cfg.recorder.directory)
-        self.loop = VehicleLinkLoop(link_cfg, self.backend, projector=None)
+        self.backend = backend
+        self.loop = VehicleLinkLoop(link_cfg, backend)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -209,7 +293,10 @@ class VehicleLink:
         self._thread = start_thread(self.loop, self._stop)
 
     def pose_at(self, stamp_ns: int) -> Any:
-        return self.loop.tracker.pose_at(stamp_ns)
+        """The vehicle pose nearest to a frame's capture time (Unix ns; the tracker keeps
+        the link's monotonic clock, so the stamp is converted first)."""
+        mono = stamp_ns - (time.time_ns() - time.monotonic_ns())
+        return self.loop.tracker.pose_at(mono)
 
     def status(self) -> dict[str, Any]:
         st = self.loop.tracker.state(time.monotonic_ns())
@@ -223,4 +310,4 @@ class VehicleLink:
         self.loop.close()
 
 
-__all__ = ["ProjectorLoop", "RuntimeBackend", "VehicleLink"]
+__all__ = ["ProjectorLoop", "RuntimeBackend", "SideReport", "VehicleLink", "link_health"]

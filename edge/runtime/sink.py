@@ -49,17 +49,25 @@ class McapSink:
             self._tf = (TransformRecord("stereo_left", "stereo_right", (cal.baseline_m, 0.0, 0.0)),)
         return self._cal[1]
 
-    def write_frame(self, slot: FrameSlot, calibration: PinholeRig, pose: Any = None) -> None:
-        """``pose``: the vehicle pose nearest in time (edge.control), for /tf odom -> base_link."""
+    def write_frame(
+        self,
+        slot: FrameSlot,
+        calibration: PinholeRig | None,
+        pose: Any = None,
+        *,
+        durable: bool = False,
+    ) -> bool:
+        """``pose``: the vehicle pose nearest in time (edge.control), for /tf odom -> base_link.
+        True only when the frame is in the file."""
         assert slot.info is not None
         n = slot.n_points
-        tf: tuple[TransformRecord, ...] = self._tf
+        tf: tuple[TransformRecord, ...] = self._tf if calibration is not None else ()
         if pose is not None:
             w, x, y, z = pose.quaternion()
             if all(math.isfinite(v) for v in (w, x, y, z)):
                 depth = pose.depth_m if math.isfinite(pose.depth_m) else 0.0
                 tf = (*tf, TransformRecord("odom", "base_link", (0.0, 0.0, -depth), (x, y, z, w)))
-        self.recorder.write_frame(
+        ok = self.recorder.write_frame(
             FrameRecord(
                 seq=slot.seq,
                 stamp_ns=slot.info.stamp_ns,
@@ -68,10 +76,13 @@ class McapSink:
                 disparity=slot.disparity,
                 points=slot.xyz[:n],
                 colours=slot.rgb[:n],
-                calibration=self._calibration(calibration),
+                calibration=None if calibration is None else self._calibration(calibration),
                 tf=tf,
             )
         )
+        if ok and durable:
+            self.recorder.poll()  # provisional: the rec branch ends the chunk (and fsyncs)
+        return ok
 
     def write_json(self, topic: str, stamp_ns: int, obj: dict[str, Any]) -> None:
         self.recorder.write_json(topic, stamp_ns, obj)

@@ -1,0 +1,69 @@
+"""What gets recorded is decided by capture time, and only what is in the file counts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from edge.core.config import Config, with_overrides
+from edge.log.reader import open_recording
+from edge.log.recorder import Recorder
+from edge.log.schemas import DISPARITY
+from edge.runtime.app import Runtime
+from edge.runtime.pool import FrameSlot
+from edge.runtime.sink import McapSink, recorder_config
+
+
+def _cfg(tmp_path: Path) -> Config:
+    return with_overrides(
+        Config(),
+        {"stereo.cost": "census", "stereo.segment": False, "stereo.max_disp": 16,
+         "stereo.median": 0, "camera.width": 64, "camera.height": 64,
+         "camera.sim.realtime": False, "projector.port": "",
+         "recorder.directory": str(tmp_path), "runtime.queue_frames": 3},
+    )  # fmt: skip
+
+
+def test_the_recording_window_is_applied_at_capture_time(tmp_path: Path) -> None:
+    cfg = _cfg(tmp_path)
+    out = tmp_path / "w.mcap"
+    sink = McapSink(Recorder(recorder_config(cfg.recorder, out)))
+    rt = Runtime(cfg, sink=sink, frames=30)
+    rt.set_recording(False, "before the window")
+    captured: dict[int, int] = {}
+    marks: dict[str, int] = {}
+
+    def on_frame(slot: FrameSlot) -> None:  # compute thread: frames captured long before
+        captured[slot.seq] = slot.captured_ns
+        if slot.seq == 8:
+            rt.set_recording(True, "window opens")
+            marks["on"] = rt.clock_ns()
+        elif slot.seq == 20:
+            rt.set_recording(False, "window closes")
+            marks["off"] = rt.clock_ns()
+
+    rt.on_frame.append(on_frame)
+    summary = rt.run()
+    rec = open_recording(next(tmp_path.glob("w*.mcap")))
+    seqs = sorted(f.seq for f in rec.frames({DISPARITY}))
+    want = sorted(s for s, t in captured.items() if marks["on"] <= t < marks["off"])
+    assert seqs == want, (seqs, want)
+    # frames already queued when the window opened (captured before it) are not in it, and
+    # those captured before it closed are, although they reached the recorder after
+    assert seqs[0] > 9 and seqs[-1] > 20
+    assert summary.frames_recorded == len(seqs)
+
+
+def test_frames_recorded_counts_only_frames_in_the_file(tmp_path: Path) -> None:
+    """A sink that refuses writes (the recorder stopped): nothing is counted as recorded."""
+    cfg = _cfg(tmp_path)
+
+    class Refusing(McapSink):
+        def write_frame(self, slot: Any, calibration: Any, pose: Any = None, *,
+                        durable: bool = False) -> bool:  # fmt: skip
+            return False
+
+    sink = Refusing(Recorder(recorder_config(cfg.recorder, tmp_path / "r.mcap")))
+    summary = Runtime(cfg, sink=sink, frames=5).run()
+    assert summary.frames_processed == 5
+    assert summary.frames_recorded == 0
