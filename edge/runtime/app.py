@@ -593,8 +593,8 @@ class Runtime:
                     time_utc_us=slot.info.stamp_ns // 1000,
                 )
             )
-            self.publish("/camera/capture",
-                         {"seq": slot.seq, "file": str(path), "stamp_ns": slot.info.stamp_ns})  # fmt: skip
+            capture = {"seq": slot.seq, "file": str(path), "stamp_ns": slot.info.stamp_ns}
+            self.publish("/camera/capture", capture)
         if results:
             self.photos.finish(results)
 
