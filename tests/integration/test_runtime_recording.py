@@ -67,3 +67,49 @@ def test_frames_recorded_counts_only_frames_in_the_file(tmp_path: Path) -> None:
     summary = Runtime(cfg, sink=sink, frames=5).run()
     assert summary.frames_processed == 5
     assert summary.frames_recorded == 0
+
+
+def test_without_a_calibration_no_metric_output_is_made_up(tmp_path: Path) -> None:
+    """A files (or live) source without calibration.file: disparity only, health says so."""
+    import shutil
+
+    from edge.log.schemas import LEFT_CALIBRATION, POINTS
+
+    pairs = tmp_path / "pairs"
+    cones = Path(__file__).resolve().parents[2] / "edge" / "data" / "middlebury2003_cones"
+    for d in ("left", "right"):
+        (pairs / d).mkdir(parents=True)
+        for i in range(3):
+            shutil.copy(cones / f"{d}.png", pairs / d / f"{i:03d}.png")
+    cfg = with_overrides(
+        _cfg(tmp_path),
+        {"camera.source": "files", "camera.path": str(pairs), "camera.width": 450,
+         "camera.height": 375, "stereo.max_disp": 64},
+    )  # fmt: skip
+    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp_path / "u.mcap")))
+    rt = Runtime(cfg, sink=sink)
+    assert not rt.calibrated
+    assert rt.notices.drain() == [(4, "uncalibrated: disparity only, no ranges")]
+    points: list[int] = []
+    rt.on_frame.append(lambda slot: points.append(slot.n_points))
+    summary = rt.run()
+    assert summary.frames_recorded == 3 and points == [0, 0, 0]
+    assert rt.last_health["calibrated"] is False
+    assert rt.last_health["target_range_m"] is None
+    rec = open_recording(next(tmp_path.glob("u*.mcap")))
+    frames = list(rec.frames({DISPARITY, POINTS, LEFT_CALIBRATION}))
+    assert len(frames) == 3
+    assert all(f.disparity is not None for f in frames)
+    assert all(f.calibration is None for f in frames)  # no invented focal length or baseline
+    assert all(f.points is None or len(f.points) == 0 for f in frames)
+
+
+def test_the_simulated_rig_is_calibrated_by_construction(tmp_path: Path) -> None:
+    cfg = with_overrides(_cfg(tmp_path), {"camera.width": 160, "camera.height": 120,
+                                          "stereo.max_disp": 32})  # fmt: skip
+    rt = Runtime(cfg, frames=3)
+    points: list[int] = []
+    rt.on_frame.append(lambda slot: points.append(slot.n_points))
+    rt.run()
+    assert rt.calibrated and rt.notices.drain() == []
+    assert min(points) > 0
