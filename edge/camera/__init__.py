@@ -8,7 +8,14 @@ nothing per frame beyond what a device library does inside::
     info = src.read(left_buf, right_buf, timeout_s=1.0)   # uint8 (H, W) grey each
     # -> FrameInfo, or None when no frame came within the timeout (a live camera that stalls)
     # raises EndOfStream when a finite source (files, mcap, --frames) is exhausted
-    src.close()
+    info = src.read(left_buf, right_buf, 1.0, colour=rgb_buf)  # + uint8 (H, W, 3) RGB left
+    src.close()                               # open() after close() is a reopen
+
+The grey buffers are what stereo matches; a colour source derives them from its colour image
+(cv2.cvtColor), so matching never depends on whether ``colour`` was asked for. ``colour``
+holds the left image in RGB: the camera's colour where the source has it
+(``FrameInfo.colour`` True), else the grey in all three channels, so points can always be
+coloured from it.
 
 ``live`` sources (a real camera, the sim paced in real time) deliver at their own rate and the
 runtime drops the oldest queued frame when compute falls behind; finite sources are pulled at
@@ -67,12 +74,15 @@ class FrameInfo:
 
     stamp_ns: capture time (ns, the source's clock: wall time for live sources, the
     recorded stamp for replays); index: the source's own frame number (sim: the rig's frame
-    index, mcap: the recorded seq); target_depth_m: known GT target depth (sim only), else None.
+    index, mcap: the recorded seq); target_depth_m: known GT target depth (sim only), else None;
+    colour: the left image has colour (an RGB camera, colour PNGs, an rgb8 recording), so the
+    ``colour`` buffer holds more than the grey (the recorder keeps it as rgb8, else mono8).
     """
 
     stamp_ns: int
     index: int
     target_depth_m: float | None = None
+    colour: bool = False
 
 
 class StereoSource(Protocol):
@@ -83,15 +93,33 @@ class StereoSource(Protocol):
 
     def open(self) -> None: ...
 
-    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None: ...
+    def read(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        timeout_s: float,
+        colour: np.ndarray | None = None,
+    ) -> FrameInfo | None: ...
 
     def close(self) -> None: ...
 
 
-def check_buffers(size: tuple[int, int], left: np.ndarray, right: np.ndarray) -> None:
+def check_buffers(
+    size: tuple[int, int], left: np.ndarray, right: np.ndarray, colour: np.ndarray | None = None
+) -> None:
     for b in (left, right):
         if b.shape != size or b.dtype != np.uint8:
             raise ValueError(f"buffers must be uint8 {size}, got {b.dtype} {b.shape}")
+    if colour is not None and (colour.shape != (*size, 3) or colour.dtype != np.uint8):
+        raise ValueError(
+            f"colour buffer must be uint8 {(*size, 3)}, got {colour.dtype} {colour.shape}"
+        )
+
+
+def grey_to_colour(grey: np.ndarray, colour: np.ndarray | None) -> None:
+    """A mono source's colour image: ``grey`` (H, W) into all three channels of ``colour``."""
+    if colour is not None:
+        colour[...] = grey[:, :, None]
 
 
 __all__ = [
@@ -101,4 +129,5 @@ __all__ = [
     "SourceError",
     "StereoSource",
     "check_buffers",
+    "grey_to_colour",
 ]

@@ -4,6 +4,11 @@ Not live (pulled at the pipeline's pace, nothing dropped), so a replay sees ever
 frame in order, with its recorded seq and stamp. The recorded calibration is the rig's. The
 recorded disparity of each frame is kept for the last frame read (``recorded_disparity``),
 so a replay can check that it reproduces it.
+
+A colour recording (its left image rgb8, or a colour PNG) gives the left grey by the same
+cv2.cvtColor the camera's grey came from (RGB2GRAY of the recorded RGB equals BGR2GRAY of
+the camera's BGR, bit for bit), so its replay matches on the same pixels; the recorded
+colour goes to ``colour``. A mono recording is mono (``colour`` gets the grey).
 """
 
 from __future__ import annotations
@@ -15,7 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from edge.camera import EndOfStream, FrameInfo, PinholeRig, SourceError, check_buffers
+from edge.camera import (
+    EndOfStream,
+    FrameInfo,
+    PinholeRig,
+    SourceError,
+    check_buffers,
+    grey_to_colour,
+)
 from edge.core.errors import ShapeMismatchError
 
 
@@ -63,8 +75,14 @@ class McapSource:
         self._it = iter(self.recording.frames(self._topics))
         self._n = 0
 
-    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
-        check_buffers(self.size, left, right)
+    def read(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        timeout_s: float,
+        colour: np.ndarray | None = None,
+    ) -> FrameInfo | None:
+        check_buffers(self.size, left, right, colour)
         if self._it is None:
             raise SourceError(f"mcap:{self.path}", "read before open")
         if self.frames is not None and self._n >= self.frames:
@@ -80,14 +98,20 @@ class McapSource:
                 if img.ndim == 3:
                     import cv2
 
-                    cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY, dst=out)
+                    cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2GRAY, dst=out)
                 else:
                     out[...] = img
+            has_colour = f.left.ndim == 3
+            if colour is not None:
+                if has_colour:
+                    colour[...] = f.left
+                else:
+                    grey_to_colour(left, colour)
             self._recorded[f.seq] = f.disparity
             while len(self._recorded) > 64:  # more than the queues can hold
                 self._recorded.popitem(last=False)
             self._n += 1
-            return FrameInfo(f.stamp_ns, f.seq)
+            return FrameInfo(f.stamp_ns, f.seq, colour=has_colour)
         raise EndOfStream
 
     def recorded_disparity(self, index: int) -> np.ndarray | None:

@@ -1,6 +1,7 @@
 """The frame sources: sim, files, opencv (mcap lives in edge.camera.mcap_source).
 
-Each fills the caller's uint8 grey buffers of ``size`` = (H, W) (see edge.camera).
+Each fills the caller's uint8 grey buffers of ``size`` = (H, W), and the optional uint8
+(H, W, 3) RGB ``colour`` buffer of the left image (see edge.camera).
 """
 
 from __future__ import annotations
@@ -13,7 +14,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edge.camera import EndOfStream, FrameInfo, PinholeRig, SourceError, check_buffers
+from edge.camera import (
+    EndOfStream,
+    FrameInfo,
+    PinholeRig,
+    SourceError,
+    check_buffers,
+    grey_to_colour,
+)
 from edge.core.errors import ShapeMismatchError
 from edge.formats.images import IMAGE_SUFFIXES, read_image
 
@@ -27,6 +35,20 @@ def _grey_into(img: np.ndarray, out: np.ndarray, what: str, *, bgr: bool = False
     else:
         code = cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY
         cv2.cvtColor(np.ascontiguousarray(img), code, dst=out)
+
+
+def _colour_into(img: np.ndarray, out: np.ndarray | None, *, bgr: bool = False) -> bool:
+    """RGB (BGR) or grey image (sizes checked by :func:`_grey_into`) -> the RGB buffer
+    ``out`` (a grey image into all three channels); True when ``img`` has colour."""
+    if img.ndim == 2:
+        grey_to_colour(img, out)
+        return False
+    if out is not None:
+        if bgr:
+            cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB, dst=out)
+        else:
+            out[...] = img
+    return True
 
 
 class SimSource:
@@ -94,8 +116,15 @@ class SimSource:
         self._t0 = time.monotonic()
         self._stamp0 = self._clock_ns()
 
-    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
-        check_buffers(self.size, left, right)
+    def read(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        timeout_s: float,
+        colour: np.ndarray | None = None,
+    ) -> FrameInfo | None:
+        """The rig is mono: ``colour`` gets the left grey in all three channels."""
+        check_buffers(self.size, left, right, colour)
         if self.frames is not None and self._next >= self.frames:
             raise EndOfStream
         i = self._next
@@ -119,6 +148,7 @@ class SimSource:
             left[...] = f.left
             right[...] = f.right
             z = self.rig.pose(i)[2]
+        grey_to_colour(left, colour)
         self._next = i + 1
         stamp = self._stamp0 + round(i / self.fps * 1e9)
         return FrameInfo(stamp, i, z)
@@ -163,7 +193,8 @@ class FilesSource:
     """Rectified pairs from a folder (see :func:`_pair_list` for the layouts), in name order.
 
     Every image must have the configured size (ShapeMismatchError names the file otherwise).
-    ``fps`` stamps the frames; ``loop`` starts again at the end.
+    ``fps`` stamps the frames; ``loop`` starts again at the end. A colour left image is the
+    frame's ``colour`` (its grey is derived from it); a grey one is mono.
     """
 
     name = "files"
@@ -201,19 +232,27 @@ class FilesSource:
         self._i = 0
         self._stamp0 = self._clock_ns()
 
-    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
-        check_buffers(self.size, left, right)
+    def read(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        timeout_s: float,
+        colour: np.ndarray | None = None,
+    ) -> FrameInfo | None:
+        check_buffers(self.size, left, right, colour)
         if self.frames is not None and self._i >= self.frames:
             raise EndOfStream
         n = len(self.pairs)
         if self._i >= n and not self.loop:
             raise EndOfStream
         lp, rp = self.pairs[self._i % n]
-        _grey_into(read_image(lp), left, str(lp))
+        img = read_image(lp)  # RGB or grey
+        _grey_into(img, left, str(lp))
         _grey_into(read_image(rp), right, str(rp))
+        has_colour = _colour_into(img, colour)
         i = self._i
         self._i += 1
-        return FrameInfo(self._stamp0 + round(i / self.fps * 1e9), i)
+        return FrameInfo(self._stamp0 + round(i / self.fps * 1e9), i, colour=has_colour)
 
     def close(self) -> None:
         pass
@@ -224,11 +263,21 @@ class OpenCVSource:
 
     A thread per device grabs continuously and keeps the newest frame with its arrival time;
     ``read`` pairs the two newest frames when their times differ by at most
-    ``pair_tolerance_ms`` (otherwise the older one is dropped and counted as unpaired).
-    ``read`` returns None when no pair came within ``timeout_s``; when a device stops
-    delivering (unplugged, end of a video file) for longer than ``stall_s`` it raises
-    SourceError (files: EndOfStream), and the runtime reports it.
-    Devices are "/dev/videoN", an index ("0") or a video file path.
+    ``pair_tolerance_ms`` (otherwise the older one is dropped and counted as unpaired), and
+    returns None when no pair came within ``timeout_s``. The grey is cvtColor of the BGR
+    frame; ``colour`` gets the left frame in RGB.
+
+    Cameras or playback, chosen once at construction: ``playback`` True plays the devices as
+    video files, whose end is the end of the stream (EndOfStream). False: they are cameras,
+    and a device that stops delivering (a failed read: unplugged, a stream that ended) or
+    delivers nothing for ``stall_s`` is lost: ``read`` raises SourceError naming it until
+    ``close()`` + ``open()`` reopen it (the runtime tries every second). None: playback when
+    every device is a regular file. A regular file is paced at ``fps`` either way (it has no
+    rate of its own); a camera delivers at its own.
+    Devices are "/dev/videoN", an index ("0"), a video file path or a stream URL.
+
+    Counters for health: ``losses`` (a device lost; once per open), ``reopens`` (successful
+    opens after the first), ``unpaired``, ``delivered``.
     """
 
     name = "opencv"
@@ -245,63 +294,138 @@ class OpenCVSource:
         stall_s: float = 2.0,
         baseline_m: float = 0.1,
         frames: int | None = None,
+        playback: bool | None = None,
     ) -> None:
         self.devices = (left, right)
+        self._devs = [d for d in self.devices if d]
         self.size = (int(size[0]), int(size[1]))
         self.fps = float(fps)
         self.tol_ns = round(pair_tolerance_ms * 1e6)
         self.stall_s = float(stall_s)
         self.frames = frames
         self.calibration = PinholeRig.default(self.size, baseline_m)
+        self.playback = all(Path(d).is_file() for d in self._devs) if playback is None else playback
         self.unpaired = 0
         self.delivered = 0
-        self._caps: list[cv2.VideoCapture] = []
+        self.losses = 0
+        self.reopens = 0
+        self._opens = 0
+        self._cond = threading.Condition()
+        # one open's state, all under _cond; a grab thread of an earlier open that outlived
+        # close() (stuck in a device read) sees a newer ``_gen`` and leaves it alone
+        self._gen = 0
+        self._is_open = False
         self._latest: list[tuple[int, np.ndarray] | None] = [None, None]
         self._ended = [False, False]
-        self._cond = threading.Condition()
+        self._last_s = [0.0, 0.0]  # monotonic time of each device's last frame (or the open)
+        self._lost: SourceError | None = None
+        self._open_error: SourceError | None = None  # why the last open() failed
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
-        self._is_file = [Path(d).is_file() for d in self.devices if d]
 
     @staticmethod
     def _open(dev: str) -> cv2.VideoCapture:
         cap = cv2.VideoCapture(int(dev) if dev.isdigit() else dev)
         if not cap.isOpened():
+            cap.release()
             raise SourceError(f"opencv:{dev}", "cannot open the device")
         return cap
 
     def open(self) -> None:
-        devs = [d for d in self.devices if d]
-        self._caps = [self._open(d) for d in devs]
-        self._stop.clear()
-        for k, cap in enumerate(self._caps):
-            t = threading.Thread(target=self._grab, args=(k, cap), daemon=True, name=f"cam{k}")
+        """Open every device and start its grab thread; after ``close()`` this is a reopen
+        with a fresh state. SourceError (naming the device) when one cannot be opened."""
+        self.close()
+        caps: list[cv2.VideoCapture] = []
+        try:
+            for d in self._devs:
+                caps.append(self._open(d))
+        except SourceError as exc:
+            for cap in caps:
+                cap.release()
+            self._open_error = exc  # read() repeats it: one fault, not one per retry
+            raise
+        now = time.monotonic()
+        with self._cond:
+            self._gen += 1
+            self._latest = [None, None]
+            self._ended = [False, False]
+            self._last_s = [now, now]
+            self._lost = self._open_error = None
+            self._stop = threading.Event()
+            self._is_open = True
+            gen, stop = self._gen, self._stop
+        self._opens += 1
+        if self._opens > 1:
+            self.reopens += 1
+        for k, (cap, dev) in enumerate(zip(caps, self._devs, strict=True)):
+            pace = Path(dev).is_file()
+            t = threading.Thread(
+                target=self._grab, args=(k, cap, gen, stop, pace), daemon=True, name=f"cam{k}"
+            )
             t.start()
             self._threads.append(t)
 
-    def _grab(self, k: int, cap: cv2.VideoCapture) -> None:
+    def _grab(
+        self, k: int, cap: cv2.VideoCapture, gen: int, stop: threading.Event, pace: bool
+    ) -> None:
         period = 1.0 / self.fps
-        while not self._stop.is_set():
-            t0 = time.monotonic()
-            ok, img = cap.read()
-            stamp = time.time_ns()
-            with self._cond:
-                if not ok:
-                    self._ended[k] = True
+        try:
+            while not stop.is_set():
+                t0 = time.monotonic()
+                ok, img = cap.read()
+                stamp = time.time_ns()
+                with self._cond:
+                    if gen != self._gen:
+                        return
+                    if not ok:
+                        self._ended[k] = True
+                        self._cond.notify_all()
+                        return
+                    self._latest[k] = (stamp, img)
+                    self._last_s[k] = time.monotonic()
                     self._cond.notify_all()
-                    return
-                self._latest[k] = (stamp, img)
-                self._cond.notify_all()
-            if self._is_file and all(self._is_file):  # a file plays at its rate, not at once
-                time.sleep(max(0.0, period - (time.monotonic() - t0)))
+                if pace:  # a file plays at its rate, not at once
+                    stop.wait(max(0.0, period - (time.monotonic() - t0)))
+        finally:
+            cap.release()  # here, by its reader: never under a read in progress
 
-    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
-        check_buffers(self.size, left, right)
+    def _check_lost(self) -> None:
+        """Under _cond: raise when a device has ended (playback) or is lost (camera)."""
+        if self._lost is not None:
+            raise self._lost
+        n = len(self._devs)
+        ended = [k for k in range(n) if self._ended[k]]
+        if ended and self.playback:
+            raise EndOfStream
+        if not self.playback:
+            now = time.monotonic()
+            stalled = [k for k in range(n) if now - self._last_s[k] > self.stall_s]
+            if ended or stalled:
+                k = (ended or stalled)[0]
+                why = (
+                    "the camera stopped delivering"
+                    if ended
+                    else f"no frame for over {self.stall_s:.1f} s"
+                )
+                self.losses += 1
+                self._lost = SourceError(f"opencv:{self._devs[k]}", why)
+                raise self._lost
+
+    def read(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        timeout_s: float,
+        colour: np.ndarray | None = None,
+    ) -> FrameInfo | None:
+        check_buffers(self.size, left, right, colour)
         if self.frames is not None and self.delivered >= self.frames:
             raise EndOfStream
-        two = len(self._caps) == 2
+        two = len(self._devs) == 2
         deadline = time.monotonic() + timeout_s
         with self._cond:
+            if not self._is_open:
+                raise self._open_error or SourceError(f"opencv:{self._devs[0]}", "not open")
             while True:
                 got = self._latest[0] is not None and (not two or self._latest[1] is not None)
                 if got:
@@ -315,34 +439,37 @@ class OpenCVSource:
                     self._latest[older] = None
                     self.unpaired += 1
                     continue
-                if any(self._ended[: len(self._caps)]):
-                    if all(self._is_file):
-                        raise EndOfStream
-                    raise SourceError(f"opencv:{self.devices[0]}", "the camera stopped delivering")
+                self._check_lost()
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return None
-                self._cond.wait(remaining)
+                # wake in time to see a stall even when no grab thread notifies
+                self._cond.wait(min(remaining, self.stall_s))
         stamp = max(a[0], b[0])
         if two:
             _grey_into(a[1], left, self.devices[0], bgr=True)
             _grey_into(b[1], right, self.devices[1], bgr=True)
+            has_colour = _colour_into(a[1], colour, bgr=True)
         else:  # side by side: left half, right half
             w = a[1].shape[1] // 2
             _grey_into(a[1][:, :w], left, f"{self.devices[0]} left half", bgr=True)
             _grey_into(a[1][:, w:], right, f"{self.devices[0]} right half", bgr=True)
+            has_colour = _colour_into(a[1][:, :w], colour, bgr=True)
         i = self.delivered
         self.delivered += 1
-        return FrameInfo(stamp, i)
+        return FrameInfo(stamp, i, colour=has_colour)
 
     def close(self) -> None:
-        self._stop.set()
+        """Stop and join the grab threads (each releases its device); idempotent. A thread
+        still stuck in a device read after 2 s is left to end on its own."""
+        with self._cond:
+            self._is_open = False
+            self._gen += 1
+            self._stop.set()
+            self._cond.notify_all()
         for t in self._threads:
             t.join(timeout=2.0)
         self._threads.clear()
-        for cap in self._caps:
-            cap.release()
-        self._caps.clear()
 
 
 __all__ = ["FilesSource", "OpenCVSource", "SimSource"]

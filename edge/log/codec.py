@@ -5,6 +5,10 @@ protobuf's wire format is a sequence of fields, so ``msg.SerializeToString()`` o
 fields followed by ``tag, length, bytes`` of the data field is the same message as one built
 with ``data=`` set, without an extra copy of the array. One copy remains: the array's buffer
 into the returned ``bytes``.
+
+Colour is RGB throughout, as in edge.formats.images: images (H, W, 3) are recorded as
+``rgb8`` (a PNG holds the same pixels) and point colours are (N, 3) red, green, blue.
+Recordings from before this convention hold ``bgr8`` images; they decode to RGB too.
 """
 
 from __future__ import annotations
@@ -76,18 +80,18 @@ _CI_DATA = CompressedImage.DESCRIPTOR.fields_by_name["data"].number
 
 
 def image_encoding(img: NDArray[np.generic]) -> str:
-    """foxglove RawImage encoding of an array: mono8, bgr8 or 32FC1 (ValueError otherwise)."""
+    """foxglove RawImage encoding of an array: mono8, rgb8 or 32FC1 (ValueError otherwise)."""
     if img.dtype == np.uint8 and img.ndim == 2:
         return "mono8"
     if img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3:
-        return "bgr8"
+        return "rgb8"
     if img.dtype == np.float32 and img.ndim == 2:
         return "32FC1"
     raise ValueError(f"cannot record an image of dtype {img.dtype} and shape {img.shape}")
 
 
 def encode_raw_image(img: NDArray[np.generic], stamp_ns_: int, frame_id: str) -> bytes:
-    """foxglove.RawImage bytes of uint8 (H, W) / (H, W, 3) BGR or float32 (H, W) (little endian)."""
+    """foxglove.RawImage bytes of uint8 (H, W) / (H, W, 3) RGB or float32 (H, W) (little endian)."""
     enc = image_encoding(img)
     h, w = img.shape[:2]
     if img.dtype.byteorder == ">":
@@ -100,12 +104,14 @@ def encode_raw_image(img: NDArray[np.generic], stamp_ns_: int, frame_id: str) ->
 
 
 def encode_png_image(img: NDArray[np.uint8], stamp_ns_: int, frame_id: str) -> bytes:
-    """foxglove.CompressedImage bytes (format png) of uint8 (H, W) or (H, W, 3) BGR; lossless."""
+    """foxglove.CompressedImage bytes (format png) of uint8 (H, W) or (H, W, 3) RGB; lossless."""
     import cv2  # only here: the raw path needs no OpenCV
 
     image_encoding(img)
     if img.dtype != np.uint8:
         raise ValueError(f"png images must be uint8, got {img.dtype}")
+    if img.ndim == 3:  # OpenCV writes BGR
+        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR)
     ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise ValueError("OpenCV could not encode the image as PNG")
@@ -144,7 +150,7 @@ def encode_transform(tf: TransformRecord, stamp_ns_: int) -> bytes:
 
 
 class PointPacker:
-    """Packs float32 (N, 3) points and uint8 (N, 3) BGR colours into foxglove.PointCloud bytes.
+    """Packs float32 (N, 3) points and uint8 (N, 3) RGB colours into foxglove.PointCloud bytes.
 
     Layout per point (stride 16): x y z float32 metres, red green blue alpha uint8. The packing
     buffer is kept and reused; it grows only when a larger cloud arrives (so it reaches the
@@ -174,7 +180,7 @@ class PointPacker:
         if colours is None:
             b["red"] = b["green"] = b["blue"] = 255
         else:
-            b["red"], b["green"], b["blue"] = colours[:, 2], colours[:, 1], colours[:, 0]
+            b["red"], b["green"], b["blue"] = colours[:, 0], colours[:, 1], colours[:, 2]
         b["alpha"] = 255
         head = PointCloud(
             timestamp=stamp(stamp_ns_), frame_id=frame_id, point_stride=POINT_DTYPE.itemsize,
@@ -187,7 +193,8 @@ class PointPacker:
 # --- decoding ----------------------------------------------------------------------------
 _RAW_DTYPES: dict[str, tuple[np.dtype[Any], int]] = {
     "mono8": (np.dtype(np.uint8), 1),
-    "bgr8": (np.dtype(np.uint8), 3),
+    "rgb8": (np.dtype(np.uint8), 3),
+    "bgr8": (np.dtype(np.uint8), 3),  # recordings from before rgb8: flipped to RGB on decoding
     "32FC1": (np.dtype("<f4"), 1),
 }
 
@@ -202,7 +209,8 @@ def _parse(cls: Any, data: bytes, what: str) -> Any:
 
 
 def decode_image(schema_name: str, data: bytes) -> tuple[NDArray[np.generic], int]:
-    """(image, stamp_ns) of a foxglove.RawImage (mono8, bgr8, 32FC1) or CompressedImage (png)."""
+    """(image, stamp_ns) of a foxglove.RawImage (mono8, rgb8, bgr8, 32FC1) or CompressedImage
+    (png); a colour image is (H, W, 3) RGB."""
     if schema_name == "foxglove.CompressedImage":
         import cv2
 
@@ -211,6 +219,9 @@ def decode_image(schema_name: str, data: bytes) -> tuple[NDArray[np.generic], in
         img = cv2.imdecode(arr, cv2.IMREAD_UNCHANGED) if arr.size else None
         if img is None:
             raise CodecError(f"image: cannot decode {ci.format!r} data of {arr.size} bytes")
+        if img.ndim == 3:  # OpenCV reads BGR(A)
+            code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
+            img = cv2.cvtColor(img, code)
         return img, stamp_ns(ci.timestamp)
     msg = _parse(RawImage, data, "image")
     if msg.encoding not in _RAW_DTYPES:
@@ -223,6 +234,8 @@ def decode_image(schema_name: str, data: bytes) -> tuple[NDArray[np.generic], in
             f"image: {len(msg.data)} bytes do not match {w}x{h} {msg.encoding} step {msg.step}"
         )
     img = np.frombuffer(msg.data, dtype=dtype).reshape((h, w, ch) if ch > 1 else (h, w))
+    if msg.encoding == "bgr8":
+        img = img[:, :, ::-1]  # a view: RGB without a copy
     return img, stamp_ns(msg.timestamp)
 
 
@@ -247,7 +260,7 @@ def calibration_record(left: CameraCalibration, right: CameraCalibration) -> Cal
 
 
 def decode_points(data: bytes) -> tuple[NDArray[np.float32], NDArray[np.uint8] | None, int]:
-    """(points float32 (N, 3) m, colours uint8 (N, 3) BGR or None, stamp_ns) of a PointCloud."""
+    """(points float32 (N, 3) m, colours uint8 (N, 3) RGB or None, stamp_ns) of a PointCloud."""
     msg = _parse(PointCloud, data, "points")
     fields = {f.name: f for f in msg.fields}
     stride = msg.point_stride
@@ -263,5 +276,5 @@ def decode_points(data: bytes) -> tuple[NDArray[np.float32], NDArray[np.uint8] |
         pts[:, i] = raw[:, off : off + 4].copy().view("<f4")[:, 0]
     cols: NDArray[np.uint8] | None = None
     if all(c in fields and fields[c].type == _U8 for c in ("red", "green", "blue")):
-        cols = np.stack([raw[:, fields[c].offset] for c in ("blue", "green", "red")], axis=1)
+        cols = np.stack([raw[:, fields[c].offset] for c in ("red", "green", "blue")], axis=1)
     return pts, cols, stamp_ns(msg.timestamp)

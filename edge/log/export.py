@@ -17,7 +17,7 @@ PLY_DTYPE = np.dtype(
 def ply_bytes(points: np.ndarray, colours: np.ndarray | None) -> bytes:
     """Binary little-endian PLY: x y z float (metres), red green blue uchar.
 
-    ``points`` float32 (N, 3); ``colours`` uint8 (N, 3) BGR or None (white).
+    ``points`` float32 (N, 3); ``colours`` uint8 (N, 3) RGB or None (white).
     """
     n = points.shape[0]
     v = np.empty(n, dtype=PLY_DTYPE)
@@ -25,7 +25,7 @@ def ply_bytes(points: np.ndarray, colours: np.ndarray | None) -> bytes:
     if colours is None:
         v["red"] = v["green"] = v["blue"] = 255
     else:
-        v["red"], v["green"], v["blue"] = colours[:, 2], colours[:, 1], colours[:, 0]
+        v["red"], v["green"], v["blue"] = colours[:, 0], colours[:, 1], colours[:, 2]
     header = (
         "ply\nformat binary_little_endian 1.0\ncomment auv-edge point cloud, metres\n"
         f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"

@@ -257,7 +257,7 @@ class Recorder:
     # --- internals -------------------------------------------------------------------------
     def _encode_frame(self, f: FrameRecord) -> list[tuple[str, int, bytes]]:
         t = f.stamp_ns
-        if f.left.shape != f.right.shape:
+        if f.left.shape[:2] != f.right.shape[:2]:  # a colour left (rgb8) beside a grey right
             raise ValueError(f"left {f.left.shape} and right {f.right.shape} differ")
         png = self.config.image_encoding == "png"
         enc = codec.encode_png_image if png else codec.encode_raw_image

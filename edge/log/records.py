@@ -48,9 +48,11 @@ class TransformRecord:
 class FrameRecord:
     """One stereo frame to record. Every array is written as it is (the Recorder never keeps it).
 
-    ``left``/``right``: uint8 (H, W) grey or (H, W, 3) BGR; ``disparity``: float32 (H, W), NaN
-    where invalid, left view reference; ``points``: float32 (N, 3) in metres in the left camera
-    frame; ``colours``: uint8 (N, 3) BGR (as sampled from a BGR left image) or None;
+    ``left``/``right``: uint8 (H, W) grey or (H, W, 3) RGB, the same (H, W) (a colour camera's
+    left image in colour, rgb8, beside a grey right one: what stereo matched is the grey of
+    both); ``disparity``: float32 (H, W), NaN where invalid, left view reference; ``points``:
+    float32 (N, 3) in metres in the left camera frame; ``colours``: uint8 (N, 3) RGB (sampled
+    from the left image) or None;
     ``calibration``: written to /stereo/left/calibration and /stereo/right/calibration;
     ``tf``: transforms written to /tf with this frame's stamp. ``stamp_ns`` is the capture time.
     """

@@ -311,7 +311,7 @@ class Runtime:
                 if slot is None:
                     continue
                 try:
-                    info = src.read(slot.left, slot.right, timeout_s=0.5)
+                    info = src.read(slot.left, slot.right, timeout_s=0.5, colour=slot.colour)
                 except EndOfStream:
                     self.pool.put(slot)
                     return
@@ -366,8 +366,9 @@ class Runtime:
         t1 = time.perf_counter()
         np.copyto(slot.disparity, disp)
         cal = self.rig()
+        image = slot.colour if band is None else left  # rectified: grey (slot.colour is raw)
         slot.n_points = self.points.build(
-            slot.disparity, left, cal.focal_px, cal.cx, cal.cy, cal.baseline_m
+            slot.disparity, image, cal.focal_px, cal.cx, cal.cy, cal.baseline_m
         )
         n = slot.n_points
         slot.xyz[:n] = self.points.xyz[:n]

@@ -1,12 +1,13 @@
 """Fixed frame buffers and the queues between the runtime's threads.
 
 A :class:`FrameSlot` holds everything one frame needs from capture to the recorder: both
-grey images, the disparity, the points. The :class:`SlotPool` allocates all slots at
-start-up (their number from the queue sizes in config); capture takes a free slot, compute
-fills it, the recorder gives it back. :class:`SlotQueue` is a bounded FIFO of slots that,
-when full, either drops its oldest slot (live sources: a camera does not wait; the dropped
-slot goes back to the pool and is counted) or makes the producer wait (files and replays,
-which must lose nothing).
+grey images (what stereo matches), the left image in colour (what points are coloured
+from, and what is recorded when the source has colour), the disparity, the points. The
+:class:`SlotPool` allocates all slots at start-up (their number from the queue sizes in
+config); capture takes a free slot, compute fills it, the recorder gives it back.
+:class:`SlotQueue` is a bounded FIFO of slots that, when full, either drops its oldest slot
+(live sources: a camera does not wait; the dropped slot goes back to the pool and is
+counted) or makes the producer wait (files and replays, which must lose nothing).
 """
 
 from __future__ import annotations
@@ -23,8 +24,14 @@ from edge.camera import FrameInfo
 
 @dataclass
 class FrameSlot:
+    """``left``/``right``: uint8 (H, W) grey; ``colour``: uint8 (H, W, 3) RGB left image (the
+    grey in each channel from a mono source: ``info.colour`` says which); ``disparity``:
+    float32 (H, W) NaN invalid; ``xyz`` float32 (N, 3) m and ``rgb`` uint8 (N, 3) of which
+    the first ``n_points`` are this frame's points."""
+
     left: np.ndarray
     right: np.ndarray
+    colour: np.ndarray
     disparity: np.ndarray
     xyz: np.ndarray
     rgb: np.ndarray
@@ -35,7 +42,8 @@ class FrameSlot:
 
     @property
     def nbytes(self) -> int:
-        return sum(a.nbytes for a in (self.left, self.right, self.disparity, self.xyz, self.rgb))
+        arrays = (self.left, self.right, self.colour, self.disparity, self.xyz, self.rgb)
+        return sum(a.nbytes for a in arrays)
 
 
 class SlotPool:
@@ -47,6 +55,7 @@ class SlotPool:
             FrameSlot(
                 left=np.zeros((h, w), np.uint8),
                 right=np.zeros((h, w), np.uint8),
+                colour=np.zeros((h, w, 3), np.uint8),
                 disparity=np.full((h, w), np.nan, np.float32),
                 xyz=np.zeros((max_points, 3), np.float32),
                 rgb=np.zeros((max_points, 3), np.uint8),

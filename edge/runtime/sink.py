@@ -63,7 +63,7 @@ class McapSink:
             FrameRecord(
                 seq=slot.seq,
                 stamp_ns=slot.info.stamp_ns,
-                left=slot.left,
+                left=slot.colour if slot.info.colour else slot.left,  # rgb8, else mono8
                 right=slot.right,
                 disparity=slot.disparity,
                 points=slot.xyz[:n],

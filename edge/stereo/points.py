@@ -1,7 +1,10 @@
 """Disparity -> 3-D points (metres, left camera frame), with grid-neighbour outlier removal.
 
     pc = PointCloudBuilder((H, W), max_points=...)            # buffers allocated here
-    n = pc.build(disp, grey, focal_px, cx, cy, baseline_m)     # fills pc.xyz[:n], pc.rgb[:n]
+    n = pc.build(disp, image, focal_px, cx, cy, baseline_m)    # fills pc.xyz[:n], pc.rgb[:n]
+
+``image`` is the left view the disparity refers to: uint8 (H, W, 3) RGB (each point takes its
+pixel's colour) or uint8 (H, W) grey (the grey in r, g and b).
 
 Every ``stride``-th pixel with a finite disparity d > 0 gives Z = f B / d, X = (x - cx) Z / f,
 Y = (y - cy) Z / f (x right, y down, z forward: the optical frame). A point is kept when
@@ -18,8 +21,10 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def _build(disp, grey, stride, f, cx, cy, b, max_depth, min_nb, tol, xyz, rgb):  # pragma: no cover
+def _build(disp, image, stride, f, cx, cy, b, max_depth, min_nb, tol, xyz, rgb):  # pragma: no cover
+    # image: (H, W, C) with C = 3 (RGB) or 1 (grey, a view of the (H, W) buffer)
     h, w = disp.shape
+    nc = image.shape[2]
     n = 0
     cap = xyz.shape[0]
     fb = f * b
@@ -49,10 +54,8 @@ def _build(disp, grey, stride, f, cx, cy, b, max_depth, min_nb, tol, xyz, rgb): 
             xyz[n, 0] = (x - cx) * z / f
             xyz[n, 1] = (y - cy) * z / f
             xyz[n, 2] = z
-            g = grey[y, x]
-            rgb[n, 0] = g
-            rgb[n, 1] = g
-            rgb[n, 2] = g
+            for c in range(3):
+                rgb[n, c] = image[y, x, c if nc == 3 else 0]
             n += 1
     return n
 
@@ -92,23 +95,31 @@ class PointCloudBuilder:
     def build(
         self,
         disp: np.ndarray,
-        grey: np.ndarray,
+        image: np.ndarray,
         focal_px: float,
         cx: float,
         cy: float,
         baseline_m: float,
     ) -> int:
-        """disp float32 (H, W) NaN invalid, grey uint8 (H, W) -> number of points written."""
-        if disp.shape != self.shape or grey.shape != self.shape:
-            raise ValueError(f"disp and grey must be {self.shape}, got {disp.shape}, {grey.shape}")
-        if disp.dtype != np.float32 or grey.dtype != np.uint8:
-            raise ValueError(f"need float32 disparity, uint8 grey; got {disp.dtype}, {grey.dtype}")
+        """disp float32 (H, W) NaN invalid, image uint8 (H, W, 3) RGB or (H, W) grey -> number
+        of points written."""
+        if disp.shape != self.shape or image.shape not in (self.shape, (*self.shape, 3)):
+            raise ValueError(
+                f"disp must be {self.shape} and image {self.shape} or {(*self.shape, 3)}, "
+                f"got {disp.shape}, {image.shape}"
+            )
+        if disp.dtype != np.float32 or image.dtype != np.uint8:
+            raise ValueError(
+                f"need float32 disparity, uint8 image; got {disp.dtype}, {image.dtype}"
+            )
+        if image.ndim == 2:  # one kernel for both: grey is a one-channel image
+            image = image[:, :, None]
         if not (focal_px > 0 and baseline_m > 0):
             raise ValueError("focal_px and baseline_m must be > 0")
         self.count = int(
             _build(
                 disp,
-                grey,
+                image,
                 self.stride,
                 float(focal_px),
                 float(cx),

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge.camera import FrameInfo, PinholeRig
+from edge.camera import FrameInfo, PinholeRig, grey_to_colour
 from edge.cli import main
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
@@ -123,13 +123,20 @@ class StallingSource:
     def open(self) -> None:
         pass
 
-    def read(self, left: np.ndarray, right: np.ndarray, timeout_s: float) -> FrameInfo | None:
+    def read(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        timeout_s: float,
+        colour: np.ndarray | None = None,
+    ) -> FrameInfo | None:
         if self.i >= self.n:
             time.sleep(timeout_s)
             return None
         time.sleep(0.25)  # a 4 fps camera
         left[...] = self.img
         right[...] = np.roll(self.img, -5, axis=1)
+        grey_to_colour(left, colour)
         self.i += 1
         return FrameInfo(time.time_ns(), self.i - 1)
 

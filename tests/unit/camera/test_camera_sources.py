@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from pathlib import Path
 
@@ -9,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from edge.camera import EndOfStream, SourceError
+from edge.camera import EndOfStream, FrameInfo, SourceError
 from edge.camera.sources import FilesSource, OpenCVSource, SimSource
 from edge.core.errors import ImageReadError, ShapeMismatchError
 from edge.sim.rig import ProceduralBackgrounds, SimRig
@@ -144,3 +146,175 @@ def test_opencv_source_missing_device() -> None:
     src = OpenCVSource("/dev/video-nonexistent", "", SIZE)
     with pytest.raises(SourceError, match="cannot open"):
         src.open()
+
+
+def _sbs_video(path: Path, frames: int, size: tuple[int, int] = SIZE) -> np.ndarray:
+    """A side-by-side MJPG file of ``frames`` copies of one colourful BGR frame."""
+    h, w = size
+    rng = np.random.default_rng(7)
+    frame = np.zeros((h, 2 * w, 3), np.uint8)
+    frame[:, :w] = (
+        rng.integers(0, 256, (h // 8, w // 8, 3), dtype=np.uint8).repeat(8, 0).repeat(8, 1)
+    )
+    frame[:, :w, 2] = 220  # a red cast: R, G and B differ
+    frame[:, w:] = 90
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (2 * w, h))
+    assert vw.isOpened()
+    for _ in range(frames):
+        vw.write(frame)
+    vw.release()
+    return frame
+
+
+def _read_until(src: OpenCVSource, deadline_s: float = 30.0) -> FrameInfo:
+    """The next frame (a live source may return None while it waits)."""
+    deadline = time.monotonic() + deadline_s
+    left, right = _bufs()
+    while time.monotonic() < deadline:
+        info = src.read(left, right, 1.0)
+        if info is not None:
+            return info
+    raise AssertionError("no frame within the deadline")
+
+
+def test_opencv_colour_is_the_bgr_frame_and_grey_is_unchanged(tmp_path: Path) -> None:
+    """The colour buffer is the decoded BGR left half in RGB; the grey is exactly today's
+    cv2.cvtColor(BGR2GRAY) of the same decoded frame (MJPG decodes deterministically)."""
+    path = tmp_path / "sbs.avi"
+    _sbs_video(path, 3)
+    ref = cv2.VideoCapture(str(path))
+    ok, decoded = ref.read()
+    ref.release()
+    assert ok
+    w = SIZE[1]
+    src = OpenCVSource(str(path), "", SIZE, fps=30.0)
+    src.open()
+    try:
+        left, right = _bufs()
+        colour = np.zeros((*SIZE, 3), np.uint8)
+        deadline = time.monotonic() + 30.0
+        info = None
+        while info is None and time.monotonic() < deadline:
+            info = src.read(left, right, 1.0, colour=colour)
+        assert info is not None and info.colour
+        half = np.ascontiguousarray(decoded[:, :w])
+        np.testing.assert_array_equal(left, cv2.cvtColor(half, cv2.COLOR_BGR2GRAY))
+        np.testing.assert_array_equal(colour, half[:, :, ::-1])
+        assert abs(int(np.median(colour[:, :, 0])) - 220) <= 8  # red is channel 0
+        with pytest.raises(ValueError, match="colour buffer"):
+            src.read(left, right, 1.0, colour=np.zeros((*SIZE, 4), np.uint8))
+    finally:
+        src.close()
+
+
+def test_opencv_camera_comes_back_after_a_loss(tmp_path: Path) -> None:
+    """A camera (playback=False) over a real cv2.VideoCapture: it stops delivering (the
+    file's end), cannot be reopened while it is gone (renamed away), then comes back."""
+    path = tmp_path / "cam.avi"
+    _sbs_video(path, 4)
+    src = OpenCVSource(str(path), "", SIZE, fps=20.0, playback=False, stall_s=5.0)
+    assert not src.playback and OpenCVSource(str(path), "", SIZE).playback  # auto: a file plays
+    src.open()
+    try:
+        _read_until(src)
+        left, right = _bufs()
+        deadline = time.monotonic() + 30.0
+        with pytest.raises(SourceError, match="stopped delivering") as lost:
+            while time.monotonic() < deadline:
+                src.read(left, right, 1.0)
+        assert str(path) in str(lost.value) and src.losses == 1
+        with pytest.raises(SourceError, match="stopped delivering"):  # until reopened
+            src.read(left, right, 0.1)
+        assert src.losses == 1  # one loss, however often it is read
+
+        path.rename(tmp_path / "away.avi")  # unplugged
+        src.close()
+        with pytest.raises(SourceError, match="cannot open") as failed:
+            src.open()
+        assert str(path) in str(failed.value)
+        with pytest.raises(SourceError, match="cannot open"):  # read repeats why
+            src.read(left, right, 0.1)
+        assert src.reopens == 0
+
+        (tmp_path / "away.avi").rename(path)  # plugged back in
+        src.close()
+        src.open()
+        assert src.reopens == 1
+        info = _read_until(src)
+        assert info.colour and left.dtype == np.uint8
+    finally:
+        src.close()
+    assert not any(t.name.startswith("cam") and t.is_alive() for t in threading.enumerate())
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs named pipes (POSIX)")
+def test_opencv_stall_is_a_loss_and_a_stuck_read_is_left_alone(tmp_path: Path) -> None:
+    """A real cv2.VideoCapture over a named pipe whose writer stops writing but keeps it open
+    (a camera that hangs): after stall_s the camera is lost (SourceError), close() does not
+    release the capture under the read that is stuck in it, and that read's thread ends on
+    its own once the device lets go."""
+    video = tmp_path / "v.avi"
+    _sbs_video(video, 10)
+    data = video.read_bytes()
+    fifo = tmp_path / "cam.fifo"
+    os.mkfifo(fifo)
+    hold = threading.Event()
+
+    def writer() -> None:
+        with open(fifo, "wb") as f:
+            f.write(data[: len(data) * 6 // 10])  # the header and a few frames, then nothing
+            f.flush()
+            hold.wait(60.0)
+
+    w = threading.Thread(target=writer, daemon=True)
+    w.start()
+    src = OpenCVSource(str(fifo), "", SIZE, fps=20.0, stall_s=1.0)
+    assert not src.playback  # not a regular file: a camera
+    try:
+        src.open()
+        _read_until(src)
+        left, right = _bufs()
+        deadline = time.monotonic() + 30.0
+        with pytest.raises(SourceError, match=r"no frame for over 1\.0 s") as lost:
+            while time.monotonic() < deadline:
+                src.read(left, right, 0.5)
+        assert str(fifo) in str(lost.value) and src.losses == 1
+        stuck = [t for t in threading.enumerate() if t.name == "cam0"]
+        src.close()  # the grab thread is inside cap.read(): joined with a timeout, left
+        assert stuck and stuck[0].is_alive()
+    finally:
+        hold.set()
+        w.join(10.0)
+        src.close()
+    stuck[0].join(30.0)  # the writer let go: the read returns, the thread releases and ends
+    assert not stuck[0].is_alive()
+
+
+def test_files_source_colour_and_grey(tmp_path: Path) -> None:
+    """Colour PNGs: ``colour`` is the RGB left image and the grey is its RGB2GRAY, as before;
+    grey PNGs are mono (the grey in every channel)."""
+    rng = np.random.default_rng(4)
+    rgb = rng.integers(0, 256, (*SIZE, 3), dtype=np.uint8)
+    (tmp_path / "c" / "left").mkdir(parents=True)
+    (tmp_path / "c" / "right").mkdir()
+    cv2.imwrite(str(tmp_path / "c" / "left" / "0.png"), rgb[:, :, ::-1])  # OpenCV writes BGR
+    cv2.imwrite(str(tmp_path / "c" / "right" / "0.png"), rgb[:, :, ::-1])
+    src = FilesSource(tmp_path / "c", SIZE)
+    src.open()
+    left, right = _bufs()
+    colour = np.zeros((*SIZE, 3), np.uint8)
+    info = src.read(left, right, 1.0, colour=colour)
+    assert info is not None and info.colour
+    np.testing.assert_array_equal(colour, rgb)
+    np.testing.assert_array_equal(left, cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+    lefts = _write_pairs(tmp_path / "g", 1)
+    src = FilesSource(tmp_path / "g", SIZE)
+    src.open()
+    info = src.read(left, right, 1.0, colour=colour)
+    assert info is not None and not info.colour
+    assert all(np.array_equal(colour[:, :, c], lefts[0]) for c in range(3))
+    sim = SimSource(SIZE, realtime=False, frames=1, process=False)
+    sim.open()
+    info = sim.read(left, right, 1.0, colour=colour)
+    assert info is not None and not info.colour  # the sim rig stays mono
+    assert all(np.array_equal(colour[:, :, c], left) for c in range(3))

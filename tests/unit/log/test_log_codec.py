@@ -25,7 +25,7 @@ def test_raw_image_equals_protobuf_built_message() -> None:
 
 @pytest.mark.parametrize(
     ("shape", "dtype", "enc"),
-    [((5, 7), np.uint8, "mono8"), ((5, 7, 3), np.uint8, "bgr8"), ((5, 7), np.float32, "32FC1")],
+    [((5, 7), np.uint8, "mono8"), ((5, 7, 3), np.uint8, "rgb8"), ((5, 7), np.float32, "32FC1")],
 )
 def test_raw_image_round_trip_bit_exact(shape: tuple[int, ...], dtype: type, enc: str) -> None:
     rng = np.random.default_rng(1)
@@ -82,9 +82,9 @@ def test_points_round_trip_and_layout() -> None:
     msg.ParseFromString(data)
     assert msg.point_stride == 16 and len(msg.data) == 20 * 16
     assert [f.name for f in msg.fields] == ["x", "y", "z", "red", "green", "blue", "alpha"]
-    # hand check of point 0: x at offset 0, red (= colours[..., 2], BGR input) at offset 12
+    # hand check of point 0: x at offset 0, red (= colours[..., 0], RGB input) at offset 12
     assert np.frombuffer(msg.data[0:4], "<f4")[0] == pts[0, 0]
-    assert msg.data[12] == cols[0, 2]
+    assert msg.data[12:15] == bytes(cols[0])
     p2, c2, t = codec.decode_points(data)
     assert t == 5
     np.testing.assert_array_equal(p2, pts)

@@ -46,7 +46,7 @@ def test_export_ply_binary_round_trip(
     src = make_frame(2, 0)
     assert src.points is not None and src.colours is not None
     np.testing.assert_array_equal(v["xyz"], src.points)
-    np.testing.assert_array_equal(v["rgb"], src.colours[:, ::-1])  # BGR in, RGB in the file
+    np.testing.assert_array_equal(v["rgb"], src.colours)  # RGB in, RGB in the file
 
 
 def test_report_is_one_self_contained_page(tmp_path: Path, recording: Path) -> None:

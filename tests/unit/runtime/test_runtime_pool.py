@@ -23,7 +23,8 @@ def test_pool_hands_out_fixed_slots() -> None:
     pool.put(got[0])
     again = pool.get(0.01)
     assert again is got[0] and again.seq == -1 and id(again.left) in ids
-    assert pool.nbytes == 3 * (4 * 5 * 2 + 4 * 5 * 4 + 10 * 3 * 4 + 10 * 3)
+    # grey left and right, RGB left, float32 disparity, float32 xyz and uint8 rgb of 10 points
+    assert pool.nbytes == 3 * (4 * 5 * 2 + 4 * 5 * 3 + 4 * 5 * 4 + 10 * 3 * 4 + 10 * 3)
 
 
 def test_drop_oldest_queue_counts_and_recycles() -> None:
