@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from edge.camera import grey_to_colour
 from edge.stereo.points import PointCloudBuilder
 
 
@@ -42,8 +41,7 @@ def test_grey_path_is_unchanged_and_equals_the_mono_colour_image() -> None:
     assert all(tuple(c) == (g, g, g) for c, g in zip(pc.rgb[:n], pc.rgb[:n, 0], strict=True))
     assert tuple(pc.rgb[0]) == (2, 2, 2)  # stride 2: the first point is (y=0, x=2)
     xyz, rgb = pc.xyz[:n].copy(), pc.rgb[:n].copy()
-    mono = np.zeros((h, w, 3), np.uint8)
-    grey_to_colour(grey, mono)  # what a mono source puts in the colour buffer
+    mono = np.repeat(grey[:, :, None], 3, axis=2)  # what a mono source puts in ``colour``
     assert pc.build(disp, mono, 100.0, 3.5, 2.5, 0.1) == n
     np.testing.assert_array_equal(pc.xyz[:n], xyz)
     np.testing.assert_array_equal(pc.rgb[:n], rgb)
