@@ -44,8 +44,8 @@ def _colour_into(img: np.ndarray, out: np.ndarray | None, *, bgr: bool = False) 
         grey_to_colour(img, out)
         return False
     if out is not None:
-        if bgr:
-            cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB, dst=out)
+        if bgr:  # a side-by-side half is a strided view: cvtColor takes it without a copy
+            cv2.cvtColor(img, cv2.COLOR_BGR2RGB, dst=out)
         else:
             out[...] = img
     return True
@@ -318,8 +318,10 @@ class OpenCVSource:
         self._latest: list[tuple[int, np.ndarray] | None] = [None, None]
         self._ended = [False, False]
         self._last_s = [0.0, 0.0]  # monotonic time of each device's last frame (or the open)
-        self._lost: SourceError | None = None
-        self._open_error: SourceError | None = None  # why the last open() failed
+        # (source, reason) of a loss and of the last failed open; each read raises a new
+        # SourceError of them (re-raising one instance would grow its traceback every retry)
+        self._lost: tuple[str, str] | None = None
+        self._open_error: tuple[str, str] | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
@@ -342,7 +344,7 @@ class OpenCVSource:
         except SourceError as exc:
             for cap in caps:
                 cap.release()
-            self._open_error = exc  # read() repeats it: one fault, not one per retry
+            self._open_error = (exc.source, exc.reason)  # read() repeats it: one fault
             raise
         now = time.monotonic()
         with self._cond:
@@ -392,7 +394,7 @@ class OpenCVSource:
     def _check_lost(self) -> None:
         """Under _cond: raise when a device has ended (playback) or is lost (camera)."""
         if self._lost is not None:
-            raise self._lost
+            raise SourceError(*self._lost)
         n = len(self._devs)
         ended = [k for k in range(n) if self._ended[k]]
         if ended and self.playback:
@@ -408,8 +410,8 @@ class OpenCVSource:
                     else f"no frame for over {self.stall_s:.1f} s"
                 )
                 self.losses += 1
-                self._lost = SourceError(f"opencv:{self._devs[k]}", why)
-                raise self._lost
+                self._lost = (f"opencv:{self._devs[k]}", why)
+                raise SourceError(*self._lost)
 
     def read(
         self,
@@ -425,7 +427,7 @@ class OpenCVSource:
         deadline = time.monotonic() + timeout_s
         with self._cond:
             if not self._is_open:
-                raise self._open_error or SourceError(f"opencv:{self._devs[0]}", "not open")
+                raise SourceError(*(self._open_error or (f"opencv:{self._devs[0]}", "not open")))
             while True:
                 got = self._latest[0] is not None and (not two or self._latest[1] is not None)
                 if got:

@@ -110,9 +110,9 @@ def encode_png_image(img: NDArray[np.uint8], stamp_ns_: int, frame_id: str) -> b
     image_encoding(img)
     if img.dtype != np.uint8:
         raise ValueError(f"png images must be uint8, got {img.dtype}")
-    if img.ndim == 3:  # OpenCV writes BGR
-        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR)
-    ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    # OpenCV writes BGR
+    arr = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR) if img.ndim == 3 else img
+    ok, png = cv2.imencode(".png", arr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise ValueError("OpenCV could not encode the image as PNG")
     head = CompressedImage(
