@@ -91,6 +91,17 @@ class BandRectifier:
         cv2.remap(left, l1, l2, cv2.INTER_LINEAR, dst=out_left, borderMode=cv2.BORDER_CONSTANT)
         cv2.remap(right, r1, r2, cv2.INTER_LINEAR, dst=out_right, borderMode=cv2.BORDER_CONSTANT)
 
+    def rectify_left(self, image: np.ndarray, band: int, out: np.ndarray) -> None:
+        """The left view alone, grey (H, W) or colour (H, W, 3), with band ``band``'s maps
+        (the colour the points take: the same pixels the grey pair was matched on)."""
+        if not 0 <= band < len(self._maps):
+            raise IndexError(f"band {band} out of range (0..{len(self._maps) - 1})")
+        w, h = self.image_size
+        if image.shape[:2] != (h, w) or out.shape != image.shape or out.dtype != image.dtype:
+            raise ShapeMismatchError("left image / buffer vs calibration", image.shape, (h, w))
+        l1, l2 = self._maps[band][0]
+        cv2.remap(image, l1, l2, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT)
+
 
 class BandSelector:
     """Which band to rectify with, from the target's depth, with hysteresis.

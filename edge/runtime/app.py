@@ -23,7 +23,7 @@ Who owns what (every object shared between threads has one owner or a lock):
 ==================  ===========  ============================================================
 object              owner        how others reach it
 ==================  ===========  ============================================================
-source              capture      ``reopens`` / ``losses`` counted in ``state`` (lock)
+source              capture      its ``losses`` / ``reopens`` ints, read by health
 pipeline, points,   compute      results travel in the slot; figures in ``_recent`` and
 selector, hist                   ``_lat`` (``_stats_lock``)
 sink (recorder)     record       ``_sink_status``: a dict replaced after every write
@@ -324,6 +324,7 @@ class Runtime:
             base = abs(float(b.P2[0, 3]) / float(b.P2[0, 0]))
             self.band_rigs.append(PinholeRig(f, float(b.P1[0, 2]), float(b.P1[1, 2]), base, shape))
         self._rect = (np.zeros(shape, np.uint8), np.zeros(shape, np.uint8))
+        self._rect_colour = np.zeros((*shape, 3), np.uint8)
         self._set_state("band", self.selector.band)
 
     def rig(self) -> PinholeRig:
@@ -356,10 +357,6 @@ class Runtime:
         with self._lock:
             self.state[key] = value
 
-    def _bump_state(self, key: str) -> None:
-        with self._lock:
-            self.state[key] = int(self.state.get(key, 0)) + 1
-
     def set_recording(self, on: bool, reason: str) -> None:
         """Continuous recording on or off (tests and benches; the vehicle link uses its
         backend, which sets the same switch)."""
@@ -381,7 +378,6 @@ class Runtime:
     def _reopen(self, stop: threading.Event, reason: str) -> None:
         """A live camera failed: say so, wait, close and open it again (counted)."""
         self.fault("camera", reason)
-        self._bump_state("camera_losses")
         stop.wait(1.0)
         if stop.is_set():
             return
@@ -391,8 +387,6 @@ class Runtime:
             src.open()
         except SourceError as exc:
             self.fault("camera", str(exc))
-            return
-        self._bump_state("camera_reopens")
 
     def _capture(self, stop: threading.Event) -> None:
         src = self.source
@@ -404,7 +398,7 @@ class Runtime:
                 if slot is None:
                     continue
                 try:
-                    info = src.read(slot.left, slot.right, timeout_s=0.5)
+                    info = src.read(slot.left, slot.right, timeout_s=0.5, colour=slot.colour)
                 except EndOfStream:
                     self.pool.put(slot)
                     return
@@ -457,8 +451,12 @@ class Runtime:
         np.copyto(slot.disparity, disp)
         cal = self.rig()
         if self.calibrated:  # metric points only from a real calibration
+            image = slot.colour
+            if band is not None and self.rectifier is not None:  # the colour, rectified alike
+                image = self._rect_colour
+                self.rectifier.rectify_left(slot.colour, band, image)
             slot.n_points = self.points.build(
-                slot.disparity, left, cal.focal_px, cal.cx, cal.cy, cal.baseline_m
+                slot.disparity, image, cal.focal_px, cal.cx, cal.cy, cal.baseline_m
             )
             n = slot.n_points
             slot.xyz[:n] = self.points.xyz[:n]
@@ -647,6 +645,9 @@ class Runtime:
             "target_range_m": round(float(np.median(ranges)), 3) if ranges else None,
             "faults": faults,
         }
+        for key in ("losses", "reopens"):  # a live camera's (edge.camera.sources.OpenCVSource)
+            if hasattr(self.source, key):
+                runtime[f"camera_{key}"] = int(getattr(self.source, key))
         if self.sink is not None:
             runtime["recorder"] = self._sink_status
         runtime.update(state)

@@ -1,0 +1,157 @@
+"""Issue 14's must-shows in a vehicle's configuration: MAVSDK as the ground station on
+loopback, a pymavlink autopilot, the projector on a real pty, the whole runtime.
+
+- photos taken by MAVSDK during `auv-edge run --mavlink ...` replay on their own, bit for bit;
+- with the projector line dead, every COMMAND_ACK comes within 0.5 s (50 commands);
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit" / "mavlink"))
+mavsdk = pytest.importorskip("mavsdk", minversion="4.0", reason="pip install 'mavsdk>=4'")
+from mavlink_kit import FakeAutopilot, free_udp_port, poll  # noqa: E402
+from mavsdk.plugins.camera import Camera  # noqa: E402
+
+from edge.core.config import Config, with_overrides  # noqa: E402
+from edge.log.recorder import Recorder  # noqa: E402
+from edge.runtime.app import Runtime  # noqa: E402
+from edge.runtime.sink import McapSink, recorder_config  # noqa: E402
+
+CAM = 100
+SMALL = ["--set", "stereo.cost=census", "--set", "stereo.segment=false",
+         "--set", "stereo.max_disp=32", "--set", "camera.width=160",
+         "--set", "camera.height=120", "--set", "camera.fps=4.0"]  # fmt: skip
+
+
+class GroundStation:
+    """MAVSDK as a ground station on ``udpout`` to the camera's port, with its capture infos."""
+
+    def __init__(self, port: int) -> None:
+        self.conf = mavsdk.Configuration.create_with_component_type(
+            mavsdk.ComponentType.GROUND_STATION
+        )
+        self.sdk = mavsdk.Mavsdk(self.conf)
+        res = self.sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
+        assert res == mavsdk.ConnectionResult.SUCCESS
+        system = poll(
+            lambda: next((s for s in self.sdk.get_systems() if s.has_camera()), None), 30, "camera"
+        )
+        self.camera = Camera(system)
+        self.captures: list[Any] = []
+        self._h = self.camera.subscribe_capture_info(lambda ci, _ud: self.captures.append(ci))
+        poll(lambda: self.camera.camera_list().cameras, 30, "camera information")
+
+    def close(self) -> None:
+        self.camera.unsubscribe_capture_info(self._h)
+        self.sdk.destroy()
+        self.conf.destroy()
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "edge.cli", *args]
+
+
+def test_three_mavsdk_photos_replay_on_their_own_bit_for_bit(tmp_path: Path) -> None:
+    port = free_udp_port()
+    rec = tmp_path / "dive.mcap"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    run = subprocess.Popen(
+        _cli("run", "--mavlink", f"udpin:127.0.0.1:{port}", "-o", str(rec), "--json",
+             "--duration", "300", *SMALL,
+             "--set", f"recorder.directory={tmp_path}",
+             "--set", f"mavlink.index_file={tmp_path / 'index.json'}"),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        start_new_session=True,
+    )  # fmt: skip
+    gcs = None
+    try:
+        with FakeAutopilot(f"udpout:127.0.0.1:{port}", depth_m=4.0):
+            gcs = GroundStation(port)
+            for k in range(3):
+                gcs.camera.take_photo(CAM)
+                poll(lambda k=k: len(gcs.captures) > k, 30, f"capture info {k + 1}")
+            assert [c.is_success for c in gcs.captures] == [True, True, True], gcs.captures
+            assert [c.index for c in gcs.captures] == [0, 1, 2]
+        os.killpg(run.pid, signal.SIGINT)
+        out, err = run.communicate(timeout=120)
+    finally:
+        if gcs is not None:
+            gcs.close()
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+            run.communicate()
+    assert run.returncode in (0, 130), err[-2000:]
+    summary = json.loads(out)
+    assert summary["frames_recorded"] == 3, summary
+    seqs = sorted(int(c.file_url.rsplit("=", 1)[1]) for c in gcs.captures)
+    # replay on its own: the recording names a MAVLink port and the projector emulator
+    out_path = tmp_path / "again.mcap"
+    rep = subprocess.run(
+        _cli("replay", str(rec), "-o", str(out_path), "--json"),
+        capture_output=True, text=True, timeout=300, env=env,
+    )  # fmt: skip
+    assert rep.returncode == 0, rep.stderr[-2000:]
+    r = json.loads(rep.stdout)
+    assert r["frames_recorded"] == 3
+    assert r["replay"].startswith("3 of 3 frames reproduce"), r["replay"]
+    from edge.log.reader import open_recording
+    from edge.log.schemas import DISPARITY
+
+    again = sorted(f.seq for f in open_recording(out_path).frames({DISPARITY}))
+    assert len(again) == 3, (again, seqs)
+
+
+def test_every_ack_within_half_a_second_with_the_projector_line_dead(tmp_path: Path) -> None:
+    master, slave = os.openpty()  # the projector's serial line: nobody answers
+    port = free_udp_port()
+    cfg = with_overrides(
+        Config(),
+        {"stereo.cost": "census", "stereo.segment": False, "stereo.max_disp": 32,
+         "camera.width": 160, "camera.height": 120, "camera.fps": 4.0,
+         "runtime.health_period_s": 0.5, "recorder.directory": str(tmp_path),
+         "mavlink.url": f"udpin:127.0.0.1:{port}",
+         "mavlink.index_file": str(tmp_path / "index.json"),
+         "projector.port": os.ttyname(slave)},
+    )  # fmt: skip
+    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp_path / "dead.mcap")))
+    rt = Runtime(cfg, sink=sink)
+    stop = threading.Event()
+    th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
+    th.start()
+    gcs = None
+    times: dict[str, list[float]] = {"take_photo": [], "start_video": [], "stop_video": []}
+    try:
+        with FakeAutopilot(f"udpout:127.0.0.1:{port}", depth_m=4.0):
+            gcs = GroundStation(port)
+            poll(lambda: rt.summary.frames_processed >= 2, 60, "frames")
+            calls = [("take_photo", gcs.camera.take_photo), ("start_video", gcs.camera.start_video),
+                     ("stop_video", gcs.camera.stop_video)]  # fmt: skip
+            for i in range(50):
+                name, fn = calls[i % 3]
+                t0 = time.perf_counter()
+                fn(CAM)  # returns on its COMMAND_ACK (raises on a refusal or a time-out)
+                times[name].append(time.perf_counter() - t0)
+            poll(lambda: rt.last_health.get("faults", {}).get("projector"), 30, "projector fault")
+    finally:
+        if gcs is not None:
+            gcs.close()
+        stop.set()
+        th.join(timeout=60)
+        os.close(master)
+        os.close(slave)
+    worst = {k: max(v) for k, v in times.items()}
+    print(f"\nCOMMAND_ACK worst case over 50 commands, projector line dead: {worst}")
+    assert sum(len(v) for v in times.values()) == 50
+    assert max(worst.values()) < 0.5, worst
