@@ -200,7 +200,6 @@ class FilesSource:
 
     name = "files"
     live = False
-    calibrated = False  # rectified pairs of unknown rig: metric output needs calibration.file
 
     def __init__(
         self,
@@ -212,6 +211,7 @@ class FilesSource:
         baseline_m: float = 0.1,
         frames: int | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
+        rig: PinholeRig | None = None,
     ) -> None:
         self.folder = Path(folder)
         if not self.folder.is_dir():
@@ -225,7 +225,10 @@ class FilesSource:
             )
         self.size = (int(size[0]), int(size[1]))
         self.fps, self.loop, self.frames = float(fps), bool(loop), frames
-        self.calibration = PinholeRig.default(self.size, baseline_m)
+        # ``rig``: the rectified pinhole of the camera pair, when known; otherwise a placeholder
+        # and no metric output (points, ranges) unless calibration.file is set
+        self.calibrated = rig is not None
+        self.calibration = rig if rig is not None else PinholeRig.default(self.size, baseline_m)
         self._clock_ns = clock_ns
         self._i = 0
         self._stamp0 = 0

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from edge.camera import StereoSource
+from edge.camera import PinholeRig, StereoSource
 from edge.camera.mcap_source import McapSource
 from edge.camera.sources import FilesSource
 from edge.core.config import Config, with_overrides
@@ -20,6 +20,8 @@ from edge.runtime.app import Runtime
 from edge.runtime.sink import McapSink, recorder_config
 
 H, W = 120, 160
+# a known rectified rig: points are metric only from a real calibration
+RIG = PinholeRig(200.0, W / 2 - 0.5, H / 2 - 0.5, 0.1, (H, W))
 SHIFT = 8  # px: right = left moved left by 8, so the disparity is 8 where it is found
 
 
@@ -60,7 +62,7 @@ def _pixels(points: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def test_colour_files_give_coloured_points_rgb8_and_bit_exact_replay(tmp_path: Path) -> None:
     lefts = _pairs(tmp_path / "pairs", colour=True)
-    (first,) = _run(FilesSource(tmp_path / "pairs", (H, W)), tmp_path / "run.mcap")
+    (first,) = _run(FilesSource(tmp_path / "pairs", (H, W), rig=RIG), tmp_path / "run.mcap")
     frames = list(open_recording(first).frames())
     assert len(frames) == len(lefts)
     for f, rgb in zip(frames, lefts, strict=True):
@@ -88,7 +90,7 @@ def test_colour_files_give_coloured_points_rgb8_and_bit_exact_replay(tmp_path: P
 
 def test_grey_files_stay_mono8_with_grey_points(tmp_path: Path) -> None:
     lefts = _pairs(tmp_path / "pairs", colour=False, n=1)
-    (first,) = _run(FilesSource(tmp_path / "pairs", (H, W)), tmp_path / "run.mcap")
+    (first,) = _run(FilesSource(tmp_path / "pairs", (H, W), rig=RIG), tmp_path / "run.mcap")
     (f,) = open_recording(first).frames()
     assert f.left is not None and f.left.ndim == 2  # mono8
     np.testing.assert_array_equal(f.left, lefts[0])
