@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from firmware_interface.projector import codec
 from firmware_interface.projector.codec import Decoder, ProjectorProtocolError, encode
@@ -13,6 +15,32 @@ def test_crc16_check_value_and_cobs_hand_case() -> None:
     assert codec.cobs_encode(b"\x11\x22\x00\x33") == b"\x03\x11\x22\x02\x33"
     assert codec.cobs_encode(b"") == b"\x01"
     assert codec.cobs_decode(b"\x03\x11\x22\x02\x33") == b"\x11\x22\x00\x33"
+
+
+def _crc16_as_specified(data: bytes) -> int:
+    """SPEC.md section 1, bit by bit: poly 0x1021, init 0xFFFF, MSB first, no final xor."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else crc << 1
+            crc &= 0xFFFF
+    return crc
+
+
+@pytest.mark.parametrize(
+    ("data", "crc"),
+    [(b"123456789", 0x29B1), (b"", 0xFFFF), (b"A", 0xB915), (bytes(4), 0x84C0)],
+)  # catalogue check value of CRC-16/CCITT-FALSE, the empty input (init), two hand cases
+def test_crc16_known_vectors(data: bytes, crc: int) -> None:
+    assert codec.crc16(data) == crc
+    assert codec.crc16(bytearray(data)) == crc  # a Decoder buffer is a bytearray
+
+
+@settings(max_examples=300, deadline=None, database=None)
+@given(st.binary(max_size=80))
+def test_crc16_is_the_spec_definition(data: bytes) -> None:
+    assert codec.crc16(data) == _crc16_as_specified(data)
 
 
 @pytest.mark.parametrize("n", [0, 1, 253, 254, 255, 508, 600])
