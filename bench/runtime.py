@@ -31,10 +31,9 @@ if str(REPO) not in sys.path:
 
 from bench._common import RESULTS, load_average, machine  # noqa: E402
 from edge.core.config import Config, with_overrides  # noqa: E402
-from edge.log.recorder import Recorder  # noqa: E402
 from edge.runtime.app import Runtime  # noqa: E402
 from edge.runtime.health import rss_mb  # noqa: E402
-from edge.runtime.sink import McapSink, recorder_config  # noqa: E402
+from edge.runtime.sink import open_sink  # noqa: E402
 
 
 def measure(args: argparse.Namespace) -> dict:
@@ -46,12 +45,13 @@ def measure(args: argparse.Namespace) -> dict:
         "stereo.segment": not args.no_segment,
         "camera.sim.realtime": args.realtime,
         "camera.fps": args.fps,
+        "recorder.fsync": "off",  # the pipeline's speed, not the disk's (BENCHMARKS: fsync)
     }
     if args.model:
         over["stereo.model"] = args.model
     cfg = with_overrides(Config(), over)
     tmp = Path(tempfile.mkdtemp(prefix="auv-edge-bench-"))
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp / "bench.mcap")))
+    sink = open_sink(cfg, tmp / "bench.mcap")
     rt = Runtime(cfg, sink=sink, frames=args.frames)
     marks: dict[int, float] = {}
     times: list[float] = []

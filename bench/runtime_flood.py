@@ -35,9 +35,8 @@ if str(REPO) not in sys.path:
 
 from bench._common import RESULTS, load_average, machine  # noqa: E402
 from edge.core.config import Config, with_overrides  # noqa: E402
-from edge.log.recorder import Recorder  # noqa: E402
 from edge.runtime.app import Runtime  # noqa: E402
-from edge.runtime.sink import McapSink, recorder_config  # noqa: E402
+from edge.runtime.sink import open_sink  # noqa: E402
 
 
 def _free_port() -> int:
@@ -58,11 +57,12 @@ def one_run(
             "stereo.cost": cost,
             "camera.sim.realtime": False,
             "recorder.directory": str(tmp),
+            "recorder.fsync": "off",  # the link under load, not the disk
             "mavlink.url": f"udpin:127.0.0.1:{port}",
             "mavlink.index_file": str(tmp / "index.json"),
         },
     )
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp / f"flood{port}.mcap")))
+    sink = open_sink(cfg, tmp / f"flood{port}.mcap")
     rt = Runtime(cfg, sink=sink)
     rt.set_recording(True, "bench")
     times: list[float] = []

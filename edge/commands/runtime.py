@@ -185,10 +185,9 @@ def _build_and_run(
 
     sink = None
     if record:
-        from edge.log.recorder import Recorder
-        from edge.runtime.sink import McapSink, recorder_config
+        from edge.runtime.sink import open_sink
 
-        sink = McapSink(Recorder(recorder_config(cfg.recorder, output)))
+        sink = open_sink(cfg, output)
     try:
         rt = Runtime(cfg, source=source, sink=sink, frames=frames)
     except BaseException:

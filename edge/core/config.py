@@ -88,14 +88,32 @@ class OpenCVConfig:
         _range("camera.opencv.timeout_s", self.timeout_s, 0.1, 60.0)
 
 
+def _vector3(key: str, value: tuple[float, ...]) -> None:
+    ok = len(value) == 3 and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value
+    )
+    _check(key, ok, f"must be 3 finite numbers [x, y, z]; got {list(value)!r}")
+
+
 @dataclass(frozen=True, slots=True)
 class CameraConfig:
+    """The stereo head. ``mount_xyz_m`` / ``mount_rpy_deg``: where the left camera sits on the
+    vehicle, as ``base_link -> stereo_left`` in /tf. base_link is the vehicle body in REP-103
+    axes, FLU (x forward, y left, z up; ArduSub's FRD body turned 180 deg about x), so
+    ``mount_xyz_m`` = [forward, left, up] of the left camera's optical centre in metres. The
+    angles (fixed-axis roll about x, then pitch about y, then yaw about z, as tf's setRPY)
+    turn a camera that looks forward with its image upright: all 0 looks along the vehicle's
+    x; ``[0, 90, 0]`` looks straight down with the image's top to the bow (positive pitch
+    tips x down in FLU)."""
+
     source: str = "sim"  # sim | opencv | files | mcap
     width: int = 640
     height: int = 480
     fps: float = 2.0
     path: str = ""  # files: a folder of pairs; mcap: a recording
     loop: bool = False  # files / mcap: start again at the end
+    mount_xyz_m: tuple[float, ...] = (0.0, 0.0, 0.0)
+    mount_rpy_deg: tuple[float, ...] = (0.0, 0.0, 0.0)
     sim: SimConfig = field(default_factory=SimConfig)
     opencv: OpenCVConfig = field(default_factory=OpenCVConfig)
 
@@ -104,6 +122,8 @@ class CameraConfig:
         _range("camera.width", self.width, 64, 4096)
         _range("camera.height", self.height, 64, 4096)
         _range("camera.fps", self.fps, 0.1, 120.0)
+        _vector3("camera.mount_xyz_m", self.mount_xyz_m)
+        _vector3("camera.mount_rpy_deg", self.mount_rpy_deg)
 
 
 # The shipped networks used when nothing names one (models/NAME.onnx with its card); the
@@ -171,19 +191,37 @@ class CalibrationConfig:
 
 @dataclass(frozen=True, slots=True)
 class RecorderConfig:
+    """Every recorder knob (edge.log.recorder.Recorder takes this section as it is). Sizes in
+    MB (10^6 bytes), durations in seconds.
+
+    ``fsync``: "chunk" calls fsync(2) after each chunk is ended (and when a file is finished,
+    and on its folder when a file is created), so a power cut loses at most the open chunk
+    (<= ``chunk_flush_s``); "off" only hands the bytes to the OS, so a power cut loses
+    whatever the kernel had not written back yet (up to ~30 s of dirty pages by default).
+    The default is "chunk": it costs ~0.2-6 ms per chunk of 4 MB (BENCHMARKS.md, "Recorder
+    fsync"), at most about one chunk per second, against seconds of lost data; benches that
+    measure the pipeline set "off". ``min_free_mb`` must leave room for a file's summary.
+    """
+
     enabled: bool = True
     directory: str = "recordings"
     image_encoding: str = "raw"  # raw (foxglove.RawImage) | png (CompressedImage, lossless)
     max_file_mb: float = 2048.0
     max_file_s: float = 600.0
     chunk_flush_s: float = 1.0
+    chunk_mb: float = 4.0  # a chunk also ends when it holds this much message data
+    compression: str = "zstd"  # zstd | lz4 | none (per chunk)
+    fsync: str = "chunk"  # chunk | off
     min_free_mb: float = 200.0
 
     def __post_init__(self) -> None:
         _choice("recorder.image_encoding", self.image_encoding, ("raw", "png"))
-        _range("recorder.max_file_mb", self.max_file_mb, 1.0)
+        _range("recorder.max_file_mb", self.max_file_mb, 0.001)
         _range("recorder.max_file_s", self.max_file_s, 1.0)
         _range("recorder.chunk_flush_s", self.chunk_flush_s, 0.05, 1.0)
+        _range("recorder.chunk_mb", self.chunk_mb, 0.001, self.max_file_mb)
+        _choice("recorder.compression", self.compression, ("zstd", "lz4", "none"))
+        _choice("recorder.fsync", self.fsync, ("chunk", "off"))
         _range("recorder.min_free_mb", self.min_free_mb, 0.0)
 
 

@@ -226,6 +226,16 @@ def decode_image(schema_name: str, data: bytes) -> tuple[NDArray[np.generic], in
     return img, stamp_ns(msg.timestamp)
 
 
+def decode_transform(data: bytes) -> tuple[TransformRecord, int]:
+    """(transform, stamp_ns) of a foxglove.FrameTransform (the inverse of encode_transform)."""
+    msg = _parse(FrameTransform, data, "transform")
+    t, r = msg.translation, msg.rotation
+    tf = TransformRecord(
+        msg.parent_frame_id, msg.child_frame_id, (t.x, t.y, t.z), (r.x, r.y, r.z, r.w)
+    )
+    return tf, stamp_ns(msg.timestamp)
+
+
 def decode_calibration(data: bytes) -> CameraCalibration:
     """The foxglove.CameraCalibration message (K, P, width, height, frame_id)."""
     msg = _parse(CameraCalibration, data, "calibration")

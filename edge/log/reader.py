@@ -55,8 +55,20 @@ class FileInfo:
     stopped: str = ""  # stream mode: why reading ended early ("" if the file is complete)
 
 
-def _natural_key(p: Path) -> tuple[Any, ...]:
-    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name))
+def _natural_key(name: str) -> tuple[Any, ...]:
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name))
+
+
+_ROTATION = re.compile(r"^(?P<stem>.+?)(?:-(?P<n>\d{4,}))?\.mcap$")
+
+
+def _file_order(p: Path) -> tuple[Any, ...]:
+    """Runs in natural stem order, each run's files in rotation order: ``run.mcap`` before
+    ``run-0001.mcap`` before ``run-0002.mcap`` (the Recorder's names)."""
+    m = _ROTATION.match(p.name)
+    if m is None:
+        return (_natural_key(p.name), 0)
+    return (_natural_key(m["stem"]), int(m["n"] or 0))
 
 
 def _schema_map(schemas: dict[int, Schema], channels: dict[int, Channel]) -> dict[int, str]:
@@ -65,7 +77,7 @@ def _schema_map(schemas: dict[int, Schema], channels: dict[int, Channel]) -> dic
 
 
 class Recording:
-    """One recording: a file, or the rotated files of a run in a folder (in name order)."""
+    """One recording: a file, or the rotated files of a run in a folder (in rotation order)."""
 
     def __init__(self, paths: list[Path], infos: list[FileInfo], stream: bool) -> None:
         self.paths = paths
@@ -302,10 +314,11 @@ def inspect_file(path: Path, *, stream: bool = False) -> FileInfo:
 
 
 def recording_paths(path: Path) -> list[Path]:
-    """The file, or the ``.mcap`` files of a folder in natural name order."""
+    """The file, or the ``.mcap`` files of a folder: runs in natural name order, each run's
+    rotated files in order (``run.mcap``, ``run-0001.mcap``, ...)."""
     path = Path(path)
     if path.is_dir():
-        files = sorted(path.glob("*.mcap"), key=_natural_key)
+        files = sorted(path.glob("*.mcap"), key=_file_order)
         if not files:
             raise FormatError(str(path), "folder holds no .mcap files")
         return files

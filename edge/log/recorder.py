@@ -1,16 +1,29 @@
 """The Recorder: frames and JSON messages into rotating, zstd-chunked, indexed MCAP files.
 
 Synchronous: the runtime owns the thread that calls it. It never raises ``OSError`` into the
-caller: a full disk or a failing write stops recording (``state`` says why) while the caller
-keeps running. Bad arguments (wrong dtype or shape, an unknown topic) raise ``ValueError``
-before anything is written.
+caller: a full disk or a failing write stops recording (``state`` and ``reason`` say why)
+while the caller keeps running. Bad arguments (wrong dtype or shape, an unknown topic, a
+file stem that is not a plain name) raise ``ValueError`` before anything is written. Every
+knob is :class:`edge.core.config.RecorderConfig` (``[recorder]``); where to write is
+``directory`` and ``stem``: the first file is exactly ``STEM.mcap``, rotations are
+``STEM-0001.mcap``, ``STEM-0002.mcap``, ... An existing file is never overwritten.
+
+What ``write_frame`` returning True means: the frame's messages are in the file's open
+chunk, and the disk had room for that chunk, the frame and the file's summary when it was
+checked (free space is checked before every write; below ``min_free_mb`` plus that room,
+the open chunk is ended, the file finished and recording stops). With ``durable=True`` the
+chunk is also ended before True is returned: its bytes are out of the process (and fsynced
+when ``fsync = "chunk"``). False: nothing of the frame is in the file.
 
 Crash safety: the Recorder decides itself when a chunk ends (the mcap Writer's own size
 trigger is disabled with an unreachable ``chunk_size``) and ends it with the public
 ``mcap.writer.Writer.flush()`` (mcap >= 1.6): when the open chunk holds ``chunk_mb`` of
 message data, or its first message is ``chunk_flush_s`` old (checked on every write and in
-:meth:`Recorder.poll`). ``flush()`` also hands the bytes to the OS, so a kill -9 loses at most
-the open chunk; ``fsync=True`` adds ``os.fsync`` per chunk against power loss.
+:meth:`Recorder.poll`). ``flush()`` hands the bytes to the OS, so a kill -9 loses at most
+the open chunk; ``fsync = "chunk"`` adds fsync(2) per chunk against power loss. If another
+process fills the disk between two checks, the write of the open chunk can fail (ENOSPC):
+its frames count in ``stats.frames_lost``; every ended chunk stays readable
+(``auv-edge recover`` indexes the file).
 
 Memory stays flat: one open chunk (<= ``chunk_mb`` plus one frame), a reused point packing
 buffer, and the mcap Writer's per-chunk index (about 100 bytes a chunk; rotation bounds it).
@@ -18,6 +31,7 @@ buffer, and the mcap Writer's per-chunk index (about 100 bytes a chunk; rotation
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -31,7 +45,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from edge.core.errors import ConfigError
+from edge.core.config import RecorderConfig
 from edge.log import codec
 from edge.log.records import FrameRecord
 from edge.log.schemas import (
@@ -66,49 +80,20 @@ if not hasattr(Writer, "flush"):  # pragma: no cover - guarded by the mcap>=1.6 
     raise ImportError("edge.log needs mcap >= 1.6 (mcap.writer.Writer.flush)")
 
 
-@dataclass(frozen=True, slots=True)
-class RecorderConfig:
-    """Where and how to record. Sizes in MB (10^6 bytes), durations in seconds.
-
-    ``min_free_mb`` must leave room for one chunk and a file's summary (a few MB is plenty).
-    """
-
-    directory: Path
-    prefix: str = "auv-edge"
-    image_encoding: Literal["raw", "png"] = "raw"
-    max_file_mb: float = 2000.0
-    max_file_s: float = 600.0
-    chunk_flush_s: float = 1.0
-    chunk_mb: float = 4.0
-    min_free_mb: float = 200.0
-    compression: Literal["zstd", "lz4", "none"] = "zstd"
-    fsync: bool = False
-
-    def __post_init__(self) -> None:
-        if self.image_encoding not in ("raw", "png"):
-            raise ConfigError("recorder.image_encoding", f"raw or png, not {self.image_encoding!r}")
-        if self.compression not in _COMPRESSION:
-            raise ConfigError(
-                "recorder.compression", f"zstd, lz4 or none, got {self.compression!r}"
-            )
-        for key in ("max_file_mb", "max_file_s", "chunk_flush_s", "chunk_mb"):
-            v = getattr(self, key)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"recorder.{key}", f"must be a number > 0, got {v!r}")
-        if not (math.isfinite(self.min_free_mb) and self.min_free_mb >= 0):
-            raise ConfigError("recorder.min_free_mb", f"must be >= 0, got {self.min_free_mb!r}")
-        if not self.prefix or "/" in self.prefix or "\\" in self.prefix:
-            raise ConfigError(
-                "recorder.prefix", f"must be a plain file name part, got {self.prefix!r}"
-            )
+_SUMMARY_BYTES = 64_000  # a file's summary: schemas, channels, statistics, offsets, footer
+_CHUNK_INDEX_BYTES = 400  # per chunk: its index record in the summary, message-index headers
+_MESSAGE_INDEX_BYTES = 16  # per message: its entry in the chunk's message index
+_MESSAGE_OVERHEAD = 40  # per message: the record header in the chunk
 
 
 class OutputFile(Protocol):
-    """The byte sink a recording file is written through (a binary file opened for writing)."""
+    """The byte sink a recording file is written through (a binary file opened for writing);
+    ``fileno`` is the descriptor fsync(2) is called on."""
 
     def write(self, data: bytes, /) -> int: ...
     def tell(self) -> int: ...
     def flush(self) -> None: ...
+    def fileno(self) -> int: ...
     def close(self) -> None: ...
 
 
@@ -122,39 +107,59 @@ def free_bytes(directory: Path) -> int:
     return shutil.disk_usage(directory).free
 
 
+def file_name(stem: str, index: int) -> str:
+    """The ``index``-th file of a recording: ``STEM.mcap``, then ``STEM-0001.mcap``, ..."""
+    return f"{stem}.mcap" if index == 0 else f"{stem}-{index:04d}.mcap"
+
+
 @dataclass(frozen=True, slots=True)
 class RecorderStats:
     """Totals since construction: messages written, bytes in files, chunks ended, write calls
-    dropped (frames or JSON messages offered while not recording), files opened."""
+    dropped (frames or JSON messages offered while not recording), files opened, frames
+    accepted (``write_frame`` returned True) and, of those, frames lost because their chunk
+    could not be written (ENOSPC or an I/O error after the room check passed)."""
 
     messages: int
     bytes: int
     chunks: int
     dropped: int
     files: int
+    frames: int = 0
+    frames_lost: int = 0
 
 
 class Recorder:
     """Writes :class:`FrameRecord` s and JSON messages; see the module docstring for guarantees.
 
+    ``config``: the ``[recorder]`` section (``enabled`` and ``directory`` are the caller's);
+    files go to ``directory`` named from ``stem`` (a plain name, no folder, no ``.mcap``).
     ``clock`` returns nanoseconds (monotonic) and paces chunk ends and rotation; message stamps
-    come from the records. ``open_file`` and ``free_space`` are seams for tests (a sink that
-    fails, a file system that fills up); production uses the defaults.
+    come from the records. ``open_file``, ``free_space`` and ``fsync_fn`` are seams for tests (a
+    sink that fails, a file system that fills up, counting fsync calls); production uses the
+    defaults.
     """
 
     def __init__(
         self,
         config: RecorderConfig,
+        directory: Path | str,
+        stem: str,
         clock: Callable[[], int] = time.monotonic_ns,
         *,
         open_file: Callable[[Path], OutputFile] = open_exclusive,
         free_space: Callable[[Path], int] = free_bytes,
+        fsync_fn: Callable[[int], None] = os.fsync,
     ) -> None:
+        plain = bool(stem) and stem == Path(stem).name and "\\" not in stem
+        if not plain or stem.startswith(".") or stem.endswith(".mcap"):
+            raise ValueError(f"stem must be a plain file name without .mcap, got {stem!r}")
         self.config = config
+        self.stem = stem
         self._clock = clock
         self._open_file = open_file
         self._free_space = free_space
-        self._dir = Path(config.directory)
+        self._fsync_fn = fsync_fn
+        self._dir = Path(directory)
         self._state: RecorderState = "recording"
         self._reason = ""
         self._files: list[Path] = []
@@ -165,9 +170,13 @@ class Recorder:
         self._next_index = 0
         self._file_start_ns = 0
         self._chunk_start_ns: int | None = None  # clock time of the open chunk's first message
-        self._chunk_bytes = 0
+        self._chunk_bytes = 0  # message data in the open chunk
+        self._chunk_messages = 0
+        self._file_chunks = 0
+        self._open_frames = 0  # accepted frames whose chunk is not written yet
         self._closed_bytes = 0
         self._messages = self._chunks = self._dropped = 0
+        self._frames = self._lost = 0
         self._run_config: tuple[int, bytes] | None = None
         self._packer = codec.PointPacker()
         self._specs = dict(TOPICS)
@@ -208,12 +217,14 @@ class Recorder:
             except OSError:
                 cur = 0
         return RecorderStats(
-            self._messages, self._closed_bytes + cur, self._chunks, self._dropped, len(self._files)
-        )
+            self._messages, self._closed_bytes + cur, self._chunks, self._dropped,
+            len(self._files), self._frames, self._lost,
+        )  # fmt: skip
 
     # --- writing ---------------------------------------------------------------------------
-    def write_frame(self, frame: FrameRecord) -> bool:
-        """Record one frame (images, disparity, points, calibration, tf). False if not recorded.
+    def write_frame(self, frame: FrameRecord, *, durable: bool = False) -> bool:
+        """Record one frame (images, disparity, points, calibration, tf); see the module
+        docstring for what True means. ``durable``: end the chunk before returning True.
 
         Everything is encoded before anything is written, so a ValueError (bad array) leaves
         the file untouched.
@@ -222,7 +233,9 @@ class Recorder:
             self._dropped += 1
             return False
         msgs = self._encode_frame(frame)
-        return self._write(msgs, frame.seq)
+        ok = self._write(msgs, frame.seq, frame=True, durable=durable)
+        self._frames += ok
+        return ok
 
     def write_json(self, topic: str, stamp_ns: int, obj: Any) -> bool:
         """Record ``obj`` (JSON-serializable; numpy values allowed, NaN/inf become null) on one
@@ -235,7 +248,7 @@ class Recorder:
         if self._state != "recording":
             self._dropped += 1
             return False
-        return self._write([(topic, stamp_ns, data)], 0)
+        return self._write([(topic, stamp_ns, data)], 0, frame=False, durable=False)
 
     def poll(self) -> None:
         """End the open chunk if it is ``chunk_flush_s`` old; call this when no frames arrive."""
@@ -282,20 +295,23 @@ class Recorder:
         out.extend((TF, t, codec.encode_transform(tf, t)) for tf in f.tf)
         return out
 
-    def _write(self, msgs: list[tuple[str, int, bytes]], seq: int) -> bool:
-        if not self._guard(self._before_write):
+    def _write(
+        self, msgs: list[tuple[str, int, bytes]], seq: int, *, frame: bool, durable: bool
+    ) -> bool:
+        if not self._guard(lambda: self._before_write(msgs)):
             return False
         if self._state != "recording":
             self._dropped += 1
             return False
-        return self._guard(lambda: self._add_all(msgs, seq))
+        return self._guard(lambda: self._add_all(msgs, seq, frame=frame, durable=durable))
 
     def _start(self) -> None:
-        if not self._disk_low():
+        if not self._disk_low(0, 0):
             self._open_next()
 
-    def _before_write(self) -> None:
-        if self._disk_low():
+    def _before_write(self, msgs: list[tuple[str, int, bytes]]) -> None:
+        nbytes = sum(len(m[2]) for m in msgs)
+        if self._disk_low(nbytes, len(msgs)):
             return
         assert self._stream is not None
         now = self._clock()
@@ -305,7 +321,9 @@ class Recorder:
             self._finish_file()
             self._open_next()
 
-    def _add_all(self, msgs: list[tuple[str, int, bytes]], seq: int) -> None:
+    def _add_all(
+        self, msgs: list[tuple[str, int, bytes]], seq: int, *, frame: bool, durable: bool
+    ) -> None:
         w = self._writer
         assert w is not None
         for topic, t, data in msgs:
@@ -314,13 +332,17 @@ class Recorder:
                 ch = self._register(self._specs[topic])
             w.add_message(ch, log_time=t, data=data, publish_time=t, sequence=seq & 0xFFFFFFFF)
             self._messages += 1
+            self._chunk_messages += 1
             self._chunk_bytes += len(data)
             if self._chunk_start_ns is None:
                 self._chunk_start_ns = self._clock()
-        if self._chunk_bytes >= self.config.chunk_mb * _MB:
+        if durable or self._chunk_bytes >= self.config.chunk_mb * _MB:
             self._end_chunk()
         else:
             self._maybe_end_chunk()
+        # counted only now: a failure above is this frame's False, not a lost frame
+        if frame and self._chunk_start_ns is not None:
+            self._open_frames += 1
 
     def _register(self, spec: TopicSpec) -> int:
         assert self._writer is not None
@@ -342,26 +364,34 @@ class Recorder:
 
     def _end_chunk(self) -> None:
         assert self._writer is not None and self._stream is not None
+        if self._chunk_start_ns is None:
+            return
         self._writer.flush()  # ends the chunk, writes it and its message index, flushes to the OS
-        if self.config.fsync and hasattr(self._stream, "fileno"):
-            os.fsync(self._stream.fileno())
+        if self.config.fsync == "chunk":
+            self._fsync_fn(self._stream.fileno())
         self._chunks += 1
-        self._chunk_bytes = 0
+        self._file_chunks += 1
+        self._chunk_bytes = self._chunk_messages = self._open_frames = 0
         self._chunk_start_ns = None
 
     def _open_next(self) -> None:
         while True:
-            path = self._dir / f"{self.config.prefix}-{self._next_index:04d}.mcap"
+            path = self._dir / file_name(self.stem, self._next_index)
             self._next_index += 1
             try:
                 stream = self._open_file(path)
-            except FileExistsError:
-                continue  # never overwrite an earlier run's file
+            except FileExistsError as exc:
+                if self._next_index == 1:  # the name the caller asked for
+                    raise FileExistsError(
+                        errno.EEXIST, "exists; recordings are never overwritten", str(path)
+                    ) from exc
+                continue  # a rotation's name taken by some other run: skip it, keep recording
             break
         self._files.append(path)
         self._stream = stream
         self._channels = {}
         self._schema_ids = {}
+        self._file_chunks = 0
         self._writer = Writer(
             stream,  # type: ignore[arg-type]
             chunk_size=_NO_SIZE_TRIGGER,
@@ -369,36 +399,62 @@ class Recorder:
         )
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._file_start_ns = self._clock()
-        self._chunk_start_ns, self._chunk_bytes = None, 0
+        self._chunk_start_ns, self._chunk_bytes, self._chunk_messages = None, 0, 0
+        if self.config.fsync == "chunk":
+            self._fsync_dir()  # the new name survives a power cut with the file's data
         if self._run_config is not None:  # every file replays on its own
             t, data = self._run_config
-            self._add_all([(RUN_CONFIG, t, data)], 0)
+            self._add_all([(RUN_CONFIG, t, data)], 0, frame=False, durable=False)
+
+    def _fsync_dir(self) -> None:
+        fd = os.open(self._dir, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        try:
+            self._fsync_fn(fd)
+        except OSError as exc:
+            if exc.errno not in (errno.EINVAL, errno.ENOTSUP):  # some file systems refuse
+                raise
+        finally:
+            os.close(fd)
 
     def _finish_file(self) -> None:
         w, s = self._writer, self._stream
         if w is None or s is None:
             return
-        if self._chunk_start_ns is not None:
-            self._chunks += 1
+        self._end_chunk()  # first, so that a failing summary costs no frames
         w.finish()
         s.flush()
-        if self.config.fsync and hasattr(s, "fileno"):
-            os.fsync(s.fileno())
+        if self.config.fsync == "chunk":
+            self._fsync_fn(s.fileno())
         self._closed_bytes += s.tell()
         self._writer = self._stream = None
         s.close()
 
-    def _disk_low(self) -> bool:
-        """Check free space; below ``min_free_mb`` finish the file cleanly and stop."""
+    def _room_needed(self, nbytes: int, nmsgs: int) -> int:
+        """Bytes the open chunk, ``nbytes`` of new message data and the file's summary can
+        take on disk (uncompressed: zstd on noise can grow a little, so a margin too)."""
+        data = self._chunk_bytes + nbytes
+        msgs = self._chunk_messages + nmsgs
+        per_msg = _MESSAGE_OVERHEAD + _MESSAGE_INDEX_BYTES
+        chunks = self._file_chunks + 1
+        return data + data // 64 + per_msg * msgs + _CHUNK_INDEX_BYTES * chunks + _SUMMARY_BYTES
+
+    def _disk_low(self, nbytes: int, nmsgs: int) -> bool:
+        """Check free space for what the next write commits to (see :meth:`_room_needed`);
+        without room for it above ``min_free_mb``, finish the file cleanly and stop."""
         free = self._free_space(self._dir)
-        if free >= self.config.min_free_mb * _MB:
+        floor = self.config.min_free_mb * _MB
+        need = self._room_needed(nbytes, nmsgs)
+        if free >= floor + need:
             return False
         self._finish_file()
         self._state = "stopped_low_disk"
-        self._reason = (
-            f"{self._dir}: {free / _MB:.1f} MB free, below min_free_mb "
-            f"{self.config.min_free_mb:g}; recording stopped"
+        why = (
+            f"below min_free_mb {self.config.min_free_mb:g}"
+            if free < floor
+            else f"no room for the next write ({need / _MB:.1f} MB) above min_free_mb "
+            f"{self.config.min_free_mb:g}"
         )
+        self._reason = f"{self._dir}: {free / _MB:.1f} MB free, {why}; recording stopped"
         return True
 
     def _guard(self, fn: Callable[[], None]) -> bool:
@@ -414,8 +470,10 @@ class Recorder:
         # Write nothing more: after a failed write the file ends in a partial record, and the
         # complete records before it stay readable in stream mode (`auv-edge recover` indexes).
         self._state = "stopped_error"
-        where = self._files[-1] if self._files else self._dir
+        where = exc.filename or (self._files[-1] if self._files else self._dir)
         self._reason = f"{where}: {exc.strerror or exc}; recording stopped"
+        self._lost += self._open_frames
+        self._open_frames = 0
         s, self._writer, self._stream = self._stream, None, None
         if s is not None:
             try:

@@ -49,7 +49,9 @@ STAGES = ("rectify", "grey", "segment", "features", "match", "points")
 class FrameSink(Protocol):
     """Where frames and JSON messages go (the MCAP recorder, or nothing)."""
 
-    def write_frame(self, slot: FrameSlot, calibration: PinholeRig, pose: Any = None) -> None: ...
+    def write_frame(
+        self, slot: FrameSlot, calibration: PinholeRig, pose: Any = None, *, durable: bool = False
+    ) -> bool: ...  # True only if the frame is in the file; durable: its chunk is written
 
     def write_json(self, topic: str, stamp_ns: int, obj: dict[str, Any]) -> None: ...
 

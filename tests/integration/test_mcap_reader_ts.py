@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from edge.core.config import RecorderConfig
 from edge.log import schemas
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.log.recorder import Recorder
 from edge.log.records import CalibrationRecord, FrameRecord, TransformRecord
 
 TS_DIR = Path(__file__).with_name("mcap_ts")
@@ -26,9 +27,8 @@ H, W = 48, 64
 def _write(directory: Path, image_encoding: str) -> Path:
     rng = np.random.default_rng(0)
     cal = CalibrationRecord(np.array([[80.0, 0, 32], [0, 80, 24], [0, 0, 1]]), W, H, 0.1)
-    cfg = RecorderConfig(directory, prefix="ts", image_encoding=image_encoding,  # type: ignore[arg-type]
-                         min_free_mb=0, chunk_mb=0.02)  # fmt: skip
-    with Recorder(cfg) as rec:
+    cfg = RecorderConfig(image_encoding=image_encoding, min_free_mb=0, chunk_mb=0.02, fsync="off")
+    with Recorder(cfg, directory, "ts") as rec:
         rec.write_json(schemas.RUN_CONFIG, 1, {"stereo": {"max_disp": 64}})
         for i in range(N_FRAMES):
             t = 10**9 + i * 10**8

@@ -17,10 +17,9 @@ from mavsdk.plugins.camera import Camera  # noqa: E402
 
 from edge.core.config import Config, with_overrides  # noqa: E402
 from edge.log.reader import open_recording  # noqa: E402
-from edge.log.recorder import Recorder  # noqa: E402
 from edge.log.schemas import DISPARITY, LEFT_IMAGE  # noqa: E402
 from edge.runtime.app import Runtime  # noqa: E402
-from edge.runtime.sink import McapSink, recorder_config  # noqa: E402
+from edge.runtime.sink import open_sink  # noqa: E402
 
 CAM = 100
 
@@ -36,7 +35,7 @@ def test_mavsdk_drives_the_runtime(tmp_path: Path) -> None:
          "mavlink.index_file": str(tmp_path / "index.json"),
          "projector.port": "emulator"},
     )  # fmt: skip
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp_path / "veh.mcap")))
+    sink = open_sink(cfg, tmp_path / "veh.mcap")
     rt = Runtime(cfg, sink=sink)
     assert not rt.recording.is_set()  # with a vehicle link, commands decide
     stop = threading.Event()
@@ -63,7 +62,7 @@ def test_mavsdk_drives_the_runtime(tmp_path: Path) -> None:
             poll(lambda: captures, 15, "capture info")
             ci = captures[0]
             assert ci.is_success, ci
-            assert "veh-0000.mcap#seq=" in ci.file_url
+            assert "veh.mcap#seq=" in ci.file_url
             photo_seq = int(ci.file_url.rsplit("=", 1)[1])
             assert rt.summary.frames_recorded == 1  # only the photo so far
             camera.start_video(CAM)

@@ -59,6 +59,7 @@ def test_run_then_replay_bit_for_bit(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert s["frames_processed"] == 5 and s["frames_recorded"] == 5
     assert s["dropped_capture"] == 0
     (first,) = s["files"]
+    assert first == str(tmp_path / "run.mcap")  # -o names the file exactly
     rec = open_recording(first)
     assert rec.indexed
     counts = rec.message_counts()
@@ -138,16 +139,15 @@ class StallingSource:
 
 
 def test_stalled_camera_is_a_fault_and_loses_nothing(tmp_path: Path) -> None:
-    from edge.log.recorder import Recorder
     from edge.runtime.app import Runtime
-    from edge.runtime.sink import McapSink, recorder_config
+    from edge.runtime.sink import open_sink
 
     cfg = with_overrides(
         Config(),
         {"stereo.cost": "census", "stereo.segment": False, "stereo.max_disp": 32,
          "camera.width": 160, "camera.height": 120, "runtime.health_period_s": 0.2},
     )  # fmt: skip
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp_path / "stall.mcap")))
+    sink = open_sink(cfg, tmp_path / "stall.mcap")
     rt = Runtime(cfg, source=StallingSource(4), sink=sink)
     healths: list[dict] = []
     rt.on_health.append(healths.append)

@@ -72,6 +72,17 @@ def test_round_trip_through_dict() -> None:
         ({"colour": 1}, "colour", "unknown key in the top level"),
         ({"schema_version": 2}, "schema_version", "reads schema_version 1"),
         ({"mavlink": {"allowed_system_ids": [0]}}, "mavlink.allowed_system_ids", ">= 1"),
+        ({"recorder": {"fsync": "always"}}, "recorder.fsync", "one of chunk, off"),
+        ({"recorder": {"fsync": True}}, "recorder.fsync", "must be a string"),
+        ({"recorder": {"compression": "bz2"}}, "recorder.compression", "one of zstd, lz4"),
+        ({"recorder": {"chunk_mb": 0}}, "recorder.chunk_mb", ">= 0.001"),
+        ({"recorder": {"chunk_mb": 9.0, "max_file_mb": 8.0}}, "recorder.chunk_mb", "<= 8.0"),
+        ({"recorder": {"chunk_mb": float("nan")}}, "recorder.chunk_mb", "got nan"),
+        ({"recorder": {"chunk_size": 4}}, "recorder.chunk_size", "did you mean 'chunk_mb'"),
+        ({"camera": {"mount_xyz_m": [0.1, 0.2]}}, "camera.mount_xyz_m", "3 finite numbers"),
+        ({"camera": {"mount_rpy_deg": [0, 90, float("inf")]}}, "camera.mount_rpy_deg", "finite"),
+        ({"camera": {"mount_rpy_deg": [0, "90", 0]}}, "camera.mount_rpy_deg", "a number"),
+        ({"camera": {"mount_xyz_m": 0.1}}, "camera.mount_xyz_m", "a list of a number"),
     ],
 )
 def test_errors_name_the_key(data: dict, key: str, words: str) -> None:
@@ -79,6 +90,23 @@ def test_errors_name_the_key(data: dict, key: str, words: str) -> None:
         from_dict(data)
     assert err.value.key == key
     assert words in str(err.value)
+
+
+def test_recorder_and_mount_keys_load_from_a_file(tmp_path: Path) -> None:
+    f = tmp_path / "vehicle.toml"
+    f.write_text(
+        "[camera]\nmount_xyz_m = [0.3, 0, -0.1]\nmount_rpy_deg = [0, 90, 0]\n"
+        '[recorder]\nfsync = "off"\nchunk_mb = 2\ncompression = "lz4"\n'
+    )
+    cfg = load_config(f)
+    assert cfg.camera.mount_xyz_m == (0.3, 0.0, -0.1)
+    assert all(type(v) is float for v in cfg.camera.mount_xyz_m)
+    assert cfg.camera.mount_rpy_deg == (0.0, 90.0, 0.0)
+    assert (cfg.recorder.fsync, cfg.recorder.chunk_mb, cfg.recorder.compression) == (
+        "off", 2.0, "lz4")  # fmt: skip
+    assert from_dict(to_dict(cfg)) == cfg
+    d = Config().recorder  # the one definition of every recorder default
+    assert (d.max_file_mb, d.chunk_mb, d.compression, d.fsync) == (2048.0, 4.0, "zstd", "chunk")
 
 
 def test_file_errors(tmp_path: Path) -> None:

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from edge.core.config import RecorderConfig
 from edge.log import schemas
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.log.recorder import Recorder
 from edge.log.records import CalibrationRecord, FrameRecord
 
 
@@ -27,7 +28,7 @@ def main() -> None:
     disp = rng.random((48, 64), dtype=np.float32)
     pts = rng.normal(size=(100, 3)).astype(np.float32)
     cal = CalibrationRecord(np.array([[50.0, 0, 32], [0, 50, 24], [0, 0, 1]]), 64, 48, 0.1)
-    rec = Recorder(RecorderConfig(directory, prefix="k", min_free_mb=0, chunk_flush_s=1.0))
+    rec = Recorder(RecorderConfig(min_free_mb=0, chunk_flush_s=1.0, fsync="off"), directory, "k")
     rec.write_json(schemas.RUN_CONFIG, time.time_ns(), {"child": True})
     seq = 0
     while True:

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.core.config import RecorderConfig
+from edge.log.recorder import Recorder
 from edge.log.records import CalibrationRecord, FrameRecord
 
 H, W = 480, 640
@@ -44,8 +45,8 @@ def frames(n: int, points: bool) -> list[FrameRecord]:
 
 
 def run(fr: list[FrameRecord], directory: Path, **kw: object) -> tuple[float, float, int, int]:
-    cfg = RecorderConfig(directory, min_free_mb=0, chunk_mb=4.0, **kw)  # type: ignore[arg-type]
-    rec = Recorder(cfg)
+    cfg = RecorderConfig(min_free_mb=0, chunk_mb=4.0, fsync="off", **kw)
+    rec = Recorder(cfg, directory, "auv-edge")
     times = []
     for f in fr:
         t0 = time.perf_counter()

@@ -8,8 +8,9 @@ import pytest
 from log_fixtures import FakeClock, FrameFactory
 
 from edge import cli
+from edge.core.config import RecorderConfig
 from edge.log import schemas
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.log.recorder import Recorder
 
 
 @pytest.fixture(autouse=True)
@@ -19,8 +20,8 @@ def _register(monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture
 def recording(tmp_path: Path, make_frame: FrameFactory) -> Path:
-    cfg = RecorderConfig(tmp_path / "rec", prefix="r", min_free_mb=0, chunk_mb=0.01)
-    with Recorder(cfg, FakeClock()) as rec:
+    cfg = RecorderConfig(min_free_mb=0, chunk_mb=0.01, fsync="off")
+    with Recorder(cfg, tmp_path / "rec", "r", FakeClock()) as rec:
         for i in range(3):
             rec.write_frame(make_frame(i, 10**8 * (i + 1)))
             rec.write_json(schemas.HEALTH, 10**8 * (i + 1), {"fps": 10.0})

@@ -10,17 +10,18 @@ import numpy as np
 import pytest
 from log_fixtures import FakeClock, FrameFactory
 
+from edge.core.config import RecorderConfig
 from edge.log import schemas
 from edge.log.export import export_ply
 from edge.log.reader import open_recording
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.log.recorder import Recorder
 from edge.log.report import svg_plot, write_report
 
 
 @pytest.fixture
 def recording(tmp_path: Path, make_frame: FrameFactory) -> Path:
-    cfg = RecorderConfig(tmp_path / "rec", prefix="r", min_free_mb=0)
-    with Recorder(cfg, FakeClock()) as rec:
+    cfg = RecorderConfig(min_free_mb=0, fsync="off")
+    with Recorder(cfg, tmp_path / "rec", "r", FakeClock()) as rec:
         rec.write_json(schemas.RUN_CONFIG, 0, {"run": 1})
         for i in range(5):
             t = 10**8 * (i + 1)

@@ -45,7 +45,7 @@ def test_kill9_loses_about_one_second(tmp_path: Path) -> None:
             if pipe is not None:
                 pipe.close()
     assert proc.returncode == -signal.SIGKILL
-    (path,) = tmp_path.glob("k-*.mcap")
+    (path,) = tmp_path.glob("k*.mcap")
     with pytest.raises(TruncatedRecordingError):
         open_recording(path)
     live = open_recording(path, stream=True)

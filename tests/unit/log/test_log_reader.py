@@ -8,15 +8,16 @@ import pytest
 from log_fixtures import FakeClock, FrameFactory
 from mcap.writer import Writer
 
+from edge.core.config import RecorderConfig
 from edge.core.errors import FormatError, TruncatedRecordingError
 from edge.log import schemas
 from edge.log.reader import open_recording
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.log.recorder import Recorder
 
 
 def _record(directory: Path, make_frame: FrameFactory, n: int = 4, **kw: object) -> Path:
-    cfg = RecorderConfig(directory, prefix="r", min_free_mb=0, **kw)  # type: ignore[arg-type]
-    with Recorder(cfg, FakeClock()) as rec:
+    cfg = RecorderConfig(min_free_mb=0, fsync="off", **kw)
+    with Recorder(cfg, directory, "r", FakeClock()) as rec:
         rec.write_json(schemas.RUN_CONFIG, 0, {"run": 1})
         for i in range(n):
             rec.write_frame(make_frame(i, 10**6 * (i + 1)))

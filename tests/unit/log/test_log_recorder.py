@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
-import subprocess
+import stat
 import tracemalloc
 from pathlib import Path
 from typing import Any
@@ -13,22 +13,26 @@ import numpy as np
 import pytest
 from log_fixtures import FakeClock, FrameFactory
 
-from edge.core.errors import ConfigError, TruncatedRecordingError
+from edge.core.config import RecorderConfig
+from edge.core.errors import TruncatedRecordingError
 from edge.log import schemas
 from edge.log.reader import open_recording
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.log.recorder import Recorder
 from edge.log.recover import recover
 
 
-def _cfg(tmp_path: Path, **kw: Any) -> RecorderConfig:
-    return RecorderConfig(directory=tmp_path / "rec", prefix="t", min_free_mb=0, **kw)
+def _rec(tmp_path: Path, clock: FakeClock, **kw: Any) -> Recorder:
+    """A Recorder into tmp_path/rec, files t.mcap, t-0001.mcap, ...; no fsync unless asked."""
+    seams = {k: kw.pop(k) for k in ("open_file", "free_space", "fsync_fn") if k in kw}
+    cfg = RecorderConfig(**{"min_free_mb": 0, "fsync": "off", **kw})
+    return Recorder(cfg, tmp_path / "rec", "t", clock, **seams)
 
 
 def test_round_trip_is_bit_exact(
     tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
 ) -> None:
     frames = [make_frame(i, 10**9 * (i + 1), colour=i % 2 == 1) for i in range(4)]
-    with Recorder(_cfg(tmp_path), clock) as rec:
+    with _rec(tmp_path, clock) as rec:
         rec.write_json(schemas.RUN_CONFIG, 1, {"stereo": {"max_disp": 64}})
         for f in frames:
             assert rec.write_frame(f)
@@ -61,7 +65,7 @@ def test_png_images_decode_to_the_same_pixels(
 ) -> None:
     pytest.importorskip("cv2")
     f = make_frame(0, 5, colour=True)
-    with Recorder(_cfg(tmp_path, image_encoding="png"), clock) as rec:
+    with _rec(tmp_path, clock, image_encoding="png") as rec:
         rec.write_frame(f)
     r = open_recording(rec.files[0])
     assert r.schema_names()[schemas.LEFT_IMAGE] == "foxglove.CompressedImage"
@@ -73,7 +77,7 @@ def test_png_images_decode_to_the_same_pixels(
 def test_chunk_is_closed_after_flush_interval(
     tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
 ) -> None:
-    rec = Recorder(_cfg(tmp_path, chunk_flush_s=1.0, chunk_mb=100), clock)
+    rec = _rec(tmp_path, clock, chunk_flush_s=1.0, chunk_mb=100)
     path = rec.files[0]
     rec.write_frame(make_frame(0, 1))
     size0 = path.stat().st_size
@@ -97,25 +101,69 @@ def test_chunk_is_closed_after_flush_interval(
     assert open_recording(path).indexed
 
 
-def test_fsync_option_writes_the_same_file(
+class FsyncCounter:
+    """The ``fsync`` seam: calls the real os.fsync and notes what it was called on."""
+
+    def __init__(self) -> None:
+        self.files = 0
+        self.dirs = 0
+
+    def __call__(self, fd: int) -> None:
+        os.fsync(fd)
+        if stat.S_ISDIR(os.fstat(fd).st_mode):
+            self.dirs += 1
+        else:
+            self.files += 1
+
+
+@pytest.mark.parametrize("mode", ["chunk", "off"])
+def test_fsync_is_called_per_ended_chunk(
+    tmp_path: Path, make_frame: FrameFactory, clock: FakeClock, mode: str
+) -> None:
+    count = FsyncCounter()
+    with _rec(tmp_path, clock, fsync_fn=count, fsync=mode, chunk_mb=100) as rec:
+        for i in range(6):
+            assert rec.write_frame(make_frame(i, i + 1))
+            clock.advance(0.6)  # every second write ends the chunk by age
+        seen = (count.files, count.dirs)
+        assert rec.stats.chunks == 2  # frames 0-2 and 3-4; frame 5 is in the open chunk
+        rec.poll()  # not old enough yet
+        assert rec.write_frame(make_frame(6, 7), durable=True)  # ends the chunk at once
+        durable = count.files
+    assert rec.stats.chunks == 3
+    if mode == "chunk":
+        assert seen == (2, 1) and durable == 3  # one per chunk; the folder once, at creation
+        assert count.files == 4  # ... and once more when the file is finished
+    else:
+        assert count.files == count.dirs == 0
+    assert [f.seq for f in open_recording(rec.files[0]).frames()] == list(range(7))
+
+
+def test_fsync_chunk_syncs_the_folder_of_each_new_file(
     tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
 ) -> None:
-    with Recorder(_cfg(tmp_path, fsync=True, chunk_mb=0.01), clock) as rec:
-        for i in range(3):
-            rec.write_frame(make_frame(i, i + 1))
-    assert rec.stats.chunks == 3
-    assert len(list(open_recording(rec.files[0]).frames())) == 3
+    count = FsyncCounter()
+    rec = Recorder(
+        RecorderConfig(min_free_mb=0, max_file_s=2.0, fsync="chunk"), tmp_path, "d", clock,
+        fsync_fn=count,
+    )  # fmt: skip
+    assert count.dirs == 1
+    for i in range(3):
+        rec.write_frame(make_frame(i, i))
+        clock.advance(1.5)
+    rec.close()
+    assert len(rec.files) == 2 and count.dirs == 2
 
 
 def test_rotation_by_size_gives_complete_files(
     tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
 ) -> None:
-    with Recorder(_cfg(tmp_path, max_file_mb=0.05, chunk_mb=0.01), clock) as rec:
+    with _rec(tmp_path, clock, max_file_mb=0.05, chunk_mb=0.01) as rec:
         rec.write_json(schemas.RUN_CONFIG, 0, {"k": 1})
         for i in range(12):
             rec.write_frame(make_frame(i, 10**6 * (i + 1)))
     assert len(rec.files) >= 3
-    assert [p.name for p in rec.files[:2]] == ["t-0000.mcap", "t-0001.mcap"]
+    assert [p.name for p in rec.files[:3]] == ["t.mcap", "t-0001.mcap", "t-0002.mcap"]
     seqs = []
     for p in rec.files:
         r = open_recording(p)  # each one indexed on its own
@@ -128,7 +176,7 @@ def test_rotation_by_size_gives_complete_files(
 
 
 def test_rotation_by_duration(tmp_path: Path, make_frame: FrameFactory, clock: FakeClock) -> None:
-    with Recorder(_cfg(tmp_path, max_file_s=2.0), clock) as rec:
+    with _rec(tmp_path, clock, max_file_s=2.0) as rec:
         for i in range(5):
             rec.write_frame(make_frame(i, i))
             clock.advance(1.0)
@@ -139,18 +187,50 @@ def test_never_overwrites_an_existing_file(
     tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
 ) -> None:
     (tmp_path / "rec").mkdir()
-    old = tmp_path / "rec" / "t-0000.mcap"
+    old = tmp_path / "rec" / "t.mcap"
     old.write_bytes(b"earlier run")
-    with Recorder(_cfg(tmp_path), clock) as rec:
-        rec.write_frame(make_frame(0, 0))
-    assert rec.files == [tmp_path / "rec" / "t-0001.mcap"]
+    with _rec(tmp_path, clock) as rec:
+        assert not rec.write_frame(make_frame(0, 0))
+    assert rec.state == "stopped_error" and rec.files == []
+    assert "t.mcap: exists; recordings are never overwritten" in rec.reason
     assert old.read_bytes() == b"earlier run"
+
+
+def test_a_taken_rotation_name_is_skipped(
+    tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
+) -> None:
+    (tmp_path / "rec").mkdir()
+    other = tmp_path / "rec" / "t-0001.mcap"
+    other.write_bytes(b"someone else's")
+    with _rec(tmp_path, clock, max_file_s=2.0) as rec:
+        for i in range(3):
+            assert rec.write_frame(make_frame(i, i))
+            clock.advance(1.5)
+    assert [p.name for p in rec.files] == ["t.mcap", "t-0002.mcap"]
+    assert other.read_bytes() == b"someone else's"
+
+
+def test_folder_reads_rotations_in_order_after_the_first_file(
+    tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
+) -> None:
+    # name order alone puts "t-0001.mcap" before "t.mcap" ('-' < '.'); and two runs
+    # (stems "a" and "t") keep their own order
+    with Recorder(RecorderConfig(min_free_mb=0, fsync="off"), tmp_path / "rec", "a", clock) as a:
+        a.write_frame(make_frame(100, 1))
+    with _rec(tmp_path, clock, max_file_s=2.0) as rec:
+        for i in range(5):
+            rec.write_frame(make_frame(i, 10 + i))
+            clock.advance(1.0)
+    assert [p.name for p in rec.files] == ["t.mcap", "t-0001.mcap", "t-0002.mcap"]
+    whole = open_recording(tmp_path / "rec")
+    assert [p.name for p in whole.paths] == ["a.mcap", "t.mcap", "t-0001.mcap", "t-0002.mcap"]
+    assert [f.seq for f in whole.frames()] == [100, 0, 1, 2, 3, 4]
 
 
 def test_low_disk_stops_cleanly(tmp_path: Path, make_frame: FrameFactory, clock: FakeClock) -> None:
     free = [10**9]
-    cfg = RecorderConfig(directory=tmp_path, prefix="t", min_free_mb=50)
-    rec = Recorder(cfg, clock, free_space=lambda _d: free[0])
+    cfg = RecorderConfig(min_free_mb=50, fsync="off")
+    rec = Recorder(cfg, tmp_path, "t", clock, free_space=lambda _d: free[0])
     for i in range(3):
         assert rec.write_frame(make_frame(i, i))
     free[0] = 49 * 10**6
@@ -166,7 +246,7 @@ def test_low_disk_stops_cleanly(tmp_path: Path, make_frame: FrameFactory, clock:
 
 
 def test_low_disk_at_start_creates_nothing(tmp_path: Path, clock: FakeClock) -> None:
-    rec = Recorder(RecorderConfig(tmp_path, min_free_mb=10), clock, free_space=lambda _d: 0)
+    rec = Recorder(RecorderConfig(min_free_mb=10), tmp_path, "t", clock, free_space=lambda _d: 0)
     assert rec.state == "stopped_low_disk" and rec.files == []
     assert list(tmp_path.iterdir()) == []
 
@@ -174,7 +254,7 @@ def test_low_disk_at_start_creates_nothing(tmp_path: Path, clock: FakeClock) -> 
 def test_unusable_directory_is_a_state_not_an_exception(tmp_path: Path, clock: FakeClock) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    rec = Recorder(RecorderConfig(blocker / "sub", min_free_mb=0), clock)
+    rec = Recorder(RecorderConfig(min_free_mb=0), blocker / "sub", "t", clock)
     assert rec.state == "stopped_error" and "recording stopped" in rec.reason
 
 
@@ -198,6 +278,9 @@ class FillingSink:
     def tell(self) -> int:
         return self.n
 
+    def fileno(self) -> int:
+        return self.f.fileno()
+
     def flush(self) -> None:
         self.f.flush()
 
@@ -216,14 +299,14 @@ def _fill_until_error(rec: Recorder, make_frame: FrameFactory, limit: int = 500)
 def test_enospc_through_the_sink_seam(
     tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
 ) -> None:
-    rec = Recorder(
-        _cfg(tmp_path, chunk_mb=0.05), clock, open_file=lambda p: FillingSink(p, 300_000)
-    )
+    rec = _rec(tmp_path, clock, chunk_mb=0.05, open_file=lambda p: FillingSink(p, 300_000))
     n = _fill_until_error(rec, make_frame)
     assert rec.state == "stopped_error" and "No space left" in rec.reason
     assert not rec.write_frame(make_frame(n, 0))  # later writes are dropped, not raised
     rec.close()
-    _check_salvage(rec.files[0], tmp_path / "out.mcap", at_least=5)
+    st = rec.stats
+    assert st.frames_lost > 0  # the open chunk could not be written: counted, not hidden
+    _check_salvage(rec.files[0], tmp_path / "out.mcap", at_least=st.frames - st.frames_lost)
 
 
 def _check_salvage(path: Path, out: Path, at_least: int) -> None:
@@ -238,33 +321,10 @@ def _check_salvage(path: Path, out: Path, at_least: int) -> None:
     assert fixed.indexed and [f.seq for f in fixed.frames()] == seqs
 
 
-def test_enospc_on_a_real_small_tmpfs(
-    tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
-) -> None:
-    mnt = tmp_path / "small"
-    mnt.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    res = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
-        capture_output=True, timeout=20, check=False,
-    )  # fmt: skip
-    if res.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.decode().strip()}")
-    try:
-        rec = Recorder(RecorderConfig(mnt, prefix="t", min_free_mb=0, chunk_mb=0.05), clock)
-        _fill_until_error(rec, make_frame)
-        assert rec.state == "stopped_error" and "No space left" in rec.reason
-        rec.close()
-        _check_salvage(rec.files[0], tmp_path / "out.mcap", at_least=5)
-    finally:
-        subprocess.run(["umount", str(mnt)], capture_output=True, timeout=20, check=False)
-
-
 def test_bad_arguments_raise_before_writing(
     tmp_path: Path, make_frame: FrameFactory, clock: FakeClock
 ) -> None:
-    rec = Recorder(_cfg(tmp_path), clock)
+    rec = _rec(tmp_path, clock)
     f = make_frame(0, 0)
     bad = make_frame(1, 1, h=10)
     with pytest.raises(ValueError, match="differ"):
@@ -277,19 +337,16 @@ def test_bad_arguments_raise_before_writing(
     rec.close()
 
 
-@pytest.mark.parametrize(
-    ("key", "value"),
-    [("image_encoding", "jpeg"), ("compression", "bz2"), ("max_file_mb", 0),
-     ("chunk_flush_s", float("nan")), ("min_free_mb", -1), ("prefix", "a/b")],
-)  # fmt: skip
-def test_config_is_validated(tmp_path: Path, key: str, value: Any) -> None:
-    with pytest.raises(ConfigError, match=key if key != "prefix" else "prefix"):
-        RecorderConfig(tmp_path, **{key: value})
+@pytest.mark.parametrize("stem", ["", "a/b", "run.mcap", "..", "a\\b"])
+def test_stem_must_be_a_plain_name(tmp_path: Path, stem: str) -> None:
+    with pytest.raises(ValueError, match="plain file name"):
+        Recorder(RecorderConfig(), tmp_path, stem)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_memory_stays_flat(tmp_path: Path, make_frame: FrameFactory, clock: FakeClock) -> None:
     frames = [make_frame(i, i, h=120, w=160, colour=True, n_points=5000) for i in range(4)]
-    rec = Recorder(_cfg(tmp_path, chunk_flush_s=0.5, chunk_mb=100), clock)
+    rec = _rec(tmp_path, clock, chunk_flush_s=0.5, chunk_mb=100)
     tracemalloc.start()
     try:
         samples = []

@@ -7,17 +7,18 @@ from pathlib import Path
 import pytest
 from log_fixtures import FakeClock, FrameFactory
 
+from edge.core.config import RecorderConfig
 from edge.core.errors import ConfigError, FormatError
 from edge.log import schemas
 from edge.log.reader import open_recording
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.log.recorder import Recorder
 from edge.log.recover import recover
 
 
 @pytest.fixture
 def recording(tmp_path: Path, make_frame: FrameFactory) -> Path:
-    cfg = RecorderConfig(tmp_path / "rec", prefix="r", min_free_mb=0, chunk_mb=0.01)
-    with Recorder(cfg, FakeClock()) as rec:
+    cfg = RecorderConfig(min_free_mb=0, chunk_mb=0.01, fsync="off")
+    with Recorder(cfg, tmp_path / "rec", "r", FakeClock()) as rec:
         rec.write_json(schemas.RUN_CONFIG, 0, {"run": 1})
         for i in range(6):
             rec.write_frame(make_frame(i, 10**6 * (i + 1)))
