@@ -198,9 +198,11 @@ class RecorderConfig:
     and on its folder when a file is created), so a power cut loses at most the open chunk
     (<= ``chunk_flush_s``); "off" only hands the bytes to the OS, so a power cut loses
     whatever the kernel had not written back yet (up to ~30 s of dirty pages by default).
-    The default is "chunk": it costs ~0.2-6 ms per chunk of 4 MB (BENCHMARKS.md, "Recorder
-    fsync"), at most about one chunk per second, against seconds of lost data; benches that
-    measure the pipeline set "off". ``min_free_mb`` must leave room for a file's summary.
+    The default is "chunk" (the vehicle's choice): measured +2.9 ms median per 2.4 MB chunk on
+    the CI machine's ext4, +0.1 ms on tmpfs (BENCHMARKS.md, "Recorder fsync"), about one
+    chunk a second on the record thread, against up to ~30 s of unwritten pages lost in a
+    power cut with "off"; benches that measure the pipeline set "off". Before each write the
+    recorder keeps room for the open chunk and the file's summary above ``min_free_mb``.
     """
 
     enabled: bool = True
