@@ -15,9 +15,8 @@ from edge.camera.mcap_source import McapSource
 from edge.camera.sources import FilesSource
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
-from edge.log.recorder import Recorder
 from edge.runtime.app import Runtime
-from edge.runtime.sink import McapSink, recorder_config
+from edge.runtime.sink import open_sink
 
 H, W = 120, 160
 # a known rectified rig: points are metric only from a real calibration
@@ -47,7 +46,7 @@ def _run(source: StereoSource, out: Path) -> list[str]:
         {"stereo.cost": "census", "stereo.segment": False, "stereo.max_disp": 32,
          "camera.width": W, "camera.height": H, "projector.port": ""},
     )  # fmt: skip
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, out)))
+    sink = open_sink(cfg, out)
     summary = Runtime(cfg, source=source, sink=sink).run()
     assert summary.frames_recorded == summary.frames_processed > 0
     return summary.files

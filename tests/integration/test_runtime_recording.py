@@ -11,7 +11,7 @@ from edge.log.recorder import Recorder
 from edge.log.schemas import DISPARITY
 from edge.runtime.app import Runtime
 from edge.runtime.pool import FrameSlot
-from edge.runtime.sink import McapSink, recorder_config
+from edge.runtime.sink import McapSink, open_sink
 
 
 def _cfg(tmp_path: Path) -> Config:
@@ -27,7 +27,7 @@ def _cfg(tmp_path: Path) -> Config:
 def test_the_recording_window_is_applied_at_capture_time(tmp_path: Path) -> None:
     cfg = _cfg(tmp_path)
     out = tmp_path / "w.mcap"
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, out)))
+    sink = open_sink(cfg, out)
     rt = Runtime(cfg, sink=sink, frames=30)
     rt.set_recording(False, "before the window")
     captured: dict[int, int] = {}
@@ -63,7 +63,7 @@ def test_frames_recorded_counts_only_frames_in_the_file(tmp_path: Path) -> None:
                         durable: bool = False) -> bool:  # fmt: skip
             return False
 
-    sink = Refusing(Recorder(recorder_config(cfg.recorder, tmp_path / "r.mcap")))
+    sink = Refusing(Recorder(cfg.recorder, tmp_path, "r"))
     summary = Runtime(cfg, sink=sink, frames=5).run()
     assert summary.frames_processed == 5
     assert summary.frames_recorded == 0
@@ -86,7 +86,7 @@ def test_without_a_calibration_no_metric_output_is_made_up(tmp_path: Path) -> No
         {"camera.source": "files", "camera.path": str(pairs), "camera.width": 450,
          "camera.height": 375, "stereo.max_disp": 64},
     )  # fmt: skip
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp_path / "u.mcap")))
+    sink = open_sink(cfg, tmp_path / "u.mcap")
     rt = Runtime(cfg, sink=sink)
     assert not rt.calibrated
     assert rt.notices.drain() == [(4, "uncalibrated: disparity only, no ranges")]

@@ -9,9 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from edge.core.config import Config, with_overrides
-from edge.log.recorder import Recorder
 from edge.runtime.app import Runtime
-from edge.runtime.sink import McapSink, recorder_config
+from edge.runtime.sink import open_sink
 
 
 def _cfg(tmp_path: Path, **extra: Any) -> Config:
@@ -28,7 +27,7 @@ def _cfg(tmp_path: Path, **extra: Any) -> Config:
 
 def test_health_read_hard_against_a_running_pipeline(tmp_path: Path) -> None:
     cfg = _cfg(tmp_path)
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp_path / "s.mcap")))
+    sink = open_sink(cfg, tmp_path / "s.mcap")
     rt = Runtime(cfg, sink=sink, frames=400)
     errors: list[BaseException] = []
     done = threading.Event()

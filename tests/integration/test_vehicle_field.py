@@ -25,9 +25,8 @@ from mavlink_kit import FakeAutopilot, free_udp_port, poll  # noqa: E402
 from mavsdk.plugins.camera import Camera  # noqa: E402
 
 from edge.core.config import Config, with_overrides  # noqa: E402
-from edge.log.recorder import Recorder  # noqa: E402
 from edge.runtime.app import Runtime  # noqa: E402
-from edge.runtime.sink import McapSink, recorder_config  # noqa: E402
+from edge.runtime.sink import open_sink  # noqa: E402
 
 CAM = 100
 SMALL = ["--set", "stereo.cost=census", "--set", "stereo.segment=false",
@@ -125,7 +124,7 @@ def test_every_ack_within_half_a_second_with_the_projector_line_dead(tmp_path: P
          "mavlink.index_file": str(tmp_path / "index.json"),
          "projector.port": os.ttyname(slave)},
     )  # fmt: skip
-    sink = McapSink(Recorder(recorder_config(cfg.recorder, tmp_path / "dead.mcap")))
+    sink = open_sink(cfg, tmp_path / "dead.mcap")
     rt = Runtime(cfg, sink=sink)
     stop = threading.Event()
     th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
