@@ -15,9 +15,10 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from log_fixtures import FakeClock, FrameFactory
 
 from edge.camera.mcap_source import McapSource
+from edge.core.config import RecorderConfig
 from edge.log import codec, schemas
 from edge.log.reader import open_recording
-from edge.log.recorder import Recorder, RecorderConfig
+from edge.log.recorder import Recorder
 from edge.log.records import FrameRecord
 
 
@@ -35,13 +36,8 @@ def test_colour_left_round_trips_through_a_real_mcap_file(
     tmp_path: Path, make_frame: FrameFactory, clock: FakeClock, encoding: str
 ) -> None:
     frames = [_colour_frame(make_frame, 0), make_frame(1, 2 * 10**9)]  # colour, then mono
-    cfg = RecorderConfig(
-        directory=tmp_path,
-        prefix="c",
-        min_free_mb=0,
-        image_encoding=encoding,  # type: ignore[arg-type]
-    )
-    with Recorder(cfg, clock=clock) as rec:
+    cfg = RecorderConfig(min_free_mb=0, image_encoding=encoding)
+    with Recorder(cfg, tmp_path, "c", clock=clock) as rec:
         for f in frames:
             assert rec.write_frame(f)
     (path,) = rec.files
