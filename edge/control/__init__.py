@@ -1,10 +1,10 @@
 """Side loops of the runtime: the capture policy and the vehicle link (MAVLink camera).
 
-The runtime builds ``VehicleLinkLoop(VehicleLinkConfig(url=...), backend)`` with a
-``CameraBackend`` of its own and runs it with ``start_thread(loop, stop)``.
+The runtime builds ``VehicleLinkLoop(VehicleLinkConfig.from_config(cfg.mavlink, ...),
+backend)`` with a ``CameraBackend`` of its own and runs it with ``start_thread(loop, stop)``.
 """
 
-from edge.control.backend import HEALTH_KEYS, CameraBackend, Projector
+from edge.control.backend import HEALTH_KEYS, CameraBackend, PhotoResult
 from edge.control.policy import CapturePolicy, CapturePolicyConfig, Decision, PolicyInputs
 from edge.control.vehicle_link import (
     ImageIndexStore,
@@ -20,8 +20,8 @@ __all__ = [
     "CapturePolicyConfig",
     "Decision",
     "ImageIndexStore",
+    "PhotoResult",
     "PolicyInputs",
-    "Projector",
     "VehicleLinkConfig",
     "VehicleLinkLoop",
     "start_thread",

@@ -1,24 +1,60 @@
 """The seam between the vehicle link and the runtime (recorder, supervisor).
 
 The runtime implements ``CameraBackend`` and hands it to ``VehicleLinkLoop``; the loop
-calls it from its own thread, so each method must be quick and thread-safe.
+calls it from its own thread, so each method must be thread-safe and return at once: no
+waiting on compute, disk or peers. Work the link asks for (a photo, recording on or off)
+is a request that the runtime serves in its own threads; the loop collects the outcome on
+later rounds (``poll_photos``, ``recording``, ``notices``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Protocol
 
-from firmware_interface.mavlink.messages import PhotoRecord, StorageInfo
+from firmware_interface.mavlink.messages import StorageInfo
 from firmware_interface.mavlink.vehicle import Pose, VehicleState
 
-HEALTH_KEYS = ("fps", "latency_ms", "valid_ratio", "target_range_m", "cpu_temp_c", "disk_free_mb")
+# every key health() may carry (each optional; units in the names, cpu_load_pct 0-100 over
+# all cores, calibrated 1/0)
+HEALTH_KEYS = (
+    "fps",
+    "latency_ms",
+    "valid_ratio",
+    "target_range_m",
+    "cpu_temp_c",
+    "disk_free_mb",
+    "cpu_load_pct",
+    "ram_used_mib",
+    "ram_total_mib",
+    "calibrated",
+)
 
-__all__ = ["HEALTH_KEYS", "CameraBackend", "PhotoRecord", "Pose", "Projector", "StorageInfo",
-           "VehicleState"]  # fmt: skip
+__all__ = ["HEALTH_KEYS", "CameraBackend", "PhotoResult", "Pose", "StorageInfo", "VehicleState"]
+
+
+@dataclass(frozen=True, slots=True)
+class PhotoResult:
+    """How a ``request_photo(token)`` ended.
+
+    ``ok`` is True only when the frame is durably in the recording file; then ``file_url``
+    names it (``file:///abs/run.mcap#seq=N``), ``stamp_ns`` is its capture time (Unix ns)
+    and ``time_utc_us`` the same in µs (0: take it from ``stamp_ns``). When not ``ok``,
+    ``reason`` says why, short enough for a STATUSTEXT (e.g. "recorder stopped: disk full").
+    """
+
+    token: int
+    ok: bool
+    file_url: str = ""
+    stamp_ns: int = 0
+    time_utc_us: int = 0
+    reason: str = ""
 
 
 class CameraBackend(Protocol):
+    """What the vehicle link may read and ask of the runtime. Every method returns at once."""
+
     def healthy(self) -> bool:
         """True while the pipeline runs as it should (the camera HEARTBEAT is sent only then)."""
         ...
@@ -27,30 +63,34 @@ class CameraBackend(Protocol):
         """Total / used / available MiB of the recording disk (real figures)."""
         ...
 
-    def start_video(self) -> None:
-        """Continuous recording on (idempotent)."""
+    def recording(self) -> bool:
+        """Continuous recording is on (as applied by the runtime, not as last asked)."""
         ...
 
-    def stop_video(self) -> None:
-        """Continuous recording off (idempotent)."""
+    def set_recording(self, on: bool, reason: str) -> None:
+        """Ask for continuous recording on or off (``reason``: the capture policy's, for the
+        log); the runtime applies it (and the projector follows). Idempotent."""
         ...
 
-    def recording(self) -> bool: ...
+    def request_photo(self, token: int) -> None:
+        """Ask for the next frame to be recorded durably, with its disparity and points; its
+        ``PhotoResult`` (same ``token``) comes out of ``poll_photos`` when known."""
+        ...
 
-    def take_photo(self) -> PhotoRecord | None:
-        """Record the next stereo frame with its disparity and points; None if it cannot.
-        Should return within ~0.3 s (the loop waits for it)."""
+    def poll_photos(self) -> list[PhotoResult]:
+        """The photo results finished since the last call (each one once)."""
+        ...
+
+    def notices(self) -> list[tuple[int, str]]:
+        """(MAVLink severity, text) the runtime wants sent as STATUSTEXT, since the last call
+        (e.g. "recorder stopped: disk full", "uncalibrated")."""
         ...
 
     def health(self) -> Mapping[str, float]:
-        """Keys of HEALTH_KEYS (missing or NaN: unknown): fps, latency_ms, valid_ratio,
-        target_range_m, cpu_temp_c, disk_free_mb."""
+        """Keys of HEALTH_KEYS that have a real value now (never NaN; a value with no sensor
+        behind it is left out)."""
         ...
 
     def on_vehicle_state(self, state: VehicleState) -> None:
         """The latest vehicle state, on every new pose sample (for /vehicle/state and /tf)."""
         ...
-
-
-class Projector(Protocol):
-    def set_on(self, on: bool) -> None: ...

@@ -1,11 +1,20 @@
 """The vehicle link loop: our MAVLink camera component beside the autopilot.
 
-``VehicleLinkLoop.step()`` does one non-blocking round: receive, answer the Camera Protocol,
-track vehicle state, apply the capture policy, send HEARTBEAT (1 Hz, only while
-``backend.healthy()``) and health (1 Hz: NAMED_VALUE_FLOAT, ONBOARD_COMPUTER_STATUS;
-STATUSTEXT on changes). ``run(stop)`` repeats it in the caller's thread (start it in a
-thread of its own) until ``stop`` is set; I/O errors close the link and it reopens with
-back-off. The autopilot's heartbeat missing for ``heartbeat_timeout_s`` is "link lost".
+``VehicleLinkLoop.step()`` does one round that never waits: (re)open the link when due,
+receive, answer the Camera Protocol, track vehicle state; then, whether the link is up or
+not, collect photo results (``backend.poll_photos``), time out shots, apply the capture
+policy (``backend.set_recording``), pass on the runtime's notices, and send HEARTBEAT
+(1 Hz, only while ``backend.healthy()``) and health (1 Hz: NAMED_VALUE_FLOAT for each value
+the backend has, ONBOARD_COMPUTER_STATUS; STATUSTEXT on changes). ``run(stop)`` repeats it
+in the caller's thread (start it in a thread of its own) until ``stop`` is set; I/O errors
+close the link and it reopens with back-off.
+
+The autopilot's heartbeat missing for ``heartbeat_timeout_s`` (2.5 s: ArduSub beats at
+1 Hz) is "link lost", seen by the policy on the next step even while the transport is
+down or reconnecting, so recording stops within 3 s of the last heartbeat. STATUSTEXT
+"recording: ..." / "stopped: ..." go out only when the recording request really changes.
+While the link is closed, the news (STATUSTEXT, CAMERA_IMAGE_CAPTURED) waits in a short
+backlog for it and the rest (heartbeats, health, ACKs: stale by then) is dropped.
 """
 
 from __future__ import annotations
@@ -16,12 +25,15 @@ import math
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
-from edge.control.backend import CameraBackend, Projector
+from edge.control.backend import CameraBackend, PhotoResult
 from edge.control.policy import CapturePolicy, CapturePolicyConfig, Decision, PolicyInputs
+from edge.core.config import MavlinkConfig
 from edge.core.errors import ConfigError, FormatError, LinkError
 from firmware_interface.mavlink.camera import (
     CameraConfig,
@@ -37,6 +49,7 @@ from firmware_interface.mavlink.errors import (
 from firmware_interface.mavlink.guard import CommandGuard
 from firmware_interface.mavlink.link import LinkCounters, MavlinkLink, parse_url
 from firmware_interface.mavlink.messages import (
+    INT8_UNUSED,
     MSG_ATTITUDE,
     MSG_COMMAND_INT,
     MSG_COMMAND_LONG,
@@ -48,13 +61,15 @@ from firmware_interface.mavlink.messages import (
     MSG_VFR_HUD,
     SEVERITY_INFO,
     SEVERITY_WARNING,
+    UINT8_UNUSED,
+    UINT32_UNUSED,
+    CameraImageCaptured,
     CommandLong,
     Heartbeat,
     HeartbeatOut,
     NamedValueFloat,
     OnboardComputerStatus,
     Outbound,
-    PhotoRecord,
     StatusText,
     StorageInfo,
     Timesync,
@@ -81,7 +96,12 @@ HEALTH_NAMES = {
     "target_range_m": "range_m",
     "cpu_temp_c": "cpu_temp",
     "disk_free_mb": "disk_mb",
+    "cpu_load_pct": "cpu_pct",
+    "ram_used_mib": "ram_mib",
+    "calibrated": "calibrated",
 }
+BACKLOG = 32  # news kept while the link is closed
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,7 +122,8 @@ class VehicleLinkConfig:
     command_burst: int = 40
     heartbeat_period_s: float = 1.0
     health_period_s: float = 1.0
-    heartbeat_timeout_s: float = 5.0
+    heartbeat_timeout_s: float = 2.5
+    water_density_kg_m3: float = 1025.0
     timesync_period_s: float = 10.0
     index_path: str | None = None
     signing_key_path: str | None = None
@@ -133,10 +154,37 @@ class VehicleLinkConfig:
                 raise ConfigError(f"mavlink.{key}", f"must be > 0, got {getattr(self, key)}")
         if self.command_burst < 1 or self.max_reads_per_step < 1:
             raise ConfigError("mavlink.command_burst", "command_burst and max_reads must be >= 1")
+        if not 900.0 <= self.water_density_kg_m3 <= 1100.0:
+            raise ConfigError("mavlink.water", f"density {self.water_density_kg_m3} kg/m^3?")
         if self.camera.component_id != self.component_id:
             object.__setattr__(
                 self, "camera", dataclasses.replace(self.camera, component_id=self.component_id)
             )
+
+    @classmethod
+    def from_config(
+        cls, m: MavlinkConfig, *, resolution_px: tuple[int, int] = (0, 0)
+    ) -> VehicleLinkConfig:
+        """The loop's parameters from the config tree's ``[mavlink]`` table; ``resolution_px``
+        (width, height) of the camera, for CAMERA_INFORMATION."""
+        return cls(
+            url=m.url,
+            component_id=m.component_id,
+            system_id=m.system_id,
+            allowed_sysids=m.allowed_system_ids,
+            command_rate_hz=m.command_rate_hz,
+            heartbeat_timeout_s=m.heartbeat_timeout_s,
+            water_density_kg_m3=m.water_density_kg_m3,
+            index_path=m.index_file or None,
+            signing_key_path=m.signing_key_file or None,
+            signing_timestamp_path=m.signing_timestamp_file or None,
+            camera=CameraConfig(
+                component_id=m.component_id,
+                resolution_h_px=resolution_px[0],
+                resolution_v_px=resolution_px[1],
+            ),
+            policy=m.capture,
+        )
 
 
 class ImageIndexStore:
@@ -175,13 +223,16 @@ class LoopCounters:
     heartbeats_sent: int = 0
     not_for_us: int = 0  # commands for other components
     health_sent: int = 0
+    backend_errors: int = 0  # a backend call raised (the round went on without it)
+    dropped_while_down: int = 0  # outbound messages dropped while the link was closed
     refused: dict[str, int] = field(default_factory=dict)
     last_error: str = ""
 
 
 class _PolicyDevice:
     """What the camera state machine drives: the backend, with the policy in the way of
-    continuous recording (a command starts it only if no stop condition holds)."""
+    continuous recording (a command starts it only if no stop condition holds). Every call
+    returns at once: recording and photos are requests the runtime serves."""
 
     def __init__(self, loop: VehicleLinkLoop) -> None:
         self._loop = loop
@@ -189,11 +240,8 @@ class _PolicyDevice:
     def storage(self) -> StorageInfo:
         return self._loop.backend.storage()
 
-    def recording(self) -> bool:
-        return self._loop.backend.recording()
-
-    def take_photo(self) -> PhotoRecord | None:
-        return self._loop.backend.take_photo()
+    def request_photo(self, token: int) -> None:
+        self._loop.backend.request_photo(token)
 
     def start_video(self) -> None:
         loop = self._loop
@@ -221,7 +269,6 @@ class VehicleLinkLoop:
         config: VehicleLinkConfig,
         backend: CameraBackend,
         *,
-        projector: Projector | None = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
         wall_clock: Callable[[], float] = time.time,
         link: MavlinkLink | None = None,
@@ -229,12 +276,13 @@ class VehicleLinkLoop:
     ) -> None:
         self.config = config
         self.backend = backend
-        self.projector = projector
         self._clock_ns = clock_ns
         self._wall = wall_clock
         self._on_outbound = on_outbound  # test hook: return False to drop a message
         self.tracker = VehicleTracker(
-            autopilot_sysid=config.system_id, heartbeat_timeout_s=config.heartbeat_timeout_s
+            autopilot_sysid=config.system_id,
+            heartbeat_timeout_s=config.heartbeat_timeout_s,
+            water_density_kg_m3=config.water_density_kg_m3,
         )
         signing = None
         if config.signing_key_path:
@@ -276,6 +324,7 @@ class VehicleLinkLoop:
         self.commanded = False
         self.counters = LoopCounters()
         self.decision: Decision | None = None
+        self._requested: bool | None = None  # the recording state we last asked for
         self._next_hb = t0
         self._next_health = t0
         self._next_timesync = t0
@@ -283,8 +332,10 @@ class VehicleLinkLoop:
         self._backoff_s = 0.5
         self._pending_ts: set[int] = set()
         self._health: Mapping[str, float] = {}
+        self._cpu_history: deque[int] = deque(maxlen=10)  # ONBOARD_COMPUTER_STATUS, newest first
         self._boot_s = t0
         self._out: list[Outbound] = []
+        self._backlog: deque[Outbound] = deque(maxlen=BACKLOG)
 
     # --- helpers ---------------------------------------------------------------------------
     def now_s(self) -> float:
@@ -309,12 +360,36 @@ class VehicleLinkLoop:
     def _emit(self, msg: Outbound) -> None:
         self._out.append(msg)
 
-    def _flush(self) -> None:
+    def _backend(self, fn: Callable[[], T], default: T) -> T:
+        """A backend call that must not cost the rest of the round (the policy still runs)."""
+        try:
+            return fn()
+        except Exception as exc:  # a broken backend is reported, never fatal to the link
+            self.counters.backend_errors += 1
+            self.counters.last_error = f"backend: {type(exc).__name__}: {exc}"
+            return default
+
+    def _flush(self, now: float) -> None:
         out, self._out = self._out, []
-        for msg in out:
-            if self._on_outbound is not None and not self._on_outbound(msg):
-                continue
-            self.link.send(msg)
+        if not self.link.is_open:
+            for msg in out:
+                if isinstance(msg, (StatusText, CameraImageCaptured)):
+                    if len(self._backlog) == self._backlog.maxlen:
+                        self.counters.dropped_while_down += 1
+                    self._backlog.append(msg)
+                else:
+                    self.counters.dropped_while_down += 1
+            return
+        if self._backlog:
+            out = [*self._backlog, *out]
+            self._backlog.clear()
+        try:
+            for msg in out:
+                if self._on_outbound is not None and not self._on_outbound(msg):
+                    continue
+                self.link.send(msg)
+        except MavlinkIOError as exc:
+            self._fail(now, str(exc))
 
     @property
     def link_counters(self) -> LinkCounters:
@@ -330,6 +405,8 @@ class VehicleLinkLoop:
             "signing_refused": c.signing_refused,
             "backlog_steps": c.backlog,
             "commands_not_for_us": self.counters.not_for_us,
+            "while_link_down": self.counters.dropped_while_down,
+            "photo_shots_skipped": self.camera.counters.skipped_shots,
         }
         for k, v in self.guard.counters.refused.items():
             d[f"refused_{k}"] = v
@@ -337,9 +414,28 @@ class VehicleLinkLoop:
 
     # --- the round -------------------------------------------------------------------------
     def step(self) -> None:
-        """One non-blocking round. Raises only on programming errors; I/O errors reopen."""
+        """One round that never waits. Raises only on programming errors; I/O errors reopen.
+
+        The transport comes first and may fail; everything after it runs every time, so
+        the policy sees a silent autopilot whatever the socket is doing."""
         now = self.now_s()
         self.counters.steps += 1
+        self._receive(now)
+        now_ns = self._clock_ns()
+        self._collect_photos(now, now_ns)
+        for out in self.camera.tick(now):
+            self._emit(out)
+        self.apply_policy(now)
+        notices: list[tuple[int, str]] = self._backend(self.backend.notices, [])
+        for severity, text in notices:
+            self._status(text, severity)
+        if self.camera.next_index != self._saved_index:
+            self.index_store.save(self.camera.next_index)
+            self._saved_index = self.camera.next_index
+        self._periodic(now, now_ns)
+        self._flush(now)
+
+    def _receive(self, now: float) -> None:
         if not self.link.is_open:
             if now < self._next_open:
                 return
@@ -358,24 +454,27 @@ class VehicleLinkLoop:
         now_ns = self._clock_ns()
         for msg in msgs:
             self._dispatch(msg, now, now_ns)
-        for out in self.camera.tick(now):
-            self._emit(out)
-        self.apply_policy(now)
-        if self.camera.next_index != self._saved_index:
-            self.index_store.save(self.camera.next_index)
-            self._saved_index = self.camera.next_index
-        self._periodic(now, now_ns)
-        try:
-            self._flush()
-        except MavlinkIOError as exc:
-            self._fail(now, str(exc))
+
+    def _collect_photos(self, now: float, now_ns: int) -> None:
+        results: list[PhotoResult] = self._backend(self.backend.poll_photos, [])
+        if not results:
+            return
+        to_local_ns = now_ns - int(self._wall() * 1e9)  # Unix ns -> the pose ring's clock
+        for r in results:
+            stamp = r.stamp_ns + to_local_ns if r.stamp_ns > 0 else now_ns
+            utc_us = r.time_utc_us or r.stamp_ns // 1000
+            for out in self.camera.photo_done(
+                r.token, ok=r.ok, now_s=now, file_url=r.file_url, stamp_ns=stamp,
+                time_utc_us=utc_us, reason=r.reason,
+            ):  # fmt: skip
+                self._emit(out)
 
     def _fail(self, now: float, reason: str) -> None:
         self.counters.errors += 1
         self.counters.last_error = reason
         self.link.close()
         self._next_open = now + self._backoff_s
-        self._backoff_s = min(10.0, self._backoff_s * 2)
+        self._backoff_s = min(5.0, self._backoff_s * 2)
 
     def _dispatch(self, msg: object, now: float, now_ns: int) -> None:
         if isinstance(msg, CommandLong):
@@ -405,18 +504,17 @@ class VehicleLinkLoop:
                 self.link.system_id = self.tracker.autopilot_sysid
             return
         if self.tracker.feed(msg, now_ns):  # type: ignore[arg-type]
-            self.backend.on_vehicle_state(self.tracker.state(now_ns))
+            state = self.tracker.state(now_ns)
+            self._backend(lambda: self.backend.on_vehicle_state(state), None)
 
     def apply_policy(self, now: float) -> Decision:
-        """Run the policy on the latest inputs and switch recording and projector."""
+        """Run the policy on the latest inputs; ask the backend to switch recording when the
+        decision differs from what was last asked (and tell the GCS: a real start or stop)."""
         st: VehicleState = self.tracker.state(int(now * 1e9))
         h = self._health
         disk = h.get("disk_free_mb", math.nan)
         if math.isnan(disk):
-            try:
-                disk = self.backend.storage().available_mib
-            except Exception:  # an unknown disk figure stops nothing by itself
-                disk = math.nan
+            disk = self._backend(lambda: self.backend.storage().available_mib, math.nan)
         heard = self.tracker.autopilot_sysid != 0
         d = self.policy.step(
             PolicyInputs(
@@ -430,18 +528,13 @@ class VehicleLinkLoop:
         )
         if d.cancel_command:
             self.commanded = False
-        recording = self.backend.recording()
-        if d.record and not recording:
-            self.backend.start_video()
-        elif not d.record and recording:
-            self.backend.stop_video()
+        if self._requested is None:  # the runtime's state at start is ours to keep or change
+            self._requested = self._backend(self.backend.recording, False)
+        if d.record != self._requested:
+            self._requested = d.record
+            self._backend(lambda: self.backend.set_recording(d.record, d.reason), None)
+            self._status(f"{'recording' if d.record else 'stopped'}: {d.reason}", d.severity)
         self.camera.note_video(d.record, now)
-        if d.changed:
-            if self.projector is not None:
-                self.projector.set_on(d.projector_on)
-            if self.decision is not None:  # the first decision is the start state, not news
-                verb = "recording" if d.record else "stopped"
-                self._status(f"{verb}: {d.reason}", d.severity)
         self.decision = d
         return d
 
@@ -452,41 +545,46 @@ class VehicleLinkLoop:
         c = self.config
         if now >= self._next_hb:
             self._next_hb = max(self._next_hb + c.heartbeat_period_s, now)
-            if self.backend.healthy():
+            if self._backend(self.backend.healthy, False):
                 self._emit(HeartbeatOut())
                 self.counters.heartbeats_sent += 1
         if now >= self._next_health:
             self._next_health = max(self._next_health + c.health_period_s, now)
             self._send_health(now)
-        if now >= self._next_timesync and self.tracker.autopilot_sysid:
+        if now >= self._next_timesync and self.tracker.autopilot_sysid and self.link.is_open:
             self._next_timesync = now + c.timesync_period_s
             self._pending_ts = {now_ns}
             self._emit(TimesyncOut(tc1=0, ts1=now_ns))
 
     def _send_health(self, now: float) -> None:
         prev = self._health
-        self._health = h = dict(self.backend.health())
+        raw: Mapping[str, float] = self._backend(self.backend.health, {})
+        # only real values: a key without a sensor behind it is absent, never NaN
+        self._health = h = {k: float(v) for k, v in raw.items() if math.isfinite(v)}
         boot_ms = int((now - self._boot_s) * 1000) & 0xFFFFFFFF
         for key, name in HEALTH_NAMES.items():
-            v = h.get(key, math.nan)
-            self._emit(NamedValueFloat(boot_ms, name, float(v)))
+            if key in h:
+                self._emit(NamedValueFloat(boot_ms, name, h[key]))
         pcfg = self.config.policy
         disk, pdisk = h.get("disk_free_mb", math.nan), prev.get("disk_free_mb", math.nan)
         if disk < pcfg.low_disk_mib and not pdisk < pcfg.low_disk_mib:
             self._status(f"low disk: {disk:.0f} MiB free", SEVERITY_WARNING)
-        try:
-            s = self.backend.storage()
-        except Exception:  # report what we have; a disk error shows as zeros
-            s = StorageInfo(0.0, 0.0, 0.0)
-        temp = h.get("cpu_temp_c", math.nan)
+        s = self._backend(self.backend.storage, StorageInfo(0.0, 0.0, 0.0))
+        load, temp = h.get("cpu_load_pct"), h.get("cpu_temp_c")
+        self._cpu_history.appendleft(
+            UINT8_UNUSED if load is None else int(max(0, min(100, round(load))))
+        )
+        used, total = h.get("ram_used_mib"), h.get("ram_total_mib")
         self._emit(
             OnboardComputerStatus(
                 time_usec=int(self._wall() * 1e6),
                 uptime_ms=boot_ms,
-                cpu_combined_pct=255,
-                temperature_board_c=127 if math.isnan(temp) else int(max(-128, min(126, temp))),
-                ram_usage_mib=0,
-                ram_total_mib=0,
+                cpu_combined_pct=tuple(self._cpu_history),
+                temperature_board_c=INT8_UNUSED
+                if temp is None
+                else int(max(-128, min(126, round(temp)))),
+                ram_usage_mib=UINT32_UNUSED if used is None else round(used),
+                ram_total_mib=UINT32_UNUSED if total is None else round(total),
                 storage_usage_mib=int(s.used_mib),
                 storage_total_mib=int(s.total_mib),
             )

@@ -230,6 +230,9 @@ class CaptureConfig:
             _range(f"mavlink.capture.{key}", getattr(self, key), 0.0)
 
 
+WATER_DENSITY_KG_M3 = {"salt": 1025.0, "fresh": 997.0}
+
+
 @dataclass(frozen=True, slots=True)
 class MavlinkConfig:
     url: str = ""  # "" = off; udpin:0.0.0.0:14550, udpout:..., tcp:..., serial:/dev/ttyACM0?baud=N
@@ -240,10 +243,18 @@ class MavlinkConfig:
     signing_timestamp_file: str = ""  # "" = next to the key file
     index_file: str = "recordings/.image_index.json"  # the image index, kept across restarts
     command_rate_hz: float = 20.0
-    heartbeat_timeout_s: float = 5.0
+    # ArduSub beats at 1 Hz: 2.5 s tolerates one lost heartbeat and still stops recording
+    # within 3 s of the last one
+    heartbeat_timeout_s: float = 2.5
+    water: str = "salt"  # salt (1025 kg/m^3) | fresh (997): depth from raw pressure
     capture: CaptureConfig = field(default_factory=CaptureConfig)
 
+    @property
+    def water_density_kg_m3(self) -> float:
+        return WATER_DENSITY_KG_M3[self.water]
+
     def __post_init__(self) -> None:
+        _choice("mavlink.water", self.water, tuple(WATER_DENSITY_KG_M3))
         _range("mavlink.system_id", self.system_id, 0, 255)
         _range("mavlink.component_id", self.component_id, 1, 255)
         for s in self.allowed_system_ids:

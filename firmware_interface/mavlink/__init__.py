@@ -21,7 +21,7 @@ from firmware_interface.mavlink.errors import (
     SigningKeyError,
 )
 from firmware_interface.mavlink.guard import CommandGuard
-from firmware_interface.mavlink.messages import PhotoRecord, StorageInfo
+from firmware_interface.mavlink.messages import StorageInfo
 from firmware_interface.mavlink.signing import SigningSetup, TimestampStore, load_key
 from firmware_interface.mavlink.vehicle import Pose, VehicleState, VehicleTracker
 
@@ -35,7 +35,6 @@ __all__ = [
     "MavlinkIOError",
     "MavlinkUnavailableError",
     "MavlinkUrlError",
-    "PhotoRecord",
     "Pose",
     "SigningKeyError",
     "SigningSetup",

@@ -1,9 +1,11 @@
 """MAVLink Camera Protocol v2 as a state machine, fed decoded commands.
 
 ``CameraProtocol.handle(msg, now_s) -> list[Outbound]`` answers one message;
-``tick(now_s) -> list[Outbound]`` runs what is due (queued shots, interval shots, capture
-status while capturing). No sockets, no pymavlink: the device (the recorder) sits behind
-``CameraDevice`` and the vehicle pose behind a ``pose_at`` callable.
+``tick(now_s) -> list[Outbound]`` runs what is due (queued shots, interval shots, photo
+timeouts, capture status while capturing); ``photo_done(token, ...)`` takes a photo's
+result when the device has one. No sockets, no pymavlink, no waiting: the device (the
+recorder) sits behind ``CameraDevice``, whose calls all return at once, and the vehicle
+pose behind a ``pose_at`` callable.
 
 Contract, per command (anything else addressed to us gets ``UNSUPPORTED``):
 
@@ -11,8 +13,13 @@ Contract, per command (anything else addressed to us gets ``UNSUPPORTED``):
   CAMERA_CAPTURE_STATUS, CAMERA_IMAGE_CAPTURED (param2 = image index; a recent one is re-sent,
   ``FAILED`` if it is no longer kept); the superseded ``REQUEST_CAMERA_*`` commands too.
 - ``IMAGE_START_CAPTURE`` (param2 interval s, param3 count, param4 sequence): one shot when
-  count is 1, else every interval until count shots (0: until stopped). The ACK goes out
-  before the shot is taken (shots run in ``tick``).
+  count is 1, else every interval until count shots (0: until stopped). ACCEPTED goes out
+  at once (as Camera Protocol v2 does for photos; never IN_PROGRESS, after which MAVSDK
+  would wait for a final ACK); the shot is a ``device.request_photo(token)`` in ``tick``
+  and CAMERA_IMAGE_CAPTURED follows when ``photo_done`` brings the result. One shot is in
+  flight at a time: single shots queue (``max_queued_shots``, then TEMPORARILY_REJECTED);
+  an interval shot due while one is in flight is skipped and counted
+  (``counters.skipped_shots``). No result within ``photo_timeout_s``: failed, "no frame".
 - ``IMAGE_STOP_CAPTURE``; ``VIDEO_START_CAPTURE`` / ``VIDEO_STOP_CAPTURE`` switch continuous
   recording; ``SET_CAMERA_MODE`` is accepted (both modes capture both).
 - A resend (same sender and command, and for a single shot the same sequence number, or
@@ -20,8 +27,15 @@ Contract, per command (anything else addressed to us gets ``UNSUPPORTED``):
   and does nothing: ground stations resend commands whose ACK they missed.
 - NaN parameters mean "not set".
 
-Image indices only grow: the first is ``next_index`` (persisted by the caller, see
-``next_index``), one per shot, failed shots included.
+Image indices only grow and count photos that are in the file: the first is
+``next_index`` (persisted by the caller), and only a successful shot takes one, so
+CAMERA_CAPTURE_STATUS.image_count (= ``next_index``) counts successes. A failed shot is
+CAMERA_IMAGE_CAPTURED with ``capture_result`` 0, ``image_index`` -1 and no URL, plus a
+STATUSTEXT with the reason. Why -1: MAVSDK announces an image only when its index is
+above the last one it announced and asks again (REQUEST_MESSAGE) for every index it
+skipped, so a failure carrying the next index would hide the next real photo, and one
+carrying an index nobody fills would be asked for as a gap; -1 is neither (QGC only
+looks at ``capture_result``). A failed shot is not kept for re-sending.
 """
 
 from __future__ import annotations
@@ -59,7 +73,10 @@ from firmware_interface.mavlink.messages import (
     RESULT_ACCEPTED,
     RESULT_DENIED,
     RESULT_FAILED,
+    RESULT_TEMPORARILY_REJECTED,
     RESULT_UNSUPPORTED,
+    SEVERITY_WARNING,
+    STATUSTEXT_MAX_CHARS,
     STORAGE_STATUS_READY,
     CameraCaptureStatus,
     CameraImageCaptured,
@@ -69,7 +86,7 @@ from firmware_interface.mavlink.messages import (
     CommandLong,
     Inbound,
     Outbound,
-    PhotoRecord,
+    StatusText,
     StorageInfo,
     StorageInformation,
 )
@@ -102,10 +119,15 @@ class CameraDevice(Protocol):
     """What the camera state machine drives (the runtime's recorder)."""
 
     def storage(self) -> StorageInfo: ...
-    def start_video(self) -> None: ...
+    def start_video(self) -> None:
+        """Ask for continuous recording (raise ``CaptureRefused`` to refuse); at once."""
+        ...
+
     def stop_video(self) -> None: ...
-    def recording(self) -> bool: ...
-    def take_photo(self) -> PhotoRecord | None: ...
+    def request_photo(self, token: int) -> None:
+        """Ask for the next frame to be recorded durably; the result comes back through
+        ``CameraProtocol.photo_done(token, ...)``. Returns at once."""
+        ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,12 +152,16 @@ class CameraConfig:
     resend_window_s: float = 3.0
     status_period_s: float = 1.0  # CAMERA_CAPTURE_STATUS while capturing; 0: on request only
     history: int = 64  # CAMERA_IMAGE_CAPTURED kept for re-sending
+    photo_timeout_s: float = 5.0  # no result by then: the shot failed ("no frame")
+    max_queued_shots: int = 4  # single shots waiting behind the one in flight
 
     def __post_init__(self) -> None:
         if not 1 <= self.component_id <= 255:
             raise ValueError(f"component_id must be 1..255, got {self.component_id}")
         if self.min_interval_s <= 0 or self.resend_window_s < 0 or self.history < 1:
             raise ValueError(f"bad camera timing: {self}")
+        if self.photo_timeout_s <= 0 or self.max_queued_shots < 0:
+            raise ValueError(f"bad photo timeout or queue: {self}")
         if self.status_period_s < 0:
             raise ValueError(f"status_period_s must be >= 0, got {self.status_period_s}")
 
@@ -152,9 +178,18 @@ class CameraCounters:
     commands: int = 0
     duplicates: int = 0
     unsupported: int = 0
-    photos: int = 0
+    photos: int = 0  # in the file
     photo_failures: int = 0
+    skipped_shots: int = 0  # interval shots due while one was in flight
+    late_results: int = 0  # results after their shot timed out
+    unknown_results: int = 0  # results for no shot of ours
     device_errors: int = 0
+
+
+@dataclass(slots=True)
+class _InFlight:
+    token: int
+    since_s: float
 
 
 class CameraProtocol:
@@ -179,7 +214,10 @@ class CameraProtocol:
         self._pose_at = pose_at
         self._boot_s = boot_s
         self._mode = CAMERA_MODE_IMAGE
-        self._pending_shots = 0
+        self._queued_shots = 0
+        self._in_flight: _InFlight | None = None
+        self._next_token = 1
+        self._timed_out: deque[int] = deque(maxlen=16)
         self._interval: _Interval | None = None
         self._video_since_s: float | None = None
         self._next_status_s = math.inf
@@ -238,24 +276,66 @@ class CameraProtocol:
         return msg.target_component == 0 and msg.command in CAMERA_COMMANDS
 
     def tick(self, now_s: float) -> list[Outbound]:
-        """Run due shots and periodic capture status."""
+        """Time out the shot in flight, start the next one, send periodic capture status."""
         out: list[Outbound] = []
-        while self._pending_shots > 0:
-            self._pending_shots -= 1
-            out.append(self._shoot(now_s))
+        fl = self._in_flight
+        if fl is not None and now_s - fl.since_s >= self.config.photo_timeout_s:
+            self._in_flight = None
+            self._timed_out.append(fl.token)
+            out += self._failed("no frame", now_s)
+        if self._in_flight is None and self._queued_shots > 0:
+            self._queued_shots -= 1
+            out += self._request(now_s)
         iv = self._interval
         if iv is not None and now_s >= iv.next_due_s:
-            out.append(self._shoot(now_s))
-            if iv.remaining == 1:
-                self._interval = None
+            # skip, do not burst, if we fell behind
+            iv.next_due_s = max(iv.next_due_s + iv.interval_s, now_s)
+            if self._in_flight is not None:
+                self.counters.skipped_shots += 1  # not taken: does not use up the count
             else:
-                iv.remaining = max(0, iv.remaining - 1) if iv.remaining else 0
-                # skip, do not burst, if we fell behind
-                iv.next_due_s = max(iv.next_due_s + iv.interval_s, now_s)
+                out += self._request(now_s)
+                if iv.remaining == 1:
+                    self._interval = None
+                elif iv.remaining:
+                    iv.remaining -= 1
         if self.config.status_period_s > 0 and self.capturing and now_s >= self._next_status_s:
             out.append(self.capture_status(now_s))
             self._next_status_s = now_s + self.config.status_period_s
         return out
+
+    def photo_done(
+        self,
+        token: int,
+        *,
+        ok: bool,
+        now_s: float,
+        file_url: str = "",
+        stamp_ns: int = 0,
+        time_utc_us: int = 0,
+        reason: str = "",
+    ) -> list[Outbound]:
+        """The result of ``request_photo(token)``: CAMERA_IMAGE_CAPTURED (and a STATUSTEXT
+        when it failed). ``stamp_ns``: the frame's capture time on ``pose_at``'s clock.
+        A success after its shot timed out is still a photo in the file and is announced;
+        a late failure was already reported; a token that is not ours is ignored."""
+        fl = self._in_flight
+        if fl is not None and fl.token == token:
+            self._in_flight = None
+        elif token in self._timed_out:
+            self._timed_out.remove(token)
+            self.counters.late_results += 1
+            if not ok:
+                return []
+        else:
+            self.counters.unknown_results += 1
+            return []
+        if not ok:
+            return self._failed(reason or "not recorded", now_s)
+        return [self._captured(now_s, file_url, stamp_ns, time_utc_us)]
+
+    @property
+    def photo_pending(self) -> bool:
+        return self._in_flight is not None or self._queued_shots > 0
 
     @property
     def capturing(self) -> bool:
@@ -312,7 +392,7 @@ class CameraProtocol:
 
     def capture_status(self, now_s: float) -> CameraCaptureStatus:
         iv = self._interval
-        image_status = (2 if iv else 0) | (1 if self._pending_shots else 0)
+        image_status = (2 if iv else 0) | (1 if self.photo_pending else 0)
         video_on = self._video_since_s is not None
         rec_ms = int((now_s - self._video_since_s) * 1000) if self._video_since_s is not None else 0
         try:
@@ -361,7 +441,9 @@ class CameraProtocol:
                 return RESULT_DENIED
             count = int(count_f)
             if count == 1:
-                self._pending_shots += 1
+                if self._queued_shots >= self.config.max_queued_shots:
+                    return RESULT_TEMPORARILY_REJECTED
+                self._queued_shots += 1
                 return RESULT_ACCEPTED
             interval = max(interval, self.config.min_interval_s)
             self._interval = _Interval(interval, count, now_s)
@@ -421,40 +503,66 @@ class CameraProtocol:
             return [self._ack(msg, RESULT_UNSUPPORTED)]
         return [self._ack(msg, RESULT_ACCEPTED), reply]
 
-    def _shoot(self, now_s: float) -> CameraImageCaptured:
+    def _request(self, now_s: float) -> list[Outbound]:
+        token = self._next_token
+        self._next_token += 1
+        self._in_flight = _InFlight(token, now_s)
+        try:
+            self.device.request_photo(token)
+        except Exception:  # the recorder refused at once: this shot failed, the link goes on
+            self.counters.device_errors += 1
+            self._in_flight = None
+            return self._failed("camera error", now_s)
+        return []
+
+    def _failed(self, reason: str, now_s: float) -> list[Outbound]:
+        self.counters.photo_failures += 1
+        nan4 = (math.nan, math.nan, math.nan, math.nan)
+        text = f"{self.config.vendor_name} photo failed: {reason}"[:STATUSTEXT_MAX_CHARS]
+        return [
+            CameraImageCaptured(
+                time_boot_ms=self._boot_ms(now_s),
+                time_utc_us=0,
+                lat=0,
+                lon=0,
+                alt=0,
+                relative_alt=0,
+                q=nan4,
+                image_index=-1,
+                capture_result=0,
+                file_url="",
+            ),
+            StatusText(SEVERITY_WARNING, text),
+        ]
+
+    def _captured(
+        self, now_s: float, file_url: str, stamp_ns: int, time_utc_us: int
+    ) -> CameraImageCaptured:
         index = self.next_index
         self.next_index += 1
-        try:
-            rec = self.device.take_photo()
-        except Exception:  # the recorder failed; the index is spent all the same
-            self.counters.device_errors += 1
-            rec = None
-        if rec is None:
-            self.counters.photo_failures += 1
-        else:
-            self.counters.photos += 1
-        pose = self._pose_at(rec.stamp_ns) if rec is not None else None
+        self.counters.photos += 1
+        pose = self._pose_at(stamp_ns)
         q = pose.quaternion() if pose is not None else (math.nan,) * 4
         if any(math.isnan(v) for v in q):
             q = (math.nan, math.nan, math.nan, math.nan)
 
         def _e7(deg: float) -> int:
-            return 0 if pose is None or math.isnan(deg) else round(deg * 1e7)
+            return 0 if math.isnan(deg) else round(deg * 1e7)
 
         def _mm(m: float) -> int:
-            return 0 if pose is None or math.isnan(m) else round(m * 1000)
+            return 0 if math.isnan(m) else round(m * 1000)
 
         captured = CameraImageCaptured(
             time_boot_ms=self._boot_ms(now_s),
-            time_utc_us=rec.time_utc_us if rec else 0,
+            time_utc_us=time_utc_us,
             lat=_e7(pose.lat_deg) if pose else 0,
             lon=_e7(pose.lon_deg) if pose else 0,
             alt=_mm(pose.alt_m) if pose else 0,
             relative_alt=_mm(pose.relative_alt_m) if pose else 0,
             q=(q[0], q[1], q[2], q[3]),
             image_index=index,
-            capture_result=1 if rec is not None else 0,
-            file_url=(rec.file_url if rec else "")[:FILE_URL_MAX_CHARS],
+            capture_result=1,
+            file_url=file_url[:FILE_URL_MAX_CHARS],
         )
         self._history.append(captured)
         return captured

@@ -152,7 +152,7 @@ def encode(out: Outbound, mav: Any) -> Any:
     if isinstance(out, OnboardComputerStatus):
         return mav.onboard_computer_status_encode(
             out.time_usec, out.uptime_ms, 0,
-            _u8([out.cpu_combined_pct], 8), _u8([out.cpu_combined_pct], 10),
+            _u8([], 8), _u8(list(out.cpu_combined_pct), 10),  # per core: not measured
             _u8([], 4), _u8([], 10),
             out.temperature_board_c, [INT8_MAX] * 8, [0] * 4,
             out.ram_usage_mib, out.ram_total_mib,

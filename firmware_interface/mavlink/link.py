@@ -7,6 +7,13 @@ URLs: ``udpin:HOST:PORT`` (listen; replies go to every peer heard), ``udpout:HOS
 drop is counted in ``LinkCounters``. I/O failures raise ``MavlinkIOError`` (the caller's
 loop reconnects).
 
+TCP is reconnected by the caller, not by pymavlink: pymavlink's own reconnect sleeps a
+second per attempt inside ``recv`` (blocking the loop for seconds) and print()s
+"EOF on TCP socket" / "Connection refused sleeping" onto stdout, where only a command's
+summary belongs. ``_quiet_tcp`` makes one connect attempt (``CONNECT_TIMEOUT_S`` at most)
+and turns EOF and resets into ``OSError``; an outage is logged once, at warning level, and
+its end at info (``logging`` logger ``firmware_interface.mavlink``).
+
 This is the only module that imports pymavlink (lazily, at ``open``), so the pure parts of
 the package work without it.
 """
@@ -14,7 +21,9 @@ the package work without it.
 from __future__ import annotations
 
 import gc
+import logging
 import os
+import socket
 import time
 import warnings
 from collections.abc import Callable
@@ -34,6 +43,9 @@ from firmware_interface.mavlink.signing import SigningSetup, wall_timestamp
 
 DIALECT = "ardupilotmega"  # ArduSub sends ArduPilot-only messages
 NET_SCHEMES = ("udpin", "udpout", "tcp", "tcpin")
+CONNECT_TIMEOUT_S = 0.5  # a loopback or LAN peer answers in ms; a dead host must not stall us
+
+log = logging.getLogger("firmware_interface.mavlink")
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,6 +101,31 @@ def _import_mavutil() -> Any:
     return mavutil
 
 
+def _quiet_tcp(mavutil: Any, device: str, **kw: Any) -> Any:
+    """pymavlink's TCP client without its own reconnect: see the module docstring."""
+
+    class QuietTcp(mavutil.mavtcp):
+        def do_connect(self) -> None:
+            self.port = None
+            # create_connection closes its socket when it fails: nothing left to leak
+            sock = socket.create_connection(self.destination_addr, timeout=CONNECT_TIMEOUT_S)
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.port = sock
+
+        def handle_disconnect(self) -> None:
+            raise ConnectionResetError("connection reset by the peer")
+
+        def handle_eof(self) -> None:
+            raise ConnectionResetError("the peer closed the connection")
+
+        def reconnect(self) -> None:
+            raise ConnectionResetError("not connected")
+
+    mavutil.set_dialect(kw.pop("dialect"))
+    return QuietTcp(device, autoreconnect=False, retries=0, **kw)
+
+
 @dataclass(slots=True)
 class LinkCounters:
     """What came in and what was dropped (and why); totals since ``open``."""
@@ -139,6 +176,7 @@ class MavlinkLink:
         self.counters = LinkCounters()
         self._conn: Any = None
         self._next_ts_save = 0.0
+        self._down = False  # an outage was logged and has not ended yet
 
     # --- lifecycle -------------------------------------------------------------------------
     @property
@@ -154,8 +192,6 @@ class MavlinkLink:
         kw: dict[str, Any] = dict(
             source_system=self._sysid, source_component=self._compid, dialect=DIALECT
         )
-        if not u.datagram and u.device.startswith("tcp:"):
-            kw["autoreconnect"] = True
         if u.url.startswith("serial:"):
             try:
                 import serial  # noqa: F401  (pymavlink imports it lazily too)
@@ -168,17 +204,29 @@ class MavlinkLink:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ResourceWarning)
             try:
-                conn = mavutil.mavlink_connection(u.device, **kw)
+                if u.device.startswith("tcp:"):
+                    conn = _quiet_tcp(mavutil, u.device[4:], **kw)
+                else:
+                    conn = mavutil.mavlink_connection(u.device, **kw)
             except Exception as exc:  # pymavlink raises OSError, socket.error, serial errors
                 failure = f"cannot open ({exc})"
             if failure is not None:
                 gc.collect()
         if failure is not None:
+            self._outage(failure)
             raise MavlinkIOError(u.url, failure)
         conn.mav.robust_parsing = True
         self._conn = conn
         if self.signing is not None:
             self._setup_signing()
+
+    def _outage(self, reason: str) -> None:
+        """Log the start of an outage once (retries go to debug)."""
+        if self._down:
+            log.debug("MAVLink %s: %s", self.url.url, reason)
+            return
+        self._down = True
+        log.warning("MAVLink %s: %s; reconnecting (logged once per outage)", self.url.url, reason)
 
     def _setup_signing(self) -> None:
         s = self.signing
@@ -258,9 +306,13 @@ class MavlinkLink:
             try:
                 data = conn.recv(4096)
             except OSError as exc:
+                self._outage(f"receive failed ({exc})")
                 raise MavlinkIOError(self.url.url, f"receive failed ({exc})") from exc
             if not data:
                 break
+            if self._down:
+                self._down = False
+                log.info("MAVLink %s: receiving again", self.url.url)
             if isinstance(data, str):  # pymavlink returns "" (str) for "nothing"
                 data = data.encode("latin-1")
             c.bytes_in += len(data)

@@ -89,6 +89,9 @@ COMMAND_MESSAGE_IDS = frozenset({MSG_COMMAND_LONG, MSG_COMMAND_INT})
 STATUSTEXT_MAX_CHARS = 50
 NAMED_VALUE_MAX_CHARS = 10
 FILE_URL_MAX_CHARS = 205
+UINT8_UNUSED = 0xFF  # ONBOARD_COMPUTER_STATUS: "field unused"
+INT8_UNUSED = 0x7F
+UINT32_UNUSED = 0xFFFFFFFF
 
 
 def param_or(value: float, default: float) -> float:
@@ -307,11 +310,15 @@ class NamedValueFloat:
 
 @dataclass(frozen=True, slots=True)
 class OnboardComputerStatus:
-    """The subset we fill; other fields go out as "unknown" (UINT*_MAX / INT8_MAX)."""
+    """The subset we fill; every other field goes out as its "unused" value.
+
+    ``cpu_combined_pct``: the last 10 one-second slices, newest first (0-100;
+    ``UINT8_MAX`` unknown). ``temperature_board_c``: ``INT8_MAX`` unknown. RAM MiB:
+    ``UINT32_MAX`` unknown (the values MAVLink defines as "field unused")."""
 
     time_usec: int
     uptime_ms: int
-    cpu_combined_pct: int
+    cpu_combined_pct: tuple[int, ...]
     temperature_board_c: int
     ram_usage_mib: int
     ram_total_mib: int
@@ -354,17 +361,3 @@ class StorageInfo:
     def __post_init__(self) -> None:
         if min(self.total_mib, self.used_mib, self.available_mib) < 0:
             raise ValueError(f"storage figures must be >= 0, got {self}")
-
-
-@dataclass(frozen=True, slots=True)
-class PhotoRecord:
-    """A recorded "photo": one stereo frame with its disparity and points.
-
-    ``file_url`` names the MCAP file and the frame (e.g. ``file:///rec/a.mcap#seq=42``);
-    ``stamp_ns`` is the frame's capture time on the runtime's clock; ``time_utc_us`` the
-    wall-clock time, 0 when unknown.
-    """
-
-    file_url: str
-    stamp_ns: int
-    time_utc_us: int = 0

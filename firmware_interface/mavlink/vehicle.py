@@ -6,9 +6,19 @@ fixed ring buffer. Stamps are on the runtime's monotonic clock (ns). Autopilot t
 (``time_boot_ms``) are mapped onto it with the offset from TIMESYNC when known, else from
 SYSTEM_TIME, else the receive time is used.
 
-Depth comes from SCALED_PRESSURE2 (ArduSub's external depth sensor):
-``depth_m = (press_abs_hpa - surface_hpa) * 100 / (density_kg_m3 * 9.80665)``; without a
-pressure reading, from ``-GLOBAL_POSITION_INT.relative_alt``.
+Depth, in this order:
+
+1. ArduSub's own: ``-GLOBAL_POSITION_INT.relative_alt``. ArduSub's EKF takes its height
+   from the depth sensor (the primary baro, with the surface pressure it calibrated and
+   its ``BARO_SPEC_GRAV``) and ArduSub puts home on the water's surface, so relative_alt is
+   minus the depth the pilot sees (VFR_HUD.alt is not: it is the altitude above mean sea
+   level, 0 without an EKF origin). It wins while one came in the last ``AUTOPILOT_DEPTH_S``.
+2. Otherwise SCALED_PRESSURE2 (the external sensor's raw pressure):
+   ``depth_m = (press_abs_hpa - surface_hpa) * 100 / (density_kg_m3 * 9.80665)``, with
+   ``surface_hpa`` the median of the first ``SURFACE_SAMPLES`` readings (auv-edge starts at
+   the surface, as ArduSub calibrates at boot), or ``surface_pressure_hpa`` when given. A
+   start reading above ``MAX_AIR_HPA`` cannot be air (a restart under water): the standard
+   1013.25 hPa is taken then (``surface_assumed``). Until the surface is known: NaN.
 """
 
 from __future__ import annotations
@@ -32,6 +42,10 @@ from firmware_interface.mavlink.messages import (
 )
 
 G = 9.80665
+STANDARD_HPA = 1013.25
+MAX_AIR_HPA = 1085.0  # above the highest sea-level air pressure ever recorded (1084.8)
+SURFACE_SAMPLES = 5
+AUTOPILOT_DEPTH_S = 3.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,19 +103,25 @@ class VehicleTracker:
         self,
         *,
         autopilot_sysid: int = 0,
-        heartbeat_timeout_s: float = 5.0,
+        heartbeat_timeout_s: float = 2.5,
         ring_size: int = 256,
-        surface_pressure_hpa: float = 1013.25,
+        surface_pressure_hpa: float | None = None,
         water_density_kg_m3: float = 1025.0,
     ) -> None:
         if ring_size < 1:
             raise ValueError(f"ring_size must be >= 1, got {ring_size}")
+        if not 900.0 <= water_density_kg_m3 <= 1100.0:
+            raise ValueError(f"water density must be 900..1100 kg/m^3, got {water_density_kg_m3}")
         if heartbeat_timeout_s <= 0:
             raise ValueError(f"heartbeat_timeout_s must be > 0, got {heartbeat_timeout_s}")
         self.autopilot_sysid = autopilot_sysid
         self._timeout_ns = int(heartbeat_timeout_s * 1e9)
-        self._surface_hpa = surface_pressure_hpa
+        self.surface_hpa: float | None = surface_pressure_hpa
+        self.surface_assumed = False
+        self._surface_samples: list[float] = []
         self._density = water_density_kg_m3
+        self._autopilot_depth_ns: int | None = None
+        self.depth_source = ""  # "autopilot" | "pressure" | "" (none yet)
         self._ring: list[Pose | None] = [None] * ring_size
         self._head = 0  # next slot to write
         self._count = 0
@@ -114,7 +134,6 @@ class VehicleTracker:
         self._offset_ns: int | None = None  # autopilot boot ns - local ns
         self._offset_from_timesync = False
         self._unix_us = 0
-        self._have_pressure = False
         self._link_was_ok = False
 
     # --- feeding ---------------------------------------------------------------------------
@@ -136,7 +155,9 @@ class VehicleTracker:
         if isinstance(msg, GlobalPositionInt):
             stamp = self._local_ns(msg.time_boot_ms, now_ns)
             rel = msg.relative_alt / 1000.0
-            depth = self._pose.depth_m if self._have_pressure else max(0.0, -rel)
+            self._autopilot_depth_ns = now_ns
+            self.depth_source = "autopilot"
+            depth = max(0.0, -rel)
             self._push(
                 replace(
                     self._pose,
@@ -150,9 +171,14 @@ class VehicleTracker:
             )
             return True
         if isinstance(msg, ScaledPressure2):
-            self._have_pressure = True
-            depth = (msg.press_abs_hpa - self._surface_hpa) * 100.0 / (self._density * G)
             self._temp_c = msg.temperature_cdeg / 100.0
+            depth = self.pressure_depth_m(msg.press_abs_hpa)
+            recent = self._autopilot_depth_ns is not None and (
+                now_ns - self._autopilot_depth_ns <= AUTOPILOT_DEPTH_S * 1e9
+            )
+            if recent or math.isnan(depth):
+                return False
+            self.depth_source = "pressure"
             stamp = self._local_ns(msg.time_boot_ms, now_ns)
             self._push(replace(self._pose, stamp_ns=stamp, depth_m=depth))
             return True
@@ -168,6 +194,17 @@ class VehicleTracker:
         if isinstance(msg, Timesync):
             return False  # replies are resolved by timesync_reply(); requests by the loop
         return False
+
+    def pressure_depth_m(self, press_abs_hpa: float) -> float:
+        """Depth (m) of an absolute pressure (hPa); learns the surface from the first ones."""
+        if self.surface_hpa is None:
+            self._surface_samples.append(press_abs_hpa)
+            if len(self._surface_samples) < SURFACE_SAMPLES:
+                return math.nan
+            first = sorted(self._surface_samples)[len(self._surface_samples) // 2]
+            self.surface_assumed = first > MAX_AIR_HPA
+            self.surface_hpa = STANDARD_HPA if self.surface_assumed else first
+        return (press_abs_hpa - self.surface_hpa) * 100.0 / (self._density * G)
 
     def timesync_reply(self, msg: Timesync, now_ns: int) -> None:
         """A TIMESYNC reply to our request sent at local ``msg.ts1`` ns: offset = tc1 - mid."""

@@ -20,7 +20,8 @@ from typing import Any
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 
-from firmware_interface.mavlink.messages import PhotoRecord, StorageInfo
+from edge.control.backend import PhotoResult
+from firmware_interface.mavlink.messages import StorageInfo
 from firmware_interface.mavlink.vehicle import VehicleState
 
 MiB = 1024 * 1024
@@ -52,9 +53,17 @@ def free_udp_port() -> int:
 
 class DirBackend:
     """A small real CameraBackend: each photo is a JSON file in ``root`` (read back in
-    tests); storage figures are the real ones of the folder's disk."""
+    tests), written when its result is polled, ``photo_delay_s`` after the request;
+    storage figures are the real ones of the folder's disk. Recording requests apply at
+    once and are kept in ``set_calls`` (monotonic s, on, reason)."""
 
-    def __init__(self, root: Path, *, stamp_ns: Callable[[], int] = time.monotonic_ns) -> None:
+    def __init__(
+        self,
+        root: Path,
+        *,
+        stamp_ns: Callable[[], int] = time.time_ns,
+        photo_delay_s: float = 0.0,
+    ) -> None:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         self._stamp = stamp_ns
@@ -64,6 +73,7 @@ class DirBackend:
         self.seq = 0
         self.video_starts = 0
         self.video_stops = 0
+        self.set_calls: list[tuple[float, bool, str]] = []
         self.states: list[VehicleState] = []
         self.health_values: dict[str, float] = {
             "fps": 9.5,
@@ -72,7 +82,10 @@ class DirBackend:
             "target_range_m": 2.5,
             "cpu_temp_c": 55.0,
         }
-        self.fail_photos = False
+        self.photo_delay_s = photo_delay_s
+        self.fail_photos = ""  # a reason: photos fail with it
+        self.pending_notices: list[tuple[int, str]] = []
+        self._requests: list[tuple[int, float]] = []  # (token, due monotonic s)
 
     def healthy(self) -> bool:
         return self.is_healthy
@@ -81,32 +94,43 @@ class DirBackend:
         du = shutil.disk_usage(self.root)
         return StorageInfo(du.total / MiB, du.used / MiB, du.free / MiB)
 
-    def start_video(self) -> None:
+    def set_recording(self, on: bool, reason: str) -> None:
         with self._lock:
-            if not self._recording:
+            self.set_calls.append((time.monotonic(), on, reason))
+            if on and not self._recording:
                 self.video_starts += 1
-            self._recording = True
-
-    def stop_video(self) -> None:
-        with self._lock:
-            if self._recording:
+            if not on and self._recording:
                 self.video_stops += 1
-            self._recording = False
+            self._recording = on
 
     def recording(self) -> bool:
         return self._recording
 
-    def take_photo(self) -> PhotoRecord | None:
-        if self.fail_photos:
-            return None
+    def request_photo(self, token: int) -> None:
         with self._lock:
+            self._requests.append((token, time.monotonic() + self.photo_delay_s))
+
+    def poll_photos(self) -> list[PhotoResult]:
+        now = time.monotonic()
+        with self._lock:
+            due = [r for r in self._requests if r[1] <= now]
+            self._requests = [r for r in self._requests if r[1] > now]
+        out = []
+        for token, _ in due:
+            if self.fail_photos:
+                out.append(PhotoResult(token, False, reason=self.fail_photos))
+                continue
             self.seq += 1
-            seq = self.seq
-        stamp = self._stamp()
-        path = self.root / f"photo_{seq:06d}.json"
-        path.write_text(json.dumps({"seq": seq, "stamp_ns": stamp}))
-        url = f"file://{self.root}/rec.mcap#seq={seq}"
-        return PhotoRecord(file_url=url, stamp_ns=stamp, time_utc_us=int(time.time() * 1e6))
+            stamp = self._stamp()
+            path = self.root / f"photo_{self.seq:06d}.json"
+            path.write_text(json.dumps({"seq": self.seq, "stamp_ns": stamp, "token": token}))
+            url = f"file://{self.root}/rec.mcap#seq={self.seq}"
+            out.append(PhotoResult(token, True, file_url=url, stamp_ns=stamp))
+        return out
+
+    def notices(self) -> list[tuple[int, str]]:
+        out, self.pending_notices = self.pending_notices, []
+        return out
 
     def photos(self) -> list[dict[str, Any]]:
         return [json.loads(p.read_text()) for p in sorted(self.root.glob("photo_*.json"))]

@@ -81,7 +81,7 @@ def test_numbers_match_pymavlink() -> None:
         ),
         M.StatusText(M.SEVERITY_WARNING, "x" * 80),
         M.NamedValueFloat(5, "latency_ms_long", 12.5),
-        M.OnboardComputerStatus(10, 20, 255, 55, 0, 0, 400, 1000),
+        M.OnboardComputerStatus(10, 20, (37, 40), 55, 1500, 3900, 400, 1000),
         M.TimesyncOut(0, 99),
     ],
 )
@@ -98,6 +98,11 @@ def test_encode_roundtrip(out: M.Outbound) -> None:
         assert m.name in (b"latency_ms", "latency_ms")
     if isinstance(out, M.StorageInformation):
         assert (m.total_capacity, m.available_capacity) == (100.0, 60.0)
+    if isinstance(out, M.OnboardComputerStatus):
+        assert list(m.cpu_combined) == [37, 40] + [255] * 8  # newest first, rest unknown
+        assert list(m.cpu_cores) == [255] * 8  # per-core load is not measured
+        assert (m.ram_usage, m.ram_total, m.temperature_board) == (1500, 3900, 55)
+        assert (m.storage_usage[0], m.storage_total[0]) == (400, 1000)
 
 
 def test_decode_command_int_and_nan() -> None:

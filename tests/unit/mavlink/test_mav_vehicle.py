@@ -24,24 +24,65 @@ def test_learns_the_autopilot_not_a_gcs_or_camera() -> None:
     assert t.autopilot_sysid == 1 and t.state(1 * S).armed
 
 
-def test_link_lost_after_five_seconds() -> None:
+def test_link_lost_after_two_and_a_half_seconds() -> None:
+    """ArduSub beats at 1 Hz: one lost heartbeat is tolerated, and "lost" is seen within
+    3 s of the last one."""
     t = VehicleTracker()
     t.feed(SUB_HB, 0)
-    assert t.link_ok(5 * S)
-    assert not t.link_ok(5 * S + 1) and not t.state(6 * S).armed
+    assert t.link_ok(2 * S) and t.link_ok(int(2.5 * S))
+    assert not t.link_ok(int(2.5 * S) + 1) and not t.state(3 * S).armed
 
 
-def test_depth_from_scaled_pressure2() -> None:
+def sp2(press_hpa: float) -> M.ScaledPressure2:
+    return M.ScaledPressure2(1, 1, 0, press_hpa, 1234)
+
+
+def test_depth_from_pressure_learns_the_surface_at_start() -> None:
+    """Hand-computed: a 1000.0 hPa day (not 1013.25) and fresh water (997 kg/m^3):
+    1097.8 hPa is (97.8 * 100) / (997 * 9.80665) = 1.0003 m."""
+    t = VehicleTracker(autopilot_sysid=1, water_density_kg_m3=997.0)
+    for k, p in enumerate((1000.2, 999.8, 1000.0, 1000.1)):
+        assert not t.feed(sp2(p), k * S)  # learning: no depth yet
+    assert t.feed(sp2(999.9), 4 * S)  # the fifth: median 1000.0, depth -0.001 m
+    assert t.state(4 * S).pose.depth_m == pytest.approx(-10.0 / (997 * 9.80665))  # -0.1 hPa
+    assert t.surface_hpa == pytest.approx(1000.0) and not t.surface_assumed
+    assert t.feed(sp2(1097.8), 6 * S)
+    st = t.state(6 * S)
+    assert st.pose.depth_m == pytest.approx(9780.0 / (997.0 * 9.80665))
+    assert st.pose.depth_m == pytest.approx(1.0003, abs=1e-4)
+    assert st.water_temp_c == pytest.approx(12.34) and t.depth_source == "pressure"
+    # salt water, the same pressure: shallower (1025 kg/m^3): 0.9730 m
+    u = VehicleTracker(autopilot_sysid=1, surface_pressure_hpa=1000.0)
+    u.feed(sp2(1097.8), 0)
+    assert u.state(0).pose.depth_m == pytest.approx(0.97297, abs=1e-4)
+
+
+def test_start_under_water_takes_the_standard_atmosphere() -> None:
+    """A restart at 10 m: 2018 hPa cannot be air; 1013.25 is taken, not "surfaced"."""
     t = VehicleTracker(autopilot_sysid=1)
+    for k in range(5):
+        t.feed(sp2(2018.0), k * S)
+    assert t.surface_assumed and t.surface_hpa == 1013.25
+    assert t.state(5 * S).pose.depth_m == pytest.approx(
+        (2018.0 - 1013.25) * 100 / (1025 * 9.80665)
+    )
+
+
+def test_ardusubs_own_depth_wins_over_raw_pressure() -> None:
+    """GLOBAL_POSITION_INT.relative_alt (ArduSub's depth, from its calibrated sensor) wins;
+    raw pressure takes over only when no relative_alt came for 3 s."""
+    t = VehicleTracker(autopilot_sysid=1, surface_pressure_hpa=1013.25)
     press = 1013.25 + 10.0 * 1025 * 9.80665 / 100
-    t.feed(M.ScaledPressure2(1, 1, 0, press, 1234), 1 * S)
-    st = t.state(1 * S)
-    assert st.pose.depth_m == pytest.approx(10.0) and st.water_temp_c == pytest.approx(12.34)
-    t.feed(M.GlobalPositionInt(1, 1, 0, 475000000, 85000000, -3000, -3000, 0), 2 * S)
-    assert t.state(2 * S).pose.depth_m == pytest.approx(10.0)  # the pressure sensor wins
-    u = VehicleTracker(autopilot_sysid=1)
-    u.feed(M.GlobalPositionInt(1, 1, 0, 475000000, 85000000, -3000, -3000, 0), 2 * S)
-    assert u.state(2 * S).pose.depth_m == pytest.approx(3.0)
+    t.feed(sp2(press), 1 * S)
+    assert t.state(1 * S).pose.depth_m == pytest.approx(10.0)
+    t.feed(M.GlobalPositionInt(1, 1, 0, 475000000, 85000000, -3000, -3200, 0), 2 * S)
+    assert t.state(2 * S).pose.depth_m == pytest.approx(3.2) and t.depth_source == "autopilot"
+    t.feed(sp2(press), int(4.9 * S))  # ArduSub's reading is 2.9 s old: it still wins
+    assert t.state(5 * S).pose.depth_m == pytest.approx(3.2)
+    t.feed(sp2(press), int(5.1 * S))
+    assert t.state(6 * S).pose.depth_m == pytest.approx(10.0) and t.depth_source == "pressure"
+    with pytest.raises(ValueError, match="density"):
+        VehicleTracker(water_density_kg_m3=1.0)
 
 
 def test_pose_at_is_nearest_in_a_fixed_ring() -> None:
