@@ -171,13 +171,15 @@ def command_long(conn: Any, command: int, *params: float, target=(1, 100), confi
 class LoopThread:
     """Runs a VehicleLinkLoop in a thread; ``stop()`` joins it (with a timeout)."""
 
-    def __init__(self, loop: Any) -> None:
+    def __init__(self, loop: Any, *, open_first: bool = True) -> None:
         self.loop = loop
+        self.open_first = open_first
         self.event = threading.Event()
         self.thread = threading.Thread(target=loop.run, args=(self.event,), daemon=True)
 
     def __enter__(self) -> LoopThread:
-        self.loop.open()  # bound before any peer sends
+        if self.open_first:
+            self.loop.open()  # bound before any peer sends
         self.thread.start()
         return self
 
@@ -252,3 +254,28 @@ class FakeAutopilot:
 
 def nan_or(v: float, d: float) -> float:
     return d if math.isnan(v) else v
+
+
+def autopilot_main(url: str, hb_log: str, depth_m: float = 5.0) -> None:
+    """An armed ArduSub-like autopilot for a child process (killed or stopped by tests):
+    HEARTBEAT 1 Hz, GLOBAL_POSITION_INT 10 Hz; the monotonic time of each heartbeat sent is
+    appended to ``hb_log`` (CLOCK_MONOTONIC is one clock for every process)."""
+    conn = connect(url, 1, 1)
+    next_hb = 0.0
+    with open(hb_log, "a") as log:
+        while True:
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + 1.0
+                conn.mav.heartbeat_send(12, 3, 128 | 1, 19, 4)
+                log.write(f"{time.monotonic()}\n")
+                log.flush()
+            boot_ms = int(now * 1000) & 0xFFFFFFFF
+            mm = int(-depth_m * 1000)
+            conn.mav.global_position_int_send(boot_ms, 0, 0, mm, mm, 0, 0, 0, 0)
+            try:
+                while conn.recv_msg() is not None:
+                    pass
+            except OSError:
+                pass
+            time.sleep(0.1)

@@ -196,9 +196,7 @@ def test_interval_count_and_stop(cam: CameraProtocol, dev: Device) -> None:
     assert dev.photos == 8
 
 
-def test_interval_skips_a_due_shot_while_one_is_in_flight(
-    cam: CameraProtocol, dev: Device
-) -> None:
+def test_interval_skips_a_due_shot_while_one_is_in_flight(cam: CameraProtocol, dev: Device) -> None:
     """The recorder takes 1.2 s per photo, the interval is 0.5 s: shots are skipped and
     counted, never queued up behind a slow recorder; the count is of shots taken."""
     cam.handle(cmd(M.CMD_IMAGE_START_CAPTURE, 0, 0.5, 3), 0.0)

@@ -63,9 +63,7 @@ def test_start_under_water_takes_the_standard_atmosphere() -> None:
     for k in range(5):
         t.feed(sp2(2018.0), k * S)
     assert t.surface_assumed and t.surface_hpa == 1013.25
-    assert t.state(5 * S).pose.depth_m == pytest.approx(
-        (2018.0 - 1013.25) * 100 / (1025 * 9.80665)
-    )
+    assert t.state(5 * S).pose.depth_m == pytest.approx((2018.0 - 1013.25) * 100 / (1025 * 9.80665))
 
 
 def test_ardusubs_own_depth_wins_over_raw_pressure() -> None:

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import logging
+import os
+import signal
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -16,11 +20,13 @@ from mavlink_kit import (
     command_long,
     connect,
     free_udp_port,
+    poll,
     wait_for,
 )
 
 from edge.control.policy import CapturePolicyConfig
 from edge.control.vehicle_link import ImageIndexStore, VehicleLinkConfig, VehicleLinkLoop
+from edge.core.config import MavlinkConfig
 from edge.core.errors import ConfigError, FormatError, LinkError
 
 REPO = Path(__file__).resolve().parents[3]
@@ -138,3 +144,191 @@ def test_step_keeps_up_with_a_flood_and_counts_drops(tmp_path: Path) -> None:
     assert d["filtered"] > 0.5 * r["sent"]["messages"] and d["garbage_bytes"] > 10_000
     # commands for other components go with the framer's payload filter, never decoded
     assert d["commands_not_for_us"] == 0 and d["filtered"] > 0.6 * r["sent"]["messages"]
+
+
+# --- issue 14: link lost, chatter, status only on change, true health ----------------------
+
+
+def _child_autopilot(url: str, hb_log: Path) -> subprocess.Popen[bytes]:
+    code = (
+        f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import mavlink_kit; "
+        f"mavlink_kit.autopilot_main({url!r}, {str(hb_log)!r})"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen([sys.executable, "-c", code], env=env)
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.parametrize(
+    "transport,how",
+    [
+        ("tcp", signal.SIGKILL),
+        ("tcp", signal.SIGSTOP),
+        ("udp", signal.SIGKILL),
+        ("udp", signal.SIGSTOP),
+    ],
+    ids=["tcp-kill", "tcp-stop", "udp-kill", "udp-stop"],
+)
+def test_recording_stops_within_3s_of_the_last_heartbeat(
+    tmp_path: Path, transport: str, how: signal.Signals
+) -> None:
+    """An autopilot in another process (pymavlink ``tcpin:`` / ``udpout:``) is killed
+    (the socket closes) or stopped (silent, the socket stays open) mid-recording:
+    set_recording(False, "autopilot link lost") comes within 3 s of its last heartbeat,
+    and over UDP a ground station still there hears "stopped: autopilot link lost"."""
+    hb_log = tmp_path / "hb.txt"
+    if transport == "tcp":
+        port = _free_tcp_port()
+        child = _child_autopilot(f"tcpin:127.0.0.1:{port}", hb_log)
+        url = f"tcp:127.0.0.1:{port}"
+    else:
+        port = free_udp_port()
+        url = f"udpin:127.0.0.1:{port}"
+    be = DirBackend(tmp_path / "rec")
+    policy = CapturePolicyConfig(mode="auto", min_depth_m=1.0, max_depth_m=20.0)
+    loop = VehicleLinkLoop(
+        VehicleLinkConfig(url=url, index_path=str(tmp_path / "idx.json"), policy=policy), be
+    )
+    gcs = None
+    try:
+        if transport == "tcp":
+            poll(lambda: loop.link.open() is None, 10, "the autopilot's tcpin port")
+        else:
+            loop.open()
+            child = _child_autopilot(f"udpout:127.0.0.1:{port}", hb_log)
+            gcs = connect(f"udpout:127.0.0.1:{port}", 255, 190)
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
+        with LoopThread(loop, open_first=False):
+            poll(lambda: be.recording(), 15, "recording while armed at 5 m")
+            time.sleep(1.5)  # a heartbeat or two more
+            os.kill(child.pid, how)
+            off = poll(lambda: [c for c in be.set_calls if not c[1]], 10, "recording off")
+            last_hb = float(hb_log.read_text().split()[-1])
+            took = off[0][0] - last_hb
+            print(f"{transport} {how.name}: set_recording(False) {took:.3f} s after the last HB")
+            assert off[0][2] == "autopilot link lost"
+            assert took <= 3.0
+            if gcs is not None:
+                txt = wait_for(
+                    gcs,
+                    lambda m: m.get_type() == "STATUSTEXT" and "autopilot link lost" in m.text,
+                    5,
+                )
+                assert txt is not None and "stopped: autopilot link lost" in txt.text
+    finally:
+        if child.poll() is None:
+            os.kill(child.pid, signal.SIGKILL)
+        child.wait(timeout=10)
+        if gcs is not None:
+            gcs.close()
+        loop.close()
+
+
+def test_tcp_reconnect_chatter_stays_off_stdout(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    """A tcp: link to a closed port, stepped for a while: nothing on stdout (pymavlink
+    print()s its reconnect chatter), no step blocks, and the outage is logged once."""
+    port = _free_tcp_port()
+    be = DirBackend(tmp_path / "rec")
+    loop = VehicleLinkLoop(VehicleLinkConfig(url=f"tcp:127.0.0.1:{port}"), be)
+    caplog.set_level(logging.DEBUG, logger="firmware_interface.mavlink")
+    worst = 0.0
+    t_end = time.monotonic() + 3.0
+    while time.monotonic() < t_end:
+        t0 = time.monotonic()
+        loop.step()
+        worst = max(worst, time.monotonic() - t0)
+        time.sleep(0.01)
+    loop.close()
+    out, _err = capfd.readouterr()
+    assert out == ""
+    assert loop.counters.errors >= 2  # it did retry
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "refused" in warnings[0].getMessage().lower()
+    assert worst < 0.5  # one refused connect, no sleeping retries
+
+
+def test_status_text_only_when_recording_really_changes(tmp_path: Path) -> None:
+    """At the surface and idle: no "stopped: surfaced". A commanded start is news, the stop
+    on surfacing is news, and then a change of reason while stopped is not."""
+    port = free_udp_port()
+    be = DirBackend(tmp_path / "rec")
+    loop = VehicleLinkLoop(cfg(port, tmp_path, heartbeat_timeout_s=1.0), be)
+    with LoopThread(loop):
+        gcs = connect(f"udpout:127.0.0.1:{port}", 255, 190)
+        texts: list[str] = []
+
+        def collect(seconds: float) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                m = wait_for(gcs, of_type("STATUSTEXT"), 0.1)
+                if m is not None:
+                    texts.append(m.text)
+
+        try:
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
+            with FakeAutopilot(f"udpout:127.0.0.1:{port}", armed=False, depth_m=0.2) as ap:
+                collect(2.0)
+                assert texts == []  # surfaced while nothing records: not news
+                ap.depth_m = 5.0
+                collect(0.5)
+                command_long(gcs, 2500)  # VIDEO_START_CAPTURE
+                collect(1.0)
+                assert texts == ["auv-edge recording: commanded"]
+                ap.depth_m = 0.2
+                collect(1.5)
+                assert texts[1:] == ["auv-edge stopped: surfaced"]
+                ap.heartbeats = False  # the reason becomes "autopilot link lost"
+                collect(2.5)
+            assert texts[2:] == []
+            assert [c[1:] for c in be.set_calls] == [(True, "commanded"), (False, "surfaced")]
+        finally:
+            gcs.close()
+
+
+def test_health_leaves_out_unknowns_and_onboard_status_is_true(tmp_path: Path) -> None:
+    """No temperature sensor: no cpu_temp NAMED_VALUE_FLOAT (not NaN) and board temperature
+    INT8_MAX ("unused"); CPU load, RAM and storage are the backend's real figures."""
+    port = free_udp_port()
+    be = DirBackend(tmp_path / "rec")
+    be.health_values = {"fps": 9.5, "cpu_load_pct": 37.4, "ram_used_mib": 1500.0,
+                        "ram_total_mib": 3900.0, "calibrated": 1.0}  # fmt: skip
+    loop = VehicleLinkLoop(cfg(port, tmp_path), be)
+    with LoopThread(loop):
+        gcs = connect(f"udpout:127.0.0.1:{port}", 255, 190)
+        try:
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
+            names: dict[str, float] = {}
+            end = time.monotonic() + 3.5
+            while time.monotonic() < end:
+                m = wait_for(gcs, of_type("NAMED_VALUE_FLOAT"), 0.2)
+                if m is not None:
+                    names[m.name] = m.value
+            assert set(names) == {"fps", "disk_mb", "cpu_pct", "ram_mib", "calibrated"}
+            assert names["cpu_pct"] == pytest.approx(37.4, abs=1e-4)
+            ocs = wait_for(gcs, of_type("ONBOARD_COMPUTER_STATUS"), 3)
+            assert ocs is not None
+            assert ocs.cpu_combined[0] == 37 and ocs.cpu_combined[1] in (37, 255)
+            assert list(ocs.cpu_cores) == [255] * 8
+            assert (ocs.ram_usage, ocs.ram_total) == (1500, 3900)
+            assert ocs.temperature_board == 127
+            real = be.storage()
+            assert ocs.storage_total[0] == int(real.total_mib) and ocs.storage_usage[0] > 0
+        finally:
+            gcs.close()
+
+
+def test_config_water_key(tmp_path: Path) -> None:
+    m = MavlinkConfig(url="udpin:127.0.0.1:14550", water="fresh")
+    assert m.water_density_kg_m3 == 997.0 and MavlinkConfig().water_density_kg_m3 == 1025.0
+    with pytest.raises(ConfigError, match=r"mavlink\.water"):
+        MavlinkConfig(water="brackish")
+    c = VehicleLinkConfig.from_config(m, resolution_px=(640, 480))
+    assert c.water_density_kg_m3 == 997.0 and c.camera.resolution_h_px == 640
+    assert c.heartbeat_timeout_s == 2.5 and c.index_path == m.index_file
