@@ -259,7 +259,7 @@ def test_status_text_only_when_recording_really_changes(tmp_path: Path) -> None:
     on surfacing is news, and then a change of reason while stopped is not."""
     port = free_udp_port()
     be = DirBackend(tmp_path / "rec")
-    loop = VehicleLinkLoop(cfg(port, tmp_path, heartbeat_timeout_s=1.0), be)
+    loop = VehicleLinkLoop(cfg(port, tmp_path), be)
     with LoopThread(loop):
         gcs = connect(f"udpout:127.0.0.1:{port}", 255, 190)
         texts: list[str] = []
@@ -285,7 +285,9 @@ def test_status_text_only_when_recording_really_changes(tmp_path: Path) -> None:
                 collect(1.5)
                 assert texts[1:] == ["auv-edge stopped: surfaced"]
                 ap.heartbeats = False  # the reason becomes "autopilot link lost"
-                collect(2.5)
+                collect(4.0)
+                assert loop.decision is not None
+                assert loop.decision.reason == "autopilot link lost"
             assert texts[2:] == []
             assert [c[1:] for c in be.set_calls] == [(True, "commanded"), (False, "surfaced")]
         finally:
