@@ -408,7 +408,7 @@ class VehicleLinkLoop:
             "while_link_down": self.counters.dropped_while_down,
             "photo_shots_skipped": self.camera.counters.skipped_shots,
         }
-        for k, v in self.guard.counters.refused.items():
+        for k, v in dict(self.guard.counters.refused).items():  # read from the supervisor: a copy
             d[f"refused_{k}"] = v
         return d
 

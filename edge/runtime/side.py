@@ -264,23 +264,9 @@ class VehicleLink:
 
     def __init__(self, mavlink: Any, size: tuple[int, int], backend: RuntimeBackend) -> None:
         from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop
-        from firmware_interface.mavlink.camera import CameraConfig
 
-        m = mavlink
         h, w = size
-        link_cfg = VehicleLinkConfig(
-            url=m.url,
-            component_id=m.component_id,
-            system_id=m.system_id,
-            allowed_sysids=m.allowed_system_ids,
-            command_rate_hz=m.command_rate_hz,
-            heartbeat_timeout_s=m.heartbeat_timeout_s,
-            index_path=m.index_file or None,
-            signing_key_path=m.signing_key_file or None,
-            signing_timestamp_path=m.signing_timestamp_file or None,
-            camera=CameraConfig(component_id=m.component_id, resolution_h_px=w, resolution_v_px=h),
-            policy=m.capture,
-        )
+        link_cfg = VehicleLinkConfig.from_config(mavlink, resolution_px=(w, h))
         self.backend = backend
         self.loop = VehicleLinkLoop(link_cfg, backend)
         self._stop = threading.Event()
