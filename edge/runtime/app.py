@@ -159,6 +159,11 @@ def open_source(cfg: Config, frames: int | None = None) -> StereoSource:
     return McapSource(cam.path, size, frames=frames)
 
 
+# the recorder's stop states in a few words (STATUSTEXT); health keeps the full reason
+_STOPPED = {"stopped_low_disk": "disk full", "stopped_error": "write error",
+            "closed": "recording closed"}  # fmt: skip
+
+
 class _Report:
     """The side loops' way to tell the runtime something (edge.runtime.side.SideReport)."""
 
@@ -577,9 +582,9 @@ class Runtime:
             self.summary.frames_recorded += 1
         results = []
         for req in photos:
-            if not ok:
-                why = st.get("reason") or st.get("state") or "not written"
-                results.append(PhotoResult(req.token, False, reason=f"photo failed: {why}"))
+            if not ok:  # short: it becomes a STATUSTEXT (50 characters with the prefix)
+                why = _STOPPED.get(str(st.get("state")), "not written")
+                results.append(PhotoResult(req.token, False, reason=why))
                 continue
             path = Path(st.get("file") or "").resolve()
             results.append(
@@ -611,7 +616,7 @@ class Runtime:
         self._sink_status = st
         state = st.get("state")
         if state != old.get("state") and state not in ("recording", "closed", None):
-            self.notices.post(WARNING, f"recorder stopped: {st.get('reason') or state}")
+            self.notices.post(WARNING, f"recorder stopped: {_STOPPED.get(str(state), state)}")
             self.fault("recorder", f"{state}: {st.get('reason')}")
 
     def _drain_json(self) -> None:

@@ -140,8 +140,12 @@ def test_every_ack_within_half_a_second_with_the_projector_line_dead(tmp_path: P
             for i in range(50):
                 name, fn = calls[i % 3]
                 t0 = time.perf_counter()
-                fn(CAM)  # returns on its COMMAND_ACK (raises on a refusal or a time-out)
+                try:
+                    fn(CAM)  # returns on its COMMAND_ACK (raises on a refusal or a time-out)
+                except Exception as exc:
+                    raise AssertionError(f"command {i} ({name}): {exc}") from exc
                 times[name].append(time.perf_counter() - t0)
+                time.sleep(0.3)  # an operator's pace: a photo every ~1 s, frames at 4 Hz
             poll(lambda: rt.last_health.get("faults", {}).get("projector"), 30, "projector fault")
     finally:
         if gcs is not None:
@@ -150,7 +154,77 @@ def test_every_ack_within_half_a_second_with_the_projector_line_dead(tmp_path: P
         th.join(timeout=60)
         os.close(master)
         os.close(slave)
-    worst = {k: max(v) for k, v in times.items()}
+    worst = {k: round(max(v), 4) for k, v in times.items()}
+    assert len(gcs.captures) == len(times["take_photo"])  # each photo was answered
+    assert all(c.is_success for c in gcs.captures)
     print(f"\nCOMMAND_ACK worst case over 50 commands, projector line dead: {worst}")
     assert sum(len(v) for v in times.values()) == 50
     assert max(worst.values()) < 0.5, worst
+
+
+def test_on_a_full_disk_no_photo_is_reported_and_nothing_recorded_is_lost(
+    tmp_path: Path,
+) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit" / "log"))
+    from log_fixtures import small_tmpfs
+
+    from edge import cli
+    from edge.log.reader import open_recording
+    from edge.log.schemas import DISPARITY
+
+    port = free_udp_port()
+    with small_tmpfs(tmp_path / "disk", 20) as disk:
+        cfg = with_overrides(
+            Config(),
+            {"stereo.cost": "census", "stereo.segment": False, "stereo.max_disp": 32,
+             "camera.width": 320, "camera.height": 240, "camera.fps": 4.0,
+             "runtime.health_period_s": 0.5, "recorder.directory": str(disk),
+             "recorder.min_free_mb": 2.0, "projector.port": "emulator",
+             "mavlink.url": f"udpin:127.0.0.1:{port}",
+             "mavlink.index_file": str(tmp_path / "index.json"),
+             "mavlink.capture.low_disk_mib": 0.0},
+        )  # fmt: skip
+        sink = open_sink(cfg, disk / "full.mcap")
+        rt = Runtime(cfg, sink=sink)
+        stop = threading.Event()
+        result: dict[str, Any] = {}
+        th = threading.Thread(target=lambda: result.update(s=rt.run(stop)), daemon=True)
+        th.start()
+        gcs = None
+        try:
+            with FakeAutopilot(f"udpout:127.0.0.1:{port}", depth_m=4.0):
+                gcs = GroundStation(port)
+                gcs.camera.take_photo(CAM)  # one photo while there is room
+                poll(lambda: gcs.captures, 30, "first photo")
+                assert gcs.captures[0].is_success and gcs.captures[0].index == 0
+                gcs.camera.start_video(CAM)
+                poll(lambda: rt._sink_status.get("state", "recording") != "recording", 120,
+                     "the disk to fill")  # fmt: skip
+                processed_at_stop = rt.summary.frames_processed
+                assert "recorder" in rt.last_health.get("faults", {}) or poll(
+                    lambda: "recorder" in rt.last_health.get("faults", {}), 10, "recorder fault"
+                )
+                for _ in range(3):  # photos on a full disk: ACKed, then failed, never "taken"
+                    gcs.camera.take_photo(CAM)
+                    time.sleep(1.0)
+                poll(lambda: rt.vehicle is not None
+                     and rt.vehicle.loop.camera.counters.photo_failures >= 3, 30,
+                     "three failed photos")  # fmt: skip
+                assert rt.vehicle is not None
+                assert rt.vehicle.loop.camera.next_index == 1  # the index did not advance
+                assert [c.is_success for c in gcs.captures].count(True) == 1
+                assert all(not c.is_success for c in gcs.captures[1:])
+                poll(lambda: rt.summary.frames_processed > processed_at_stop + 4, 60,
+                     "the run going on")  # fmt: skip
+        finally:
+            if gcs is not None:
+                gcs.close()
+            stop.set()
+            th.join(timeout=120)
+        summary = result["s"]
+        files = [Path(f) for f in summary.files]
+        in_files = sum(len(list(open_recording(f).frames({DISPARITY}))) for f in files)
+        assert summary.frames_recorded == in_files > 1, (summary.frames_recorded, in_files)
+        assert summary.frames_processed > summary.frames_recorded
+        for f in files:  # `auv-edge info` reads every earlier frame
+            assert cli.main(["info", str(f)]) == 0

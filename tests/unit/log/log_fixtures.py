@@ -6,9 +6,14 @@ conftest.py files of other test folders.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
+import subprocess
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from edge.log.records import CalibrationRecord, FrameRecord, TransformRecord
 
@@ -46,3 +51,21 @@ def synthetic_frame(
     cal = CalibrationRecord(K=K, width=w, height=h, baseline_m=0.12)
     tf = (TransformRecord("base_link", "stereo_left", (0.1, 0.0, -0.2), (0.0, 0.0, 0.0, 1.0)),)
     return FrameRecord(seq, stamp_ns, left, right, disp, pts, cols, cal, tf)
+
+
+@contextmanager
+def small_tmpfs(where: Path, size_mb: int) -> Iterator[Path]:
+    """A tmpfs of ``size_mb`` MiB mounted on ``where`` (unmounted after); skip if not allowed."""
+    where.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    res = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(where)],
+        capture_output=True, timeout=20, check=False,
+    )  # fmt: skip
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.decode().strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", str(where)], capture_output=True, timeout=20, check=False)

@@ -9,38 +9,16 @@ readable in stream mode / by ``auv-edge recover``. Skipped where mounting is not
 from __future__ import annotations
 
 import errno
-import os
-import subprocess
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
-from log_fixtures import FakeClock, FrameFactory
+from log_fixtures import FakeClock, FrameFactory, small_tmpfs
 
 from edge import cli
 from edge.core.config import RecorderConfig
 from edge.log.reader import open_recording
 from edge.log.recorder import Recorder
 from edge.log.recover import recover
-
-
-@contextmanager
-def small_tmpfs(where: Path, size_mb: int) -> Iterator[Path]:
-    """A tmpfs of ``size_mb`` MiB mounted on ``where`` (unmounted after); skip if not allowed."""
-    where.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    res = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(where)],
-        capture_output=True, timeout=20, check=False,
-    )  # fmt: skip
-    if res.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.decode().strip()}")
-    try:
-        yield where
-    finally:
-        subprocess.run(["umount", str(where)], capture_output=True, timeout=20, check=False)
 
 
 def _write_until_stopped(
