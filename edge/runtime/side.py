@@ -32,7 +32,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
-from edge.control.backend import PhotoResult
+from edge.control.backend import HEALTH_KEYS, PhotoResult
 from edge.runtime.channels import HealthBoard, NoticeBoard, PhotoDesk, RecordingSwitch
 
 log = logging.getLogger("edge.runtime")
@@ -148,26 +148,15 @@ class ProjectorLoop:
             self._stack.close()
 
 
-# the health keys the vehicle link sends, from the /health snapshot (key there -> key here)
-_LINK_HEALTH = {
-    "fps": "fps",
-    "valid_ratio": "valid_ratio",
-    "target_range_m": "target_range_m",
-    "cpu_temp_c": "cpu_temp_c",
-    "disk_free_mb": "disk_free_mb",
-    "cpu_load_pct": "cpu_load_pct",
-    "ram_used_mib": "ram_used_mib",
-    "ram_total_mib": "ram_total_mib",
-}
-
-
 def link_health(h: Mapping[str, Any]) -> dict[str, float]:
     """The /health snapshot as the link's figures: only keys with a real value (no NaN)."""
     out: dict[str, float] = {}
-    for src, dst in _LINK_HEALTH.items():
-        v = h.get(src)
+    for key in HEALTH_KEYS:  # the same names in /health, but for these two below
+        v = h.get(key)
+        if key in ("latency_ms", "calibrated"):
+            continue
         if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
-            out[dst] = float(v)
+            out[key] = float(v)
     lat = (h.get("latency_ms") or {}).get("total")
     if isinstance(lat, (int, float)) and math.isfinite(lat):
         out["latency_ms"] = float(lat)
