@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -33,12 +34,19 @@ def test_the_recording_window_is_applied_at_capture_time(tmp_path: Path) -> None
     captured: dict[int, int] = {}
     marks: dict[str, int] = {}
 
+    def captured_up_to(seq: int) -> None:  # the queue holds frames captured before the switch
+        deadline = time.monotonic() + 30.0
+        while rt._seq <= seq and time.monotonic() < deadline:
+            time.sleep(0.005)
+
     def on_frame(slot: FrameSlot) -> None:  # compute thread: frames captured long before
         captured[slot.seq] = slot.captured_ns
         if slot.seq == 8:
+            captured_up_to(11)
             rt.set_recording(True, "window opens")
             marks["on"] = rt.clock_ns()
         elif slot.seq == 20:
+            captured_up_to(23)
             rt.set_recording(False, "window closes")
             marks["off"] = rt.clock_ns()
 
@@ -50,7 +58,7 @@ def test_the_recording_window_is_applied_at_capture_time(tmp_path: Path) -> None
     assert seqs == want, (seqs, want)
     # frames already queued when the window opened (captured before it) are not in it, and
     # those captured before it closed are, although they reached the recorder after
-    assert seqs[0] > 9 and seqs[-1] > 20
+    assert seqs[0] > 11 and seqs[-1] >= 23
     assert summary.frames_recorded == len(seqs)
 
 
