@@ -663,7 +663,10 @@ class Runtime:
             self.projector.follow(self.recording.is_set())
             self._set_state("projector", self.projector.publish())
         if self.vehicle is not None:
-            self._set_state("link", self.vehicle.status())
+            link = self.vehicle.status()
+            self._set_state("link", link)
+            if link["open"]:
+                self.fault("link", None)
         self._set_state("recording", self.recording.is_set())
 
     def _close_side(self) -> None:
@@ -691,7 +694,7 @@ class Runtime:
             self.projector.open()
             self.projector.follow(self.recording.is_set())
         if self.vehicle is not None:
-            self.vehicle.start()
+            self.vehicle.start(_Report(self))
         self.source.open()
         t0 = time.monotonic()
         threads = [

@@ -261,10 +261,17 @@ class VehicleLink:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def start(self) -> None:
+    def start(self, report: SideReport) -> None:
+        """Open the link and start its thread. A link that cannot be opened yet (the
+        autopilot's TCP server not up, a serial device not there) is a fault in health, not
+        a failed start: the loop keeps reopening it with back-off."""
         from edge.control.vehicle_link import start_thread
+        from edge.core.errors import LinkError
 
-        self.loop.open()
+        try:
+            self.loop.open()
+        except LinkError as exc:
+            report.fault("link", str(exc))
         self._thread = start_thread(self.loop, self._stop)
 
     def pose_at(self, stamp_ns: int) -> Any:
@@ -275,8 +282,8 @@ class VehicleLink:
 
     def status(self) -> dict[str, Any]:
         st = self.loop.tracker.state(time.monotonic_ns())
-        return {"link_ok": st.link_ok, "autopilot_sysid": st.autopilot_sysid,
-                "dropped": self.loop.dropped()}  # fmt: skip
+        return {"open": self.loop.link.is_open, "link_ok": st.link_ok,
+                "autopilot_sysid": st.autopilot_sysid, "dropped": self.loop.dropped()}  # fmt: skip
 
     def close(self) -> None:
         self._stop.set()

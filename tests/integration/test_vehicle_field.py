@@ -228,3 +228,54 @@ def test_on_a_full_disk_no_photo_is_reported_and_nothing_recorded_is_lost(
         assert summary.frames_processed > summary.frames_recorded
         for f in files:  # `auv-edge info` reads every earlier frame
             assert cli.main(["info", str(f)]) == 0
+
+
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_recording_stops_within_3s_of_a_silent_autopilot(tmp_path: Path, transport: str) -> None:
+    """auto capture: armed in the depth window records; the autopilot goes silent (its
+    heartbeats stop, the socket stays open): recording stops within 3 s. Over TCP the
+    autopilot is not up yet when the run starts: a fault, not a failed start."""
+    port = free_udp_port()
+    if transport == "tcp":
+        ours, theirs = f"tcp:127.0.0.1:{port}", f"tcpin:127.0.0.1:{port}"
+    else:
+        ours, theirs = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
+    cfg = with_overrides(
+        Config(),
+        {"stereo.cost": "census", "stereo.segment": False, "stereo.max_disp": 16,
+         "camera.width": 96, "camera.height": 64, "camera.fps": 8.0,
+         "runtime.health_period_s": 0.25, "recorder.directory": str(tmp_path),
+         "mavlink.url": ours, "mavlink.index_file": str(tmp_path / "index.json"),
+         "mavlink.capture.mode": "auto", "projector.port": ""},
+    )  # fmt: skip
+    rt = Runtime(cfg, sink=open_sink(cfg, tmp_path / "ap.mcap"))
+    stop = threading.Event()
+    th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
+    changes: list[tuple[int, bool]] = []
+    runtime_listener = rt.recording.on_change
+    assert runtime_listener is not None
+
+    def listener(on: bool) -> None:
+        changes.append((time.monotonic_ns(), on))
+        runtime_listener(on)
+
+    rt.recording.on_change = listener
+    th.start()
+    try:
+        if transport == "tcp":
+            poll(lambda: rt.summary.frames_processed >= 2, 60, "frames without an autopilot")
+            poll(lambda: "link" in rt.last_health.get("faults", {}), 20, "link fault")
+        with FakeAutopilot(theirs, depth_m=4.0, armed=True) as ap:
+            poll(rt.recording.is_set, 30, "recording in the depth window")
+            poll(lambda: rt.summary.frames_recorded >= 3, 30, "frames recorded")
+            if transport == "tcp":
+                assert "link" not in rt.last_health.get("faults", {})
+            ap.heartbeats = False
+            silent_ns = time.monotonic_ns()  # the last heartbeat was at or before this
+            poll(lambda: not rt.recording.is_set(), 10, "recording to stop")
+    finally:
+        stop.set()
+        th.join(timeout=60)
+    off_ns = next(t for t, on in changes if not on)
+    print(f"\n{transport}: recording stopped {(off_ns - silent_ns) / 1e9:.3f} s after silence")
+    assert (off_ns - silent_ns) / 1e9 < 3.0
