@@ -5,11 +5,21 @@ of temporaries per 640x480 frame, and sharing a heap with the pipeline would mak
 runtime's peak RSS wander with them. :class:`SimWorker` starts a ``spawn`` child that owns
 the :class:`edge.sim.rig.SimRig`, renders frame ``i`` on request into a shared-memory pair
 of images, and answers with the target's depth. One frame in flight; the parent copies out.
+
+Signals. The child is the parent's device, not a process of its own: it ignores SIGINT and
+SIGTERM (a Ctrl-C in a terminal and systemd's stop reach the whole process group) and ends
+when the parent closes the pipe, or when the parent dies (the pipe's end closes with it).
+The parent alone decides when the run ends, so it can close its recording and print its
+summary. The signals are blocked in the parent while the child is spawned, so that the
+child starts with them blocked (pending ones wait for the parent, not lost) and cannot be
+interrupted before ``_main`` ignores them: the pattern of multiprocessing's resource
+tracker.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 from multiprocessing import shared_memory
 from multiprocessing.connection import Connection
 from typing import Any
@@ -18,8 +28,18 @@ import numpy as np
 
 from edge.camera import SourceError
 
+# what a group signal sends; the child ignores them, the parent handles them
+_GROUP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _ignore_group_signals() -> None:
+    for sig in _GROUP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _GROUP_SIGNALS)
+
 
 def _main(conn: Connection, shm_name: str, size: tuple[int, int], kwargs: dict[str, Any]) -> None:
+    _ignore_group_signals()
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
         from edge.sim.rig import SimRig
@@ -35,14 +55,17 @@ def _main(conn: Connection, shm_name: str, size: tuple[int, int], kwargs: dict[s
         while True:
             try:
                 i = conn.recv()
-            except EOFError:
+            except (EOFError, OSError):  # the parent closed the pipe or died
                 return
             if i is None:
                 return
             f = rig.frame(int(i))
             views[0] = f.left
             views[1] = f.right
-            conn.send(("frame", rig.pose(int(i))[2]))
+            try:
+                conn.send(("frame", rig.pose(int(i))[2]))
+            except OSError:  # the parent went away while this frame rendered
+                return
     finally:
         del views
         shm.close()
@@ -64,7 +87,13 @@ class SimWorker:
             target=_main, args=(child, self._shm.name, self.size, kwargs), daemon=True,
             name="auv-edge-sim",
         )  # fmt: skip
-        self._proc.start()
+        # the child inherits the blocked mask across spawn's exec (see the module docstring);
+        # the parent gets any signal that came meanwhile as soon as the mask is restored
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _GROUP_SIGNALS)
+        try:
+            self._proc.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
         child.close()
         try:
             kind, value = self._recv(start_timeout_s)
@@ -81,14 +110,17 @@ class SimWorker:
             raise SourceError("sim", f"the simulator process did not answer in {timeout_s:.0f} s")
         try:
             msg: tuple[str, Any] = self._conn.recv()
-        except EOFError:
+        except (EOFError, OSError):
             raise SourceError("sim", "the simulator process ended") from None
         return msg
 
     def render(
         self, index: int, left: np.ndarray, right: np.ndarray, timeout_s: float = 60.0
     ) -> float:
-        self._conn.send(index)
+        try:
+            self._conn.send(index)
+        except OSError:  # killed (SIGKILL, OOM): a camera fault, not the run's end
+            raise SourceError("sim", "the simulator process ended") from None
         kind, value = self._recv(timeout_s)
         if kind != "frame":
             raise SourceError("sim", str(value))
