@@ -5,6 +5,8 @@
     auv-edge demo [-o DIR]
 
 Every expected failure (bad input, bad option) is one line on stderr and exit status 2.
+A SIGINT or SIGTERM that interrupts a command (``run`` only during its set-up: once running,
+it ends cleanly and exits 0) is one line too, and exit status 128 + the signal's number.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import argparse
 import dataclasses
 import importlib
 import json
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -238,8 +241,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:  # e.g. an output folder that does not exist, a full disk
         print(f"auv-edge {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or edge.commands.runtime.Interrupted
+        signum = int(getattr(exc, "signum", signal.SIGINT))
+        print(f"auv-edge {args.command}: interrupted ({signal.Signals(signum).name})",
+              file=sys.stderr)  # fmt: skip
+        return 128 + signum
 
 
 if __name__ == "__main__":

@@ -3,21 +3,36 @@
     auv-edge run [--config FILE] [--source sim|opencv|files|mcap] [--frames N | --duration S]
                  [-o FILE] [--set KEY=VALUE ...]
     auv-edge replay IN.mcap -o OUT.mcap [--set KEY=VALUE ...]
-    auv-edge config check FILE | show [FILE]
+    auv-edge config check FILE [--vehicle] [--strict] | show [FILE]
 
 ``--set stereo.cost=census`` overrides one config key (the value is TOML: ``true``, ``2.5``,
-``"text"`` or a bare word taken as a string). SIGINT and SIGTERM end a run cleanly: the
-recording is closed with its index. The summary goes to stdout as text (``--json`` for JSON).
+``"text"`` or a bare word taken as a string). The summary goes to stdout as text (``--json``
+for JSON).
+
+Signals. SIGINT and SIGTERM once the run has started end it cleanly, whether sent to this
+process or to its whole group (Ctrl-C, systemd's stop): the recording is closed with its
+index, the summary is printed and the exit status is 0 (a stopped run is a normal end, and
+systemd counts it as a success). During set-up (models, calibration, the sim's process)
+either signal aborts it: exit 128 + the signal's number (130, 143), no summary.
+
+Replay is offline whatever the recording's ``/run/config`` says (:data:`OFFLINE`): no
+vehicle link, no projector, recording on and every frame processed (the mcap source is
+not live); an explicit ``--set`` still wins (``--set mavlink.url=udpin:...``).
+
+``config check`` exits 0 for a valid file, warnings included (one line each, from
+edge.core.checks), 1 when ``--strict`` and there are warnings, 2 for an invalid file.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -25,10 +40,22 @@ from typing import Any
 from edge.core.config import Config, load_config, to_dict, with_overrides
 from edge.core.errors import ConfigError
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+# what a replay sets before the user's --set: no vehicle link, no serial line, no image
+# index of the vehicle's (a replay's photos are not the vehicle's), recording on
+OFFLINE: dict[str, Any] = {
+    "mavlink.url": "",
+    "mavlink.index_file": "",
+    "projector.port": "",
+    "recorder.enabled": True,
+}
+
 
 def _value(text: str) -> Any:
-    import tomllib
-
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -74,16 +101,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("config", help="check or show a config file")
     c.add_argument("action", choices=("check", "show"))
     c.add_argument("file", type=Path, nargs="?", help="TOML config (show: default built-ins)")
+    c.add_argument(
+        "--vehicle", action="store_true",
+        help="check: judge the file as a vehicle's (default: when it sets mavlink.url)",
+    )  # fmt: skip
+    c.add_argument("--strict", action="store_true", help="check: warnings fail (exit 1)")
     c.set_defaults(handler=cmd_config)
 
 
 def cmd_config(args: argparse.Namespace) -> int:
     if args.action == "check":
+        from edge.core.checks import check_config, is_vehicle
+
         if args.file is None:
             raise ConfigError("config check", "needs a FILE")
-        load_config(args.file)
-        print(f"{args.file}: ok")
-        return 0
+        cfg = load_config(args.file)
+        vehicle = args.vehicle or is_vehicle(cfg)
+        warnings = check_config(cfg, vehicle=vehicle)
+        for w in warnings:
+            print(f"{args.file}: warning: {w}")
+        kind = "vehicle config" if vehicle else "config"
+        n = len(warnings)
+        print(f"{args.file}: ok ({kind}, {n} warning{'' if n == 1 else 's'})")
+        return 1 if warnings and args.strict else 0
     print(json.dumps(to_dict(load_config(args.file)), indent=1))
     return 0
 
@@ -161,13 +201,40 @@ def _print_summary(summary: Any, as_json: bool, extra: dict[str, Any] | None = N
         print(f"fault      {f}")
 
 
-def _stop_on_signals(stop: threading.Event) -> None:
-    def handler(signum: int, frame: FrameType | None) -> None:
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM during set-up: the CLI exits 128 + ``signum``."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals(stop: threading.Event) -> Iterator[Callable[[], None]]:
+    """SIGINT and SIGTERM abort the set-up (:class:`Interrupted`, so what was started is
+    closed on the way out) until the yielded ``running()`` is called; from then on they
+    only set ``stop``, and the run ends by itself. The old handlers come back at the end."""
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: None
+        return
+
+    def abort(signum: int, frame: FrameType | None) -> None:
+        raise Interrupted(signum)
+
+    def end(signum: int, frame: FrameType | None) -> None:
         stop.set()
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
+    def running() -> None:
+        for s in sigs:
+            signal.signal(s, end)
+
+    old = {s: signal.signal(s, abort) for s in sigs}
+    try:
+        yield running
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def _build_and_run(
@@ -183,27 +250,40 @@ def _build_and_run(
 ) -> tuple[Any, Any]:
     from edge.runtime.app import Runtime
 
-    sink = None
-    if record:
-        from edge.log.recorder import Recorder
-        from edge.runtime.sink import McapSink, recorder_config
-
-        sink = McapSink(Recorder(recorder_config(cfg.recorder, output)))
-    try:
-        rt = Runtime(cfg, source=source, sink=sink, frames=frames)
-    except BaseException:
-        if sink is not None:
-            sink.close()
-        raise
-    if on_frame is not None:
-        rt.on_frame.append(on_frame)
     stop = threading.Event()
-    _stop_on_signals(stop)
-    progress = _Progress(frames, duration, args.quiet)
-    try:
-        summary = rt.run(stop, duration_s=duration, progress=progress)
-    finally:
-        progress.done()
+    with _signals(stop) as running:
+        sink = None
+        try:
+            if record:
+                from edge.log.recorder import Recorder
+                from edge.runtime.sink import McapSink, recorder_config
+
+                sink = McapSink(Recorder(recorder_config(cfg.recorder, output)))
+            rt = Runtime(cfg, source=source, sink=sink, frames=frames)
+        except BaseException:
+            if sink is not None:
+                sink.close()
+            if source is not None:
+                source.close()
+            raise
+        if on_frame is not None:
+            rt.on_frame.append(on_frame)
+        running()
+        progress = _Progress(frames, duration, args.quiet)
+        try:
+            summary = rt.run(stop, duration_s=duration, progress=progress)
+        except BaseException:
+            # run() closes what it started once its loops run; a failure while it starts
+            # them (a MAVLink port that cannot be bound) comes before that, and would leave
+            # the projector's thread holding the process open and the file without its
+            # index. Every close here is idempotent.
+            for part in (rt.vehicle, rt.projector, rt.source, sink):
+                if part is not None:
+                    with contextlib.suppress(Exception):
+                        part.close()
+            raise
+        finally:
+            progress.done()
     return rt, summary
 
 
@@ -230,23 +310,47 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay_config(src: Any, path: Path, output: Path, user: dict[str, Any]) -> Config:
+    """The recorded config made offline (:data:`OFFLINE`), then the user's ``--set``, then
+    the source: the recording's frames at their size. ConfigError when the recording needs
+    a file this machine does not have."""
+    from edge.core.config import from_dict
+    from edge.core.errors import FormatError
+
+    recorded = src.recording.config
+    if recorded is None:
+        raise FormatError(str(path), "no /run/config in the recording: cannot replay it")
+    # health's disk figures are the output's disk, not the vehicle's recordings folder
+    over = {**OFFLINE, "recorder.directory": str(output.parent), **user}
+    over["camera.source"] = "mcap"
+    over["camera.path"] = str(path)
+    over["camera.width"], over["camera.height"] = src.size[1], src.size[0]
+    cfg = with_overrides(from_dict(recorded), over)
+    cal = cfg.calibration.file
+    if cal and not Path(cal).is_file():
+        # the recording holds the raw frames and only each band's rectified pinhole: the
+        # rectification maps (distortion, rotation) come from the calibration set itself
+        how = "the recording's /run/config" if "calibration.file" not in user else "--set"
+        raise ConfigError(
+            "calibration.file",
+            f"{cal!r} (from {how}) is not on this machine, and the raw frames need it to be "
+            "rectified as they were: pass --set calibration.file=PATH (the same calibration set)",
+        )
+    return cfg
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     import numpy as np
 
     from edge.camera.mcap_source import McapSource
-    from edge.core.config import from_dict
-    from edge.core.errors import FormatError
 
+    user = _overrides(args.set)
     src = McapSource(args.input)
-    recorded = src.recording.config
-    if recorded is None:
-        raise FormatError(str(args.input), "no /run/config in the recording: cannot replay it")
-    cfg = from_dict(recorded)
-    over = _overrides(args.set)
-    over["camera.source"] = "mcap"
-    over["camera.path"] = str(args.input)
-    over["camera.width"], over["camera.height"] = src.size[1], src.size[0]
-    cfg = with_overrides(cfg, over)
+    try:
+        cfg = _replay_config(src, args.input, args.output, user)
+    except BaseException:
+        src.close()
+        raise
     # compare each frame's new disparity with the recorded one (bit for bit)
     counts = {"identical": 0, "different": 0, "no_recorded": 0}
 
@@ -271,7 +375,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         source=src,
         on_frame=check,
     )
-    changed = sorted(set(_overrides(args.set)))
+    changed = sorted(user)
     note = (
         f"{counts['identical']} of {sum(counts.values())} frames reproduce the recorded "
         "disparity bit for bit" + (f" (config changed: {', '.join(changed)})" if changed else "")
@@ -280,4 +384,4 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["cmd_config", "cmd_replay", "cmd_run", "register"]
+__all__ = ["OFFLINE", "Interrupted", "cmd_config", "cmd_replay", "cmd_run", "register"]

@@ -308,3 +308,23 @@ def test_band_follows_the_target_depth(tmp_path: Path, capsys: pytest.CaptureFix
     assert all(0 <= c["band"] < 5 for c in changes)
     healths = [m for _, m in rec.json(HEALTH)]
     assert all("band" in h for h in healths)
+
+
+def test_unbindable_link_is_one_line_and_leaves_nothing_open(tmp_path: Path) -> None:
+    """The link is started after the projector (the emulator's thread) and the recorder: a
+    port that cannot be bound ends the run at once, with the file closed and no thread left."""
+    import socket
+
+    from mcap.reader import make_reader
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        url = f"udpin:127.0.0.1:{busy.getsockname()[1]}"
+        cmd = [sys.executable, "-m", "edge.cli", "run", "--frames", "2", "--mavlink", url,
+               "-o", str(tmp_path / "r.mcap"), *SMALL]  # fmt: skip
+        p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert "in use" in p.stderr and p.stderr.strip().count("\n") == 0, p.stderr
+    for path in tmp_path.glob("r*.mcap"):
+        with open(path, "rb") as f:
+            assert make_reader(f).get_summary() is not None, f"{path} left without its index"
