@@ -20,11 +20,14 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest
 
+# vermin: requires-python says >= 3.10, so no newer syntax or stdlib module goes unguarded
+# (tomllib: as edge.core.config imports it); only 3.11 may be installed where this runs
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
+	$(VENV)/bin/vermin --target=3.10- --no-tips --violations edge firmware_interface models
 
 bench: $(STAMP)
 	$(PY) bench/run.py
