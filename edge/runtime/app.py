@@ -690,23 +690,24 @@ class Runtime:
     ) -> RunSummary:
         stop = stop or threading.Event()
         self.publish("/run/config", to_dict(self.cfg))
-        if self.projector is not None:
-            self.projector.open()
-            self.projector.follow(self.recording.is_set())
-        if self.vehicle is not None:
-            self.vehicle.start(_Report(self))
-        self.source.open()
         t0 = time.monotonic()
         threads = [
             threading.Thread(target=self._capture, args=(stop,), name="capture", daemon=True),
             threading.Thread(target=self._compute_loop, args=(stop,), name="compute", daemon=True),
             threading.Thread(target=self._record_loop, name="record", daemon=True),
         ]
-        for t in threads:
-            t.start()
         period = self.cfg.runtime.health_period_s
         next_health = time.monotonic()
-        try:
+        try:  # everything started from here on is closed in the finally, also on a failed start
+            if self.projector is not None:
+                self.projector.open()
+                self.projector.follow(self.recording.is_set())
+            if self.vehicle is not None:
+                self.vehicle.start(_Report(self))
+            self.source.open()
+            t0 = time.monotonic()
+            for t in threads:
+                t.start()
             while threads[2].is_alive():
                 if duration_s is not None and time.monotonic() - t0 >= duration_s:
                     stop.set()
@@ -731,7 +732,8 @@ class Runtime:
         finally:
             stop.set()
             for t in threads:
-                t.join(timeout=30.0)
+                if t.ident is not None:
+                    t.join(timeout=30.0)
             self.source.close()
             self._close_side()
             if self.sink is not None:

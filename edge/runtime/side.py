@@ -262,15 +262,19 @@ class VehicleLink:
         self._thread: threading.Thread | None = None
 
     def start(self, report: SideReport) -> None:
-        """Open the link and start its thread. A link that cannot be opened yet (the
-        autopilot's TCP server not up, a serial device not there) is a fault in health, not
-        a failed start: the loop keeps reopening it with back-off."""
+        """Open the link and start its thread. Where we connect out (``tcp:``, ``udpout:``,
+        ``serial:``), a peer not there yet (the autopilot's TCP server not up, a USB serial
+        device re-plugging) is a fault in health, not a failed start: the loop keeps
+        reopening with back-off. Where we bind (``udpin:``, ``tcpin:``), a port that cannot be
+        bound is another program's, a set-up error: LinkError."""
         from edge.control.vehicle_link import start_thread
         from edge.core.errors import LinkError
 
         try:
             self.loop.open()
         except LinkError as exc:
+            if self.loop.config.url.split(":", 1)[0] in ("udpin", "tcpin"):
+                raise
             report.fault("link", str(exc))
         self._thread = start_thread(self.loop, self._stop)
 
