@@ -620,9 +620,10 @@ class VehicleLinkLoop:
             self.close()
 
     def open(self) -> None:
-        """Open the link now (raises LinkError), instead of on the first ``step``."""
+        """Open the link now (raises LinkError, not logged: the caller reports it), instead
+        of on the first ``step``."""
         try:
-            self.link.open()
+            self.link.open(log_failure=False)
             self.counters.link_opens += 1
         except (MavlinkIOError, MavlinkUnavailableError) as exc:
             raise LinkError(self.config.url, str(exc)) from exc

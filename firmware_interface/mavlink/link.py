@@ -183,8 +183,9 @@ class MavlinkLink:
     def is_open(self) -> bool:
         return self._conn is not None
 
-    def open(self) -> None:
-        """Open the connection (MavlinkIOError when the OS refuses it)."""
+    def open(self, *, log_failure: bool = True) -> None:
+        """Open the connection (MavlinkIOError when the OS refuses it). ``log_failure`` False:
+        the caller reports a failure itself (a start that fails says so once, not twice)."""
         if self._conn is not None:
             return
         mavutil = _import_mavutil()
@@ -213,7 +214,8 @@ class MavlinkLink:
             if failure is not None:
                 gc.collect()
         if failure is not None:
-            self._outage(failure)
+            if log_failure:
+                self._outage(failure)
             raise MavlinkIOError(u.url, failure)
         conn.mav.robust_parsing = True
         self._conn = conn

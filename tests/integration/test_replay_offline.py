@@ -58,9 +58,8 @@ def _free_udp_port() -> int:
 
 
 def _vehicle_recording(path: Path, port: int) -> Path:
-    from edge.log.recorder import Recorder
     from edge.runtime.app import Runtime
-    from edge.runtime.sink import McapSink, recorder_config
+    from edge.runtime.sink import open_sink
 
     cfg = with_overrides(Config(), SMALL)
     vehicle = to_dict(cfg)
@@ -68,7 +67,7 @@ def _vehicle_recording(path: Path, port: int) -> Path:
     vehicle["mavlink"]["index_file"] = "/var/lib/auv-edge-nowhere/recordings/.image_index.json"
     vehicle["projector"]["port"] = "/dev/ttyUSB-does-not-exist"
     vehicle["recorder"]["directory"] = "/var/lib/auv-edge-nowhere/recordings"
-    sink = VehicleConfigSink(McapSink(Recorder(recorder_config(cfg.recorder, path))), vehicle)
+    sink = VehicleConfigSink(open_sink(cfg, path), vehicle)
     summary = Runtime(cfg, sink=sink, frames=FRAMES).run(threading.Event())
     assert summary.frames_recorded == FRAMES
     (out,) = summary.files
@@ -139,15 +138,14 @@ def test_explicit_set_turns_the_link_on(
 def test_missing_calibration_file_is_named(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from edge.log.recorder import Recorder
     from edge.runtime.app import Runtime
-    from edge.runtime.sink import McapSink, recorder_config
+    from edge.runtime.sink import open_sink
 
     cfg = with_overrides(Config(), SMALL)
     vehicle = to_dict(cfg)
     vehicle["calibration"]["file"] = "/etc/auv-edge-nowhere/calibration.toml"
     sink = VehicleConfigSink(
-        McapSink(Recorder(recorder_config(cfg.recorder, tmp_path / "v.mcap"))), vehicle
+        open_sink(cfg, tmp_path / "v.mcap"), vehicle
     )
     (src,) = Runtime(cfg, sink=sink, frames=1).run(threading.Event()).files
     code, _, err = _replay([src, "-o", str(tmp_path / "o.mcap")], capsys)
