@@ -144,9 +144,7 @@ def test_missing_calibration_file_is_named(
     cfg = with_overrides(Config(), SMALL)
     vehicle = to_dict(cfg)
     vehicle["calibration"]["file"] = "/etc/auv-edge-nowhere/calibration.toml"
-    sink = VehicleConfigSink(
-        open_sink(cfg, tmp_path / "v.mcap"), vehicle
-    )
+    sink = VehicleConfigSink(open_sink(cfg, tmp_path / "v.mcap"), vehicle)
     (src,) = Runtime(cfg, sink=sink, frames=1).run(threading.Event()).files
     code, _, err = _replay([src, "-o", str(tmp_path / "o.mcap")], capsys)
     assert code == 2
