@@ -91,7 +91,9 @@ def test_typescript_reader_decodes_every_message(
     assert out[f"first:{schemas.VEHICLE_STATE}"]["heading_rad"] == pytest.approx(np.pi)
     assert out[f"first:{schemas.TF}"]["translation"]["x"] == pytest.approx(0.2)
     if image_encoding == "raw":
-        assert out[f"first:{schemas.LEFT_IMAGE}"]["encoding"] == "bgr8"
+        assert (
+            out[f"first:{schemas.LEFT_IMAGE}"]["encoding"] == "rgb8"
+        )  # colour is RGB throughout edge.log
     else:
         assert out[f"first:{schemas.LEFT_IMAGE}"]["format"] == "png"
 
