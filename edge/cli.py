@@ -66,7 +66,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-disp", type=_positive_int, required=True, help="disparities < N")
     s.add_argument("--min-disp", type=_positive_int, default=0, help="smallest disparity")
     s.add_argument("--paths", type=int, choices=(4, 8), default=8, help="SGM paths")
-    s.add_argument("--cost", choices=("census", "cnn"), default="census", help="matching cost")
+    s.add_argument(
+        "--cost", choices=("census", "cnn", "fused"), default="census",
+        help="matching cost (fused: census + the CNN, AD-Census form)",
+    )  # fmt: skip
+    s.add_argument(
+        "--penalties", choices=("uniform", "guided"), default="uniform",
+        help="SGM penalties: uniform, or image-guided (MC-CNN's rule)",
+    )  # fmt: skip
     s.add_argument("--model", default=None, help="matching network (.onnx or a name in models/)")
     s.add_argument("--segment", action="store_true", help="limit the search to the U-Net target")
     s.add_argument("--seg-model", default=None, help="segmentation network (default models/unet)")
@@ -86,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--method",
         default="ours",
-        help="ours | ours-median | ours-cnn[:MODEL] | opencv-hh | opencv-sgbm",
+        help="ours | ours-median | ours-cnn[:MODEL] | opencv-hh | opencv-sgbm | ours-guided | "
+        "ours-cnn-guided[:MODEL] | ours-fused[:MODEL] | ours-fused-guided[:MODEL]",
     )
     e.add_argument("--bubbles", action="store_true", help="overlay the 8 bubble conditions")
     e.add_argument("--scenes", help="comma-separated scene names (dataset/scene)")
@@ -102,7 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_stereo(args: argparse.Namespace) -> int:
     from edge.formats.images import colorize_disparity, read_image, write_image
     from edge.formats.pfm import write_pfm
-    from edge.stereo import SGMParams, StereoMatcher
+    from edge.pipeline import default_params
+    from edge.stereo import StereoMatcher
 
     left = read_image(args.left)
     right = read_image(args.right)
@@ -113,19 +122,20 @@ def _cmd_stereo(args: argparse.Namespace) -> int:
         raise _usage(f"--max-disp ({args.max_disp}) must exceed --min-disp ({args.min_disp})")
     if args.max_disp - args.min_disp > W:
         raise _usage(f"--max-disp - --min-disp ({args.max_disp - args.min_disp}) exceeds width {W}")
-    if args.segment and args.cost != "cnn":
-        raise _usage("--segment needs --cost cnn")
+    if args.segment and args.cost == "census":
+        raise _usage("--segment needs --cost cnn or fused")
     t0 = time.perf_counter()
-    if args.cost == "cnn":
-        from edge.pipeline import CNN_PARAMS, DEFAULT_CNN, StereoPipeline
+    if args.cost != "census":
+        from edge.pipeline import DEFAULT_CNN, StereoPipeline
 
+        params = default_params(args.cost, args.penalties)
         pipe = StereoPipeline(
             (H, W),
             args.max_disp,
             args.min_disp,
-            cost="cnn",
+            cost=args.cost,
             model=args.model or DEFAULT_CNN,
-            params=dataclasses.replace(CNN_PARAMS, fill=args.fill, median=args.median),
+            params=dataclasses.replace(params, fill=args.fill, median=args.median),
             paths=args.paths,
             threads=args.threads,
             workspace_mb=args.workspace_mb,
@@ -139,7 +149,9 @@ def _cmd_stereo(args: argparse.Namespace) -> int:
             args.max_disp,
             args.min_disp,
             paths=args.paths,
-            params=SGMParams(fill=args.fill, median=args.median),
+            params=dataclasses.replace(
+                default_params("census", args.penalties), fill=args.fill, median=args.median
+            ),
             workspace_mb=args.workspace_mb,
         )
         disp = matcher.compute(left, right)

@@ -4,7 +4,8 @@
     disp = pipe.process(left, right)                          # float32 (H, W), NaN invalid
 
 Stages: grey conversion -> [segmentation -> per-pixel disparity range] -> matching cost
-(census, or the multi-scale CNN's features, tiled) -> SGM -> WTA + subpixel -> LR check ->
+(census, the multi-scale CNN's features (tiled), or both fused) -> SGM with uniform or
+image-guided penalties -> WTA + subpixel -> LR check ->
 speckles [-> median] [-> fill]. Models are verified ``ModelFile`` objects, or names / paths that are
 read and checked once here at construction; images are arrays. The stage timings of the
 last frame are in ``timings`` (seconds), for the health monitor and the benchmarks.
@@ -21,6 +22,7 @@ import numpy as np
 
 from edge.core.config import DEFAULT_CNN, DEFAULT_SEG, StereoConfig
 from edge.stereo import SGMParams, StereoMatcher
+from edge.stereo.fused import FusedCost
 
 if TYPE_CHECKING:
     from edge.infer import ModelFile
@@ -36,6 +38,34 @@ if TYPE_CHECKING:
 # Census defaults are tuned for Hamming costs 0..63.
 FEATURE_SCALE = 32.0
 CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
+
+# Issue 15: the image-guided penalties (MC-CNN's rule) per cost and the fused cost, tuned on
+# training scenes with bench/tune_cnn.py (BENCHMARKS.md "Issue 15" has the grids and the
+# figures looked at); never on the validation or blind pairs.
+CENSUS_GUIDED = SGMParams(p1=10, p2=100, penalties="guided", q1=4.0, q2=2.0, guide_thresh=5)
+CNN_GUIDED = replace(CNN_PARAMS, penalties="guided", q1=4.0, q2=2.0, guide_thresh=5)
+FUSED_COST = FusedCost(lambda_census=20.0, lambda_cnn=0.5, weight=1.0)
+FUSED_PARAMS = SGMParams(p1=10, p2=100, p2_gamma=8.0, uniqueness=5)
+FUSED_GUIDED = replace(FUSED_PARAMS, penalties="guided", q1=4.0, q2=2.0, guide_thresh=5)
+COSTS = ("census", "cnn", "fused")
+
+_DEFAULTS = {
+    ("census", "uniform"): SGMParams(),
+    ("census", "guided"): CENSUS_GUIDED,
+    ("cnn", "uniform"): CNN_PARAMS,
+    ("cnn", "guided"): CNN_GUIDED,
+    ("fused", "uniform"): FUSED_PARAMS,
+    ("fused", "guided"): FUSED_GUIDED,
+}
+
+
+def default_params(cost: str, penalties: str = "uniform") -> SGMParams:
+    """The tuned SGM settings of a cost ("census", "cnn", "fused") and a penalty rule
+    ("uniform": each cost's settings before issue 15; "guided": MC-CNN's rule)."""
+    try:
+        return _DEFAULTS[(cost, penalties)]
+    except KeyError:
+        raise ValueError(f"no settings for cost {cost!r} with {penalties!r} penalties") from None
 
 
 def _verified(model: str | Path | ModelFile) -> ModelFile:
@@ -64,7 +94,9 @@ _RUN = StereoConfig()
 
 @dataclass
 class StereoPipeline:
-    """shape (H, W); disparities min_disp .. max_disp - 1; cost "census" or "cnn"."""
+    """shape (H, W); disparities min_disp .. max_disp - 1; cost "census", "cnn" or "fused";
+    params default to ``default_params(cost, penalties)``; fused: the combination (fused cost
+    only, default ``FUSED_COST``)."""
 
     shape: tuple[int, int]
     max_disp: int
@@ -72,6 +104,8 @@ class StereoPipeline:
     cost: str = "census"
     model: str | Path | ModelFile = DEFAULT_CNN
     params: SGMParams | None = None
+    penalties: str = "uniform"  # the rule of the default params (ignored with params)
+    fused: FusedCost | None = None
     paths: int = _RUN.paths
     median: int | None = None  # overrides params.median (the runtime's stereo.median)
     threads: int = _RUN.threads
@@ -83,12 +117,13 @@ class StereoPipeline:
     timings: StageTimes = field(default_factory=StageTimes)
 
     def __post_init__(self) -> None:
-        if self.cost not in ("census", "cnn"):
-            raise ValueError(f"cost must be 'census' or 'cnn', got {self.cost!r}")
+        if self.cost not in COSTS:
+            raise ValueError(f"cost must be one of {COSTS}, got {self.cost!r}")
+        params = self.params or default_params(self.cost, self.penalties)
         H, W = self.shape
         self.extractor = None
         feature_dim = 0
-        if self.cost == "cnn":
+        if self.cost in ("cnn", "fused"):
             from edge.infer import FeatureExtractor, SessionConfig
 
             model = _verified(self.model)
@@ -108,7 +143,6 @@ class StereoPipeline:
             self._range = (np.empty((H, W), np.int32), np.empty((H, W), np.int32))
         self._has_range = np.empty((H, W), bool)  # scratch: rows that need features
         self._rows = np.empty(H, bool)
-        params = self.params or (CNN_PARAMS if self.cost == "cnn" else SGMParams())
         if self.median is not None:
             params = replace(params, median=self.median)
         self.matcher = StereoMatcher(
@@ -120,6 +154,7 @@ class StereoPipeline:
             workspace_mb=self.workspace_mb,
             feature_dim=feature_dim,
             feature_scale=FEATURE_SCALE,
+            fused=(self.fused or FUSED_COST) if self.cost == "fused" else None,
         )
 
     def process(
@@ -156,4 +191,17 @@ class StereoPipeline:
         return disp
 
 
-__all__ = ["CNN_PARAMS", "DEFAULT_CNN", "DEFAULT_SEG", "StageTimes", "StereoPipeline"]
+__all__ = [
+    "CENSUS_GUIDED",
+    "CNN_GUIDED",
+    "CNN_PARAMS",
+    "COSTS",
+    "DEFAULT_CNN",
+    "DEFAULT_SEG",
+    "FUSED_COST",
+    "FUSED_GUIDED",
+    "FUSED_PARAMS",
+    "StageTimes",
+    "StereoPipeline",
+    "default_params",
+]

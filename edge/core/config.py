@@ -118,7 +118,7 @@ DEFAULT_SEG = "unet"
 class StereoConfig:
     max_disp: int = 128
     min_disp: int = 0
-    cost: str = "cnn"  # census | cnn
+    cost: str = "cnn"  # census | cnn | fused (census + the CNN, edge.stereo.fused)
     model: str = DEFAULT_CNN  # a name in models/ or a path to an .onnx with its card
     segment: bool = True
     seg_model: str = DEFAULT_SEG
@@ -131,7 +131,7 @@ class StereoConfig:
     def __post_init__(self) -> None:
         _range("stereo.max_disp", self.max_disp, 1, 1024)
         _range("stereo.min_disp", self.min_disp, 0, self.max_disp - 1)
-        _choice("stereo.cost", self.cost, ("census", "cnn"))
+        _choice("stereo.cost", self.cost, ("census", "cnn", "fused"))
         _check("stereo.paths", self.paths in (4, 8), f"must be 4 or 8; got {self.paths!r}")
         _check("stereo.median", self.median in (0, 3, 5),
                f"must be 0 (off), 3 or 5; got {self.median!r}")  # fmt: skip

@@ -60,11 +60,12 @@ def _opencv(mode: Mode, bubbles: bool = False) -> Method:
     return Method(settings=settings, build=build)
 
 
-def _ours(median: int = 0) -> Method:
-    from edge.stereo import SGMParams, StereoMatcher
+def _ours(median: int = 0, penalties: str = "uniform") -> Method:
+    from edge.pipeline import default_params
+    from edge.stereo import StereoMatcher
 
     # dense output, as the metric counts invalid pixels as bad (OpenCV's best is dense too)
-    params = SGMParams(fill=True, median=median)
+    params = replace(default_params("census", penalties), fill=True, median=median)
 
     def build(shape: tuple[int, int], max_disp: int) -> DisparityFn:
         return StereoMatcher(shape=shape, max_disp=max_disp, paths=8, params=params).compute
@@ -72,19 +73,27 @@ def _ours(median: int = 0) -> Method:
     return Method(settings={"paths": 8, **asdict(params)}, build=build, warmup=True)
 
 
-def _ours_cnn(model: str | None = None) -> Method:
+def _ours_learned(
+    model: str | None = None, cost: str = "cnn", penalties: str = "uniform"
+) -> Method:
     from edge.infer.session import load_model
-    from edge.pipeline import CNN_PARAMS, DEFAULT_CNN, StereoPipeline
+    from edge.pipeline import DEFAULT_CNN, FUSED_COST, StereoPipeline, default_params
 
     name = model or DEFAULT_CNN
     mf = load_model(name)  # fails here, before any scene, if the file is missing or corrupt
-    params = replace(CNN_PARAMS, fill=True)
+    params = replace(default_params(cost, penalties), fill=True)
 
     def build(shape: tuple[int, int], max_disp: int) -> DisparityFn:
-        return StereoPipeline(shape, max_disp, cost="cnn", model=mf, params=params).process
+        return StereoPipeline(shape, max_disp, cost=cost, model=mf, params=params).process
 
-    settings = {"paths": 8, "model": mf.path.name, "sha256": mf.sha256, **asdict(params)}
-    return Method(settings=settings, build=build, warmup=True)
+    settings = {"paths": 8, "cost": cost, "model": mf.path.name, "sha256": mf.sha256}
+    if cost == "fused":
+        settings["fused"] = asdict(FUSED_COST)
+    return Method(settings={**settings, **asdict(params)}, build=build, warmup=True)
+
+
+def _ours_cnn(model: str | None = None) -> Method:
+    return _ours_learned(model)
 
 
 METHODS: dict[str, Callable[[], Method]] = {
@@ -93,6 +102,18 @@ METHODS: dict[str, Callable[[], Method]] = {
     "ours": _ours,
     "ours-median": lambda: _ours(median=5),  # + the runtime's 5x5 median (stereo.median)
     "ours-cnn": _ours_cnn,  # "ours-cnn:NAME" picks models/NAME.onnx (or a path)
+    # issue 15: MC-CNN's image-guided penalties, and census + CNN fused (":NAME" as above)
+    "ours-guided": lambda: _ours(penalties="guided"),
+    "ours-cnn-guided": lambda: _ours_learned(penalties="guided"),
+    "ours-fused": lambda: _ours_learned(cost="fused"),
+    "ours-fused-guided": lambda: _ours_learned(cost="fused", penalties="guided"),
+}
+# methods that take ":MODEL", and their (cost, penalties)
+LEARNED: dict[str, tuple[str, str]] = {
+    "ours-cnn": ("cnn", "uniform"),
+    "ours-cnn-guided": ("cnn", "guided"),
+    "ours-fused": ("fused", "uniform"),
+    "ours-fused-guided": ("fused", "guided"),
 }
 # Factories used instead of METHODS' in bubble runs (settings tuned under the bubble overlays).
 BUBBLE_METHODS: dict[str, Callable[[], Method]] = {
@@ -173,11 +194,11 @@ def evaluate(
     """Score ``method`` on every scene below ``data_dir`` (or only the named ``scenes``,
     names like ``"middlebury2003/cones"``). ``progress`` gets one line per scene."""
     base, _, arg = method.partition(":")
-    if base not in METHODS or (arg and base != "ours-cnn"):
+    if base not in METHODS or (arg and base not in LEARNED):
         raise ConfigError("method", f"unknown {method!r}; known: {', '.join(METHODS)}")
     paths = _select(find_scenes(data_dir), scenes, data_dir)
     factory = (BUBBLE_METHODS.get(method) if bubbles else None) or METHODS[base]
-    spec = _ours_cnn(arg) if arg else factory()
+    spec = _ours_learned(arg, *LEARNED[base]) if arg else factory()
     say = progress or (lambda _msg: None)
     conditions: list[Any] = []
     overlay: Callable[..., Any] | None = None

@@ -17,10 +17,12 @@ from numba import njit
 
 @njit(cache=True, boundscheck=False, fastmath=True)
 def feature_cost_row(
-    fl, fr, y, min_disp, scale, use_range, lo_row, hi_row, out, flt, frt
+    fl, fr, y, min_disp, scale, use_range, lo_row, hi_row, out, flt, frt, lut, fused
 ):  # pragma: no cover - compiled
     """Row y: fl, fr float32 (F, H, W); out uint8 (W, D); lo_row/hi_row int32 (W,)
-    absolute inclusive ranges (read when use_range).
+    absolute inclusive ranges (read when use_range). fused: ``out`` holds census costs
+    (0..64) on entry and each becomes ``lut[census, round(scale (1 - cos))]`` (lut uint8
+    (65, 256), ``edge.stereo.fused``); else lut is unused.
 
     Scratch: flt float32 (W, F), frt float32 (F, W + D + |min_disp|). The right row is
     transposed and padded with column 0 on the left (and W - 1 on the right, for negative
@@ -49,18 +51,19 @@ def feature_cost_row(
         # the full range in its own loop: with range-dependent bounds in the same loop,
         # LLVM vectorised none of it (measured 5x slower)
         for x in range(W):
-            _dot_row(flt, frt, x, P + x - min_disp, 0, D, scale, acc, out)
+            _dot_row(flt, frt, x, P + x - min_disp, 0, D, scale, acc, out, lut, fused)
         return
     for x in range(W):
         k0 = max(lo_row[x] - min_disp, 0)
         k1 = min(hi_row[x] - min_disp + 1, D)
         if k1 > k0:
-            _dot_row(flt, frt, x, P + x - min_disp, k0, k1, scale, acc, out)
+            _dot_row(flt, frt, x, P + x - min_disp, k0, k1, scale, acc, out, lut, fused)
 
 
 @njit(cache=True, boundscheck=False, fastmath=True, inline="always")
-def _dot_row(flt, frt, x, base, k0, k1, scale, acc, out):  # pragma: no cover - compiled
-    """out[x, k] for k0 <= k < k1: cosine cost of left pixel x against right column base - k."""
+def _dot_row(flt, frt, x, base, k0, k1, scale, acc, out, lut, fused):  # pragma: no cover
+    """out[x, k] for k0 <= k < k1: cosine cost of left pixel x against right column base - k
+    (fused: looked up with the census cost already in out[x, k])."""
     F = flt.shape[1]
     for k in range(k0, k1):
         acc[k] = np.float32(0.0)
@@ -68,6 +71,12 @@ def _dot_row(flt, frt, x, base, k0, k1, scale, acc, out):  # pragma: no cover - 
         a = flt[x, c]
         for k in range(k0, k1):
             acc[k] += a * frt[c, np.uint64(base - k)]
+    if fused:
+        for k in range(k0, k1):
+            v = (np.float32(1.0) - acc[k]) * scale + np.float32(0.5)
+            q = np.uint8(min(max(v, np.float32(0.0)), np.float32(255.0)))
+            out[x, k] = lut[out[x, k], q]
+        return
     for k in range(k0, k1):
         v = (np.float32(1.0) - acc[k]) * scale + np.float32(0.5)
         out[x, k] = np.uint8(min(max(v, np.float32(0.0)), np.float32(255.0)))
@@ -89,6 +98,9 @@ def feature_cost_volume(
     flt = np.empty((W, F), np.float32)
     frt = np.empty((F, W + D + abs(min_disp)), np.float32)
     nr = np.zeros(W, np.int32)
+    lut = np.zeros((1, 1), np.uint8)
     for y in range(H):
-        feature_cost_row(fl, fr, y, min_disp, np.float32(scale), False, nr, nr, out[y], flt, frt)
+        feature_cost_row(
+            fl, fr, y, min_disp, np.float32(scale), False, nr, nr, out[y], flt, frt, lut, False
+        )
     return out

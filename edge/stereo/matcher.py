@@ -1,4 +1,4 @@
-"""StereoMatcher: census + 8-path SGM in a workspace allocated once.
+"""StereoMatcher: census (or learned, or fused) cost + 8-path SGM in a workspace allocated once.
 
     m = StereoMatcher(shape=(480, 640), max_disp=128)        # allocates everything here
     disp = m.compute(left, right)                            # float32 (H, W), NaN invalid
@@ -22,9 +22,24 @@ import numba
 import numpy as np
 
 from edge.stereo.census import CENSUS_BLOCKS, census_transform
+from edge.stereo.fused import Q_SCALE, FusedCost
 from edge.stereo.postprocess import MedianFilter, fill_invalid, remove_speckles, to_grey_into
-from edge.stereo.sgm import COST_CENSUS, COST_FEATURES, sgm_strips
+from edge.stereo.sgm import (
+    COST_CENSUS,
+    COST_FEATURES,
+    COST_FUSED,
+    CostSource,
+    Penalties,
+    Search,
+    Workspace,
+    no_features,
+    no_fusion,
+    sgm_strips,
+    uniform_table,
+)
 from edge.stereo.wta import lr_check
+
+PENALTY_RULES = ("uniform", "guided")
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,11 +49,23 @@ class SGMParams:
     The defaults are the best of a coordinate search on shared/data/stereo
     (``bench/sweep_ours.py``, mean bad-2.0 with ``fill``), the same procedure that picks
     OpenCV's settings in ``bench/sweep_opencv.py``.
+
+    penalties: "uniform" (one P1; P2 from ``p2_gamma`` and the left image's step) or
+    "guided" (MC-CNN's rule: P1 and P2 divided by q1 where the left or the right image steps
+    by more than ``guide_thresh`` grey levels along the path, by q1 q2 where both do; P1 of
+    the vertical paths divided by v; ``p2_gamma`` unused). The threshold is in grey levels
+    of the uint8 images, not of normalised ones (MC-CNN's 0.08 at a typical deviation of
+    50-60 grey levels is 4-5).
     """
 
     p1: int = 10
     p2: int = 100
     p2_gamma: float = 8.0  # grey levels: P2 falls halfway to P1 at this step; 0 = constant P2
+    penalties: str = "uniform"
+    q1: float = 4.0
+    q2: float = 2.0
+    guide_thresh: int = 5  # grey levels
+    v: float = 1.5
     uniqueness: int = 5  # percent; 0 disables the uniqueness test
     subpixel: bool = True
     lr_max_diff: float = 1.0  # px; negative disables the left-right check
@@ -59,6 +86,12 @@ class SGMParams:
             raise ValueError(f"speckle_size must be >= 0, got {self.speckle_size}")
         if self.median not in (0, 3, 5):
             raise ValueError(f"median must be 0 (off), 3 or 5, got {self.median}")
+        if self.penalties not in PENALTY_RULES:
+            raise ValueError(f"penalties must be one of {PENALTY_RULES}, got {self.penalties!r}")
+        if not (self.q1 >= 1 and self.q2 >= 1 and self.v >= 1):
+            raise ValueError(f"need q1, q2, v >= 1, got {self.q1}, {self.q2}, {self.v}")
+        if not 0 <= self.guide_thresh <= 255:
+            raise ValueError(f"guide_thresh must be in 0..255, got {self.guide_thresh}")
 
     def p2_lut(self) -> np.ndarray:
         """int16 (256,): P2 for each absolute intensity step along a path."""
@@ -68,6 +101,16 @@ class SGMParams:
         else:
             lut = self.p1 + (self.p2 - self.p1) * self.p2_gamma / (self.p2_gamma + step)
         return np.maximum(np.rint(lut), self.p1 + 1).astype(np.int16)
+
+    def guided_table(self) -> np.ndarray:
+        """int16 (2, 3, 2): [vertical path][steps above the threshold 0..2][P1, P2] of the
+        guided rule, rounded, at least 1."""
+        tab = np.empty((2, 3, 2), np.float64)
+        for vert in (0, 1):
+            for n, div in enumerate((1.0, self.q1, self.q1 * self.q2)):
+                tab[vert, n, 0] = self.p1 / div / (self.v if vert else 1.0)
+                tab[vert, n, 1] = self.p2 / div
+        return np.maximum(np.rint(tab), 1).astype(np.int16)
 
 
 def plan_strips(
@@ -120,7 +163,8 @@ class StereoMatcher:
     workspace_mb bounds all of the matcher's buffers; n_workers defaults to Numba's thread count;
     tile_rows forces a strip height (tests). feature_dim > 0 prepares for learned costs:
     ``compute(..., features=(fl, fr))`` with float32 (feature_dim, H, W) unit vectors; the
-    cost is round(feature_scale * (1 - cosine)).
+    cost is round(feature_scale * (1 - cosine)), or with ``fused`` the census and the
+    learned costs combined (``edge.stereo.fused``; feature_scale is then unused).
     """
 
     def __init__(
@@ -137,6 +181,7 @@ class StereoMatcher:
         tile_rows: int | None = None,
         feature_dim: int = 0,
         feature_scale: float = 32.0,
+        fused: FusedCost | None = None,
     ) -> None:
         H, W = (int(shape[0]), int(shape[1]))
         if H < 1 or W < 2:
@@ -148,6 +193,8 @@ class StereoMatcher:
             raise ValueError(f"disparity range {D} exceeds the image width {W}")
         if paths not in (4, 8):
             raise ValueError(f"paths must be 4 or 8, got {paths}")
+        if fused is not None and feature_dim < 1:
+            raise ValueError("a fused cost needs feature_dim > 0")
         self.shape = (H, W)
         self.min_disp = int(min_disp)
         self.max_disp = int(max_disp)
@@ -160,6 +207,7 @@ class StereoMatcher:
         per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4)  # grey, census, range, disp x2, ...
         per_image += H * W * MedianFilter.BYTES_PER_PIXEL if self.params.median else 0
         per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
+        per_worker += 16 * (W + D + abs(int(min_disp))) * 2  # guided penalty rows
         per_worker += max(int(feature_dim), 1) * (fw + W) * 4
         fixed = per_image + workers * per_worker
         budget = int(workspace_mb * 2**20) - fixed
@@ -176,8 +224,11 @@ class StereoMatcher:
         cached = plan_strips(H, W * D * 3, workers, budget, overlap, tile_rows)
         self.cost_cache = len(cached[0]) == len(self.strips)
         cw, ch = self.params.census_window
-        self._cost_out = cw * ch
+        self.fused = fused
+        self._fuse_lut = fused.table() if fused is not None else no_fusion()
+        self._cost_out = fused.max_cost if fused is not None else cw * ch
         self._p2lut = self.params.p2_lut()
+        self._guided_table = self.params.guided_table()
         nw = self.n_workers
         # --- the workspace: everything compute() touches, allocated once ---
         self._S = np.empty((nw, rows, W, D), np.int16)
@@ -187,6 +238,7 @@ class StereoMatcher:
         self._P = np.empty((nw, 6 * (W + 2) + 2, D + 2), np.int16)
         self._Mv = np.empty((nw, 6 * (W + 2) + 2), np.int16)
         self._rcost = np.empty((nw, W), np.int32)
+        self._G = np.empty((nw, 16, W + D + abs(self.min_disp)), np.int16)
         self._grey = np.empty((2, H, W), np.uint8)
         self._census = np.empty((2, H, W), np.uint64)
         self._census_scratch = np.empty((CENSUS_BLOCKS, W), np.uint8)
@@ -202,7 +254,8 @@ class StereoMatcher:
         nf = max(self.feature_dim, 1)
         self._frt = np.empty((nw, nf, fw), np.float32)
         self._flt = np.empty((nw, W if self.feature_dim else 1, nf), np.float32)
-        self._no_features = np.zeros((1, 1, 1), np.float32)
+        self._no_features = no_features()
+        self._uniform_table = uniform_table()
 
     @property
     def workspace_bytes(self) -> int:
@@ -217,6 +270,7 @@ class StereoMatcher:
                 self._P,
                 self._Mv,
                 self._rcost,
+                self._G,
                 self._flt,
                 self._frt,
                 self._grey,
@@ -229,6 +283,24 @@ class StereoMatcher:
                 self._queue,
             )
         ) + (self._median.nbytes if self._median is not None else 0)
+
+    def set_params(self, params: SGMParams, fused: FusedCost | None = None) -> None:
+        """New penalties and checks (and fused-cost constants, for a fused matcher) on the
+        same buffers (the tuning scripts); the census window and the median size stay."""
+        if (params.census_window, params.median) != (
+            self.params.census_window,
+            self.params.median,
+        ):
+            raise ValueError("set_params cannot change census_window or median")
+        if fused is not None:
+            if self.fused is None:
+                raise ValueError("this matcher was built without a fused cost")
+            self.fused = fused
+            self._fuse_lut = fused.table()
+            self._cost_out = fused.max_cost
+        self.params = params
+        self._p2lut = params.p2_lut()
+        self._guided_table = params.guided_table()
 
     @property
     def right_disparity(self) -> np.ndarray:
@@ -266,8 +338,8 @@ class StereoMatcher:
         disp_range: optional (lo, hi) integer maps (H, W) of the allowed disparities per pixel
         (inclusive, absolute values); empty ranges (lo > hi) give NaN. Returns ``out`` if
         given, else the matcher's buffer, valid until the next call. features: learned
-        (fl, fr) float32 (F, H, W) unit vectors replace the census cost (the images still
-        steer P2 and the grey conversion).
+        (fl, fr) float32 (F, H, W) unit vectors replace the census cost, or join it with
+        ``fused`` (the images still steer the penalties).
         """
         gl = self.as_grey(left, 0, "left")
         gr = self.as_grey(right, 1, "right")
@@ -293,19 +365,28 @@ class StereoMatcher:
                     raise ValueError("this matcher was built without feature_dim")
                 if f.shape != want or f.dtype != np.float32 or not f.flags.c_contiguous:
                     raise ValueError(f"{name} features must be C-contiguous float32 {want}")
-            mode = COST_FEATURES
-        else:
+            mode = COST_FEATURES if self.fused is None else COST_FUSED
+        elif self.fused is not None:
+            raise ValueError("this matcher's fused cost needs features")
+        if mode != COST_FEATURES:
             census_transform(gl, self.params.census_window, cl, self._census_scratch)
             census_transform(gr, self.params.census_window, cr, self._census_scratch)
-        sgm_strips(
-            mode, cl, cr, self._no_volume, fl, fr, np.float32(self.feature_scale), gl,
-            self.strips, self.min_disp,
-            self.paths == 8, p.p1, self._p2lut, p.uniqueness, p.subpixel, use_range,
-            self._range[0], self._range[1], self._cost_out, False,
-            self._S, self._T, self._crow, self._ccache, self.cost_cache, self._P, self._Mv,
-            self._rcost, self._flt, self._frt,
-            self._disp, self._disp_r,
+        scale = Q_SCALE if mode == COST_FUSED else self.feature_scale
+        guided = p.penalties == "guided"
+        src = CostSource(mode, cl, cr, self._no_volume, fl, fr, np.float32(scale), self._fuse_lut)
+        pen = Penalties(
+            gl, gr, np.int16(p.p1), self._p2lut, guided, np.int32(p.guide_thresh),
+            self._guided_table if guided else self._uniform_table,
         )  # fmt: skip
+        opt = Search(
+            self.min_disp, self.paths == 8, p.uniqueness, p.subpixel, use_range,
+            self._range[0], self._range[1], self._cost_out, False,
+        )  # fmt: skip
+        ws = Workspace(
+            self._S, self._T, self._crow, self._ccache, self.cost_cache, self._P, self._Mv,
+            self._rcost, self._flt, self._frt, self._G,
+        )  # fmt: skip
+        sgm_strips(src, pen, opt, ws, self.strips, self._disp, self._disp_r)
         if p.lr_max_diff >= 0:
             lr_check(self._disp, self._disp_r, np.float32(p.lr_max_diff))
         if p.speckle_size > 0:
