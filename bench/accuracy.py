@@ -4,7 +4,8 @@ The same runs as ``auv-edge eval DATA_DIR --method M [--bubbles]``: every scene 
 folder, unweighted means over scenes (bubble runs: of the mean over the 8 conditions of
 ``edge.sim.bubbles.PAPER_CONDITIONS``, seed 0, scored against the clean GT). OpenCV uses its
 clean-tuned settings on clean images and its bubble-tuned ones with bubbles (``best_params``;
-the report's ``params_tuned_on`` says which); ours uses ``SGMParams(fill=True)`` (dense).
+the report's ``params_tuned_on`` says which); ours is filled (dense), and the map before the
+fill is scored too ("unfilled": invalid counted as bad, density, bad-2 among valid pixels).
 
     .venv/bin/python bench/accuracy.py [--data-dir ../shared/data/stereo] [--json OUT]
 """
@@ -46,13 +47,17 @@ def render(doc: dict[str, Any]) -> str:
                 _pct(m["bad_1"]),
                 _pct(m["bad_2_nonocc"]),
                 _pct(m["density"]),
+                _pct(m.get("bad_2_raw")),
+                _pct(m.get("density_raw")),
+                _pct(m.get("bad_2_valid")),
                 "–" if m["mean_abs_err"] is None else f"{m['mean_abs_err']:.3f}",
                 f"{m['runtime_s']:.3f}",
                 r["settings"].get("params_tuned_on", "–"),
             ]
         )
-    head = ["method", "images", "bad-2 %", "bad-1 %", "bad-2 nonocc %", "density %", "MAE px"]
-    t1 = md_table([*head, "s/pair", "OpenCV params"], rows, "llrrrrrrl")
+    head = ["method", "images", "bad-2 %", "bad-1 %", "bad-2 nonocc %", "density %"]
+    head += ["unfilled: bad-2 %", "density %", "bad-2 of valid %", "MAE px"]
+    t1 = md_table([*head, "s/pair", "OpenCV params"], rows, "llrrrrrrrrrl")
     bub = [r for r in doc["runs"] if r["bubbles"]]
     if not bub:
         return t1

@@ -5,7 +5,9 @@ The Adirondack pair resized to 640x480 (grey). Each method is built once (models
 buffers allocated), then called round-robin: ``--warmup`` rounds untimed, ``--calls``
 timed; medians in ms and frames per second. The CNN pipeline's per-stage medians
 (segmentation, features, cost + SGM) come from its ``timings``. ORT uses the same
-threads as Numba (2 on this machine), spinning off.
+threads as Numba (2 on this machine), spinning off. Issue 15's variants (the CNN cost with
+guided penalties, the fused cost uniform and guided) run in the same rounds; their cost + SGM
++ post medians are reported beside the plain CNN path's, and as a ratio to it.
 
     .venv/bin/python bench/cnn_speed.py [--model msnet3] [--calls 7]
 """
@@ -33,6 +35,11 @@ from edge.eval.baselines import best_params  # noqa: E402
 from edge.pipeline import DEFAULT_CNN, StereoPipeline  # noqa: E402
 
 W, H, D = 640, 480, 128
+VARIANTS = (  # (name, cost, penalties) beside the plain CNN path
+    ("cnn-guided", "cnn", "guided"),
+    ("fused", "fused", "uniform"),
+    ("fused-guided", "fused", "guided"),
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -54,14 +61,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     hh = build_opencv("hh", best_params("hh"), D)
     fx = cnn.extractor
     assert fx is not None
+    variants = {"cnn": cnn}
+    for name, cost, pen in VARIANTS:
+        variants[name] = StereoPipeline((H, W), D, cost=cost, penalties=pen, model=fx.model,
+                                        threads=threads, tile_rows=args.tile_rows)  # fmt: skip
     fns: dict[str, Callable[[], Any]] = {
         "features": lambda: fx(left, right),
-        "cnn": lambda: cnn.process(left, right),
+        **{k: (lambda p=p: p.process(left, right)) for k, p in variants.items()},
         "census": lambda: census.process(left, right),
         "opencv-hh": lambda: hh.compute(left, right),
     }
     times: dict[str, list[float]] = {k: [] for k in fns}
     stages: dict[str, list[float]] = {"features": [], "match": []}
+    match: dict[str, list[float]] = {k: [] for k in variants}
     for i in range(args.warmup + args.calls):
         for name, fn in fns.items():
             t0 = time.perf_counter()
@@ -69,10 +81,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             dt = time.perf_counter() - t0
             if i >= args.warmup:
                 times[name].append(dt)
+                if name in variants:
+                    match[name].append(variants[name].timings.match)
                 if name == "cnn":
                     stages["features"].append(cnn.timings.features)
                     stages["match"].append(cnn.timings.match)
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
+    match_ms = {k: float(np.median(v)) * 1e3 for k, v in match.items()}
     doc = {
         "machine": info,
         "size": [W, H, D],
@@ -83,6 +98,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "ort_threads": threads,
         "median_ms": med,
         "cnn_stage_median_ms": {k: float(np.median(v)) * 1e3 for k, v in stages.items()},
+        "match_median_ms": match_ms,
+        "match_ratio_to_cnn": {k: v / match_ms["cnn"] for k, v in match_ms.items()},
         "fps_cnn": 1e3 / med["cnn"],
         "cost_cache": cnn.matcher.cost_cache,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -104,6 +121,10 @@ def render(doc: dict[str, Any]) -> str:
         ["stereo --cost census", f"{m['census']:.0f}", f"{1e3 / m['census']:.2f}"],
         ["OpenCV MODE_HH", f"{m['opencv-hh']:.0f}", f"{1e3 / m['opencv-hh']:.2f}"],
     ]
+    for k, v in doc.get("match_median_ms", {}).items():
+        if k != "cnn":
+            r = doc["match_ratio_to_cnn"][k]
+            rows.append([f"stereo --cost {k}: cost + SGM + post", f"{v:.0f}", f"{r:.2f}x cnn's"])
     W, H, D = doc["size"]
     return (
         md_table([f"{W}x{H}x{D}, {doc['model']}", "median ms", "frames/s"], rows)

@@ -42,9 +42,15 @@ from bench._common import load_average, load_pair, machine, md_table, write_json
 from edge.eval.baselines import Mode, OpenCVParams, best_params  # noqa: E402
 
 SIZES: tuple[tuple[int, int, int], ...] = ((640, 480, 128), (1024, 768, 256))  # W, H, D
-METHODS = ("ours-8", "opencv-hh", "ours-4", "opencv-sgbm")  # call order within a round
+# call order within a round; ours-8g: 8 paths with the image-guided penalties (issue 15)
+METHODS = ("ours-8", "opencv-hh", "ours-4", "opencv-sgbm", "ours-8g")
 # (ours, opencv) pairs reported, per size
-PAIRS = (("ours-8", "opencv-hh"), ("ours-8", "opencv-sgbm"), ("ours-4", "opencv-sgbm"))
+PAIRS = (
+    ("ours-8", "opencv-hh"),
+    ("ours-8", "opencv-sgbm"),
+    ("ours-4", "opencv-sgbm"),
+    ("ours-8g", "opencv-hh"),
+)
 NOISY = 0.10  # a method's timings are flagged when (p75 - p25) / median exceeds this
 
 Fn = Callable[[], object]
@@ -74,9 +80,13 @@ def build_all(width: int, height: int, max_disp: int) -> dict[str, Fn]:
 
     left, right = load_pair(width, height)
     fns: dict[str, Fn] = {}
-    for paths in (8, 4):
-        m = StereoMatcher(shape=(height, width), max_disp=max_disp, paths=paths, params=SGMParams())
-        fns[f"ours-{paths}"] = lambda m=m: m.compute(left, right)
+    for name, paths, params in (
+        ("ours-8", 8, SGMParams()),
+        ("ours-4", 4, SGMParams()),
+        ("ours-8g", 8, SGMParams(penalties="guided")),
+    ):
+        m = StereoMatcher(shape=(height, width), max_disp=max_disp, paths=paths, params=params)
+        fns[name] = lambda m=m: m.compute(left, right)
     for mode in ("hh", "sgbm"):
         cv = build_opencv(mode, best_params(mode), max_disp)  # type: ignore[arg-type]
         fns[f"opencv-{mode}"] = lambda cv=cv: cv.compute(left, right)
@@ -152,7 +162,7 @@ def render(doc: dict[str, Any]) -> str:
         body.append(
             [
                 r["size"],
-                f"{r['ours']} paths".replace("ours-", "ours "),
+                f"{r['ours']} paths".replace("ours-", "ours ").replace("g paths", " paths guided"),
                 r["opencv"].replace("opencv-", "OpenCV MODE_").upper().replace("OPENCV", "OpenCV"),
                 f"{r['ours_ms']:.1f}",
                 f"{r['opencv_ms']:.1f}",
@@ -229,7 +239,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "settings": {
             "pair": "middlebury2014/Adirondack, grey, INTER_AREA to 640x480, INTER_LINEAR to "
             "1024x768",
-            "ours": "StereoMatcher(paths=8|4, params=SGMParams(), workspace_mb=192), compute()",
+            "ours": "StereoMatcher(paths=8|4, params=SGMParams(), workspace_mb=160), compute(); "
+            "ours-8g: params=SGMParams(penalties='guided')",
             "opencv": {m: best_params(m).to_json() for m in ("hh", "sgbm")},  # type: ignore[arg-type]
             "opencv_call": "StereoSGBM created once, compute() on unpadded images (pad_left "
             "not applied), int16 output",

@@ -36,12 +36,16 @@ class Method:
     """A runnable method: its settings (for the report) and a per-shape builder.
 
     ``build((H, W), max_disp)`` may allocate a workspace; the returned function is timed.
-    ``warmup``: run the first scene once untimed (JIT compilation).
+    ``warmup``: run the first scene once untimed (JIT compilation). ``fill``: the function
+    returns the checked, unfilled map; the runner scores it (``*_raw``, ``bad_2_valid``) and
+    then fills a copy with ``fill_invalid`` (the matcher's own last step, timed) for the
+    main scores, so one run gives both.
     """
 
     settings: dict[str, Any]
     build: Callable[[tuple[int, int], int], DisparityFn]
     warmup: bool = False
+    fill: bool = False
 
 
 def _opencv(mode: Mode, bubbles: bool = False) -> Method:
@@ -64,13 +68,15 @@ def _ours(median: int = 0, penalties: str = "uniform") -> Method:
     from edge.pipeline import default_params
     from edge.stereo import StereoMatcher
 
-    # dense output, as the metric counts invalid pixels as bad (OpenCV's best is dense too)
-    params = replace(default_params("census", penalties), fill=True, median=median)
+    # dense output, as the metric counts invalid pixels as bad (OpenCV's best is dense too);
+    # the runner fills, so the map before the fill is scored too
+    params = replace(default_params("census", penalties), median=median)
 
     def build(shape: tuple[int, int], max_disp: int) -> DisparityFn:
         return StereoMatcher(shape=shape, max_disp=max_disp, paths=8, params=params).compute
 
-    return Method(settings={"paths": 8, **asdict(params)}, build=build, warmup=True)
+    settings = {"paths": 8, **asdict(params), "fill": True}
+    return Method(settings=settings, build=build, warmup=True, fill=True)
 
 
 def _ours_learned(
@@ -81,7 +87,7 @@ def _ours_learned(
 
     name = model or DEFAULT_CNN
     mf = load_model(name)  # fails here, before any scene, if the file is missing or corrupt
-    params = replace(default_params(cost, penalties), fill=True)
+    params = default_params(cost, penalties)  # filled by the runner (Method.fill)
 
     def build(shape: tuple[int, int], max_disp: int) -> DisparityFn:
         return StereoPipeline(shape, max_disp, cost=cost, model=mf, params=params).process
@@ -89,7 +95,8 @@ def _ours_learned(
     settings = {"paths": 8, "cost": cost, "model": mf.path.name, "sha256": mf.sha256}
     if cost == "fused":
         settings["fused"] = asdict(FUSED_COST)
-    return Method(settings={**settings, **asdict(params)}, build=build, warmup=True)
+    settings = {**settings, **asdict(params), "fill": True}
+    return Method(settings=settings, build=build, warmup=True, fill=True)
 
 
 def _ours_cnn(model: str | None = None) -> Method:
@@ -142,6 +149,11 @@ class Row:
     max_disp: int | None = None
     n_gt: int | None = None
     coverage: float | None = None
+    # methods that fill (Method.fill): the map before the fill, invalid counted as bad,
+    # its density, and bad-2 among its valid pixels; None for the others
+    bad_2_raw: float | None = None
+    density_raw: float | None = None
+    bad_2_valid: float | None = None
 
 
 @dataclass
@@ -217,13 +229,15 @@ def evaluate(
             fn(to_grey(sc.left), to_grey(sc.right))
             warm = True
         if overlay is None:
-            row = _run(sc, fn, sc.left, sc.right, sc.name)
+            row = _run(sc, fn, sc.left, sc.right, sc.name, fill=spec.fill)
         else:
             per: list[Row] = []
             for k, cond in enumerate(conditions):
                 s = condition_seed(seed, sc.name, k)
                 lb, rb, cov = overlay(sc.left, sc.right, cond, scene_max_disp=sc.gt_max, seed=s)
-                per.append(_run(sc, fn, lb, rb, sc.name, coverage=float(np.mean(cov))))
+                per.append(
+                    _run(sc, fn, lb, rb, sc.name, coverage=float(np.mean(cov)), fill=spec.fill)
+                )
                 cells.append((str(cond.name), s, per[-1]))
             row = _mean_row(sc.name, per, max_disp=sc.max_disp, n_gt=per[0].n_gt)
         rows.append(row)
@@ -278,11 +292,25 @@ def _run(
     right: np.ndarray,
     name: str,
     coverage: float | None = None,
+    fill: bool = False,
 ) -> Row:
     gl, gr = to_grey(left), to_grey(right)
     t0 = time.perf_counter()
     disp = fn(gl, gr)
     dt = time.perf_counter() - t0
+    raw: dict[str, float | None] = {}
+    if fill:
+        from edge.stereo.postprocess import fill_invalid
+
+        r = score(disp, sc.gt)
+        both = np.isfinite(sc.gt) & np.isfinite(disp)
+        n = int(np.count_nonzero(both))
+        bad_v = float(np.mean(np.abs(disp[both] - sc.gt[both]) > 2.0)) if n else float("nan")
+        raw = {"bad_2_raw": r.bad_2, "density_raw": r.density, "bad_2_valid": bad_v}
+        t1 = time.perf_counter()
+        disp = np.array(disp, np.float32)  # the matcher's buffer stays as it returned it
+        fill_invalid(disp)
+        dt += time.perf_counter() - t1
     s = score(disp, sc.gt, sc.mask_nonocc)
     return Row(
         name=name,
@@ -295,6 +323,7 @@ def _run(
         max_disp=sc.max_disp,
         n_gt=s.n_gt,
         coverage=coverage,
+        **raw,
     )
 
 
@@ -316,6 +345,9 @@ def _mean_row(
         max_disp=max_disp,
         n_gt=n_gt,
         coverage=avg("coverage"),
+        bad_2_raw=avg("bad_2_raw"),
+        density_raw=avg("density_raw"),
+        bad_2_valid=avg("bad_2_valid"),
     )
 
 

@@ -50,3 +50,35 @@ def test_cnn_pipeline_runs_a_real_onnx_model(tmp_path: Path) -> None:
     assert again is buf  # the matcher's buffer, reused
     with pytest.raises(ValueError, match="cost"):
         StereoPipeline((64, 120), 32, cost="sad")
+
+
+def test_every_cost_and_rule_has_settings_and_the_config_takes_fused() -> None:
+    from edge.core.config import StereoConfig
+    from edge.pipeline import COSTS, default_params
+
+    for cost in COSTS:
+        assert default_params(cost).penalties == "uniform"
+        assert default_params(cost, "guided").penalties == "guided"
+    with pytest.raises(ValueError, match="no settings"):
+        default_params("census", "adaptive")
+    assert StereoConfig(cost="fused").cost == "fused"
+
+
+def test_fused_pipeline_runs_a_real_onnx_model(tmp_path: Path) -> None:
+    torch = pytest.importorskip("torch", reason="exporting a test model needs torch")
+    from models.export import export_onnx
+    from models.msnet import MSNet
+
+    torch.manual_seed(0)
+    net = MSNet(2, ch=8, depth=2, feat=8)
+    arch = {**net.config, "receptive_field_px": net.receptive_field}
+    path = tmp_path / "m.onnx"
+    export_onnx(net, torch.zeros(1, 1, 32, 32), path, {"architecture": arch},
+                output_names=("features",))  # fmt: skip
+    left, right = _pair()
+    pipe = StereoPipeline((64, 120), 32, cost="fused", penalties="guided", model=path,
+                          threads=1, tile_rows=16)  # fmt: skip
+    assert pipe.matcher.fused is not None and pipe.matcher.params.penalties == "guided"
+    disp = pipe.process(left, right)
+    inner = disp[8:-8, 40:-8]
+    assert np.nanmedian(np.abs(inner - 7)) < 0.5  # census carries an untrained net

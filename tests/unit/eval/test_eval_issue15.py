@@ -1,0 +1,42 @@
+"""Issue 15's evaluation: guided and fused methods, and the unfilled map scored beside."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.core.errors import ConfigError
+from edge.eval.datasets import load_scene
+from edge.eval.metrics import score
+from edge.eval.runner import evaluate
+from edge.formats.images import to_grey
+
+
+def test_ours_scores_the_unfilled_map_beside_the_filled_one(png8_scene: Path) -> None:
+    from edge.stereo import SGMParams, StereoMatcher
+
+    rep = evaluate(png8_scene.parents[1], "ours")
+    m = rep.mean
+    assert m.bad_2_raw is not None and m.density_raw is not None and m.bad_2_valid is not None
+    assert 0 < m.density_raw <= m.density and m.bad_2 <= m.bad_2_raw
+    # the runner's fill is the matcher's own: the main scores are what fill=True gives
+    sc = load_scene(png8_scene)
+    dense = StereoMatcher(sc.shape, sc.max_disp, params=SGMParams(fill=True))
+    d = dense.compute(to_grey(sc.left), to_grey(sc.right))
+    assert score(d, sc.gt).bad_2 == pytest.approx(m.bad_2, abs=1e-12)
+    assert rep.settings["fill"] is True
+
+
+def test_guided_method_runs_and_differs_from_uniform(png8_scene: Path) -> None:
+    data = png8_scene.parents[1]
+    uni = evaluate(data, "ours")
+    gd = evaluate(data, "ours-guided")
+    assert gd.settings["penalties"] == "guided" and uni.settings["penalties"] == "uniform"
+    assert np.isfinite(gd.mean.bad_2) and gd.mean.density_raw is not None
+
+
+def test_model_argument_only_for_learned_methods(png8_scene: Path) -> None:
+    with pytest.raises(ConfigError, match="unknown"):
+        evaluate(png8_scene.parents[1], "ours-guided:msnet1_trans")
