@@ -42,8 +42,8 @@ CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 # Issue 15: the image-guided penalties (MC-CNN's rule) per cost and the fused cost, tuned on
 # training scenes with bench/tune_cnn.py (BENCHMARKS.md "Issue 15" has the grids and the
 # figures looked at); never on the validation or blind pairs.
-CENSUS_GUIDED = SGMParams(p1=10, p2=100, penalties="guided", q1=4.0, q2=2.0, guide_thresh=5)
-CNN_GUIDED = replace(CNN_PARAMS, penalties="guided", q1=4.0, q2=2.0, guide_thresh=5)
+CENSUS_GUIDED = SGMParams(p1=24, p2=160, penalties="guided", q1=2.0, q2=1.5, guide_thresh=20)
+CNN_GUIDED = SGMParams(p1=48, p2=384, penalties="guided", q1=4.0, q2=2.0, guide_thresh=10, v=1.0)
 FUSED_COST = FusedCost(lambda_census=20.0, lambda_cnn=0.5, weight=1.0)
 FUSED_PARAMS = SGMParams(p1=10, p2=100, p2_gamma=8.0, uniqueness=5)
 FUSED_GUIDED = replace(FUSED_PARAMS, penalties="guided", q1=4.0, q2=2.0, guide_thresh=5)

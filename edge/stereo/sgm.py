@@ -337,10 +337,11 @@ def aggregate_volume(
     if paths not in (4, 8):
         raise ValueError(f"paths must be 4 or 8, got {paths}")
     guided = table is not None
-    if guided and (grey_r is None or grey_r.shape != (H, W) or grey_r.dtype != np.uint8):
-        raise ValueError("the guided rule needs grey_r uint8 (H, W) matching the cost volume")
-    if guided and (np.shape(table) != (2, 3, 2)):
-        raise ValueError(f"table must be (2, 3, 2), got {np.shape(table)}")
+    if table is not None:
+        if grey_r is None or grey_r.shape != (H, W) or grey_r.dtype != np.uint8:
+            raise ValueError("the guided rule needs grey_r uint8 (H, W) matching the cost volume")
+        if table.shape != (2, 3, 2):
+            raise ValueError(f"table must be (2, 3, 2), got {table.shape}")
     dummy_c = np.zeros((H, W), np.uint64)
     rng = np.zeros((H, W), np.int32)
     src = CostSource(COST_VOLUME, dummy_c, dummy_c, np.ascontiguousarray(cost), no_features(),
