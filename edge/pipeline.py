@@ -44,9 +44,9 @@ CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 # figures looked at); never on the validation or blind pairs.
 CENSUS_GUIDED = SGMParams(p1=24, p2=160, penalties="guided", q1=2.0, q2=1.5, guide_thresh=20)
 CNN_GUIDED = SGMParams(p1=48, p2=384, penalties="guided", q1=4.0, q2=2.0, guide_thresh=10, v=1.0)
-FUSED_COST = FusedCost(lambda_census=20.0, lambda_cnn=0.5, weight=1.0)
-FUSED_PARAMS = SGMParams(p1=10, p2=100, p2_gamma=8.0, uniqueness=5)
-FUSED_GUIDED = replace(FUSED_PARAMS, penalties="guided", q1=4.0, q2=2.0, guide_thresh=5)
+FUSED_COST = FusedCost(lambda_census=160.0, lambda_cnn=4.0, weight=1.0)
+FUSED_PARAMS = SGMParams(p1=16, p2=160, p2_gamma=8.0, uniqueness=5)
+FUSED_GUIDED = SGMParams(p1=32, p2=160, penalties="guided", q1=4.0, q2=1.5, guide_thresh=10, v=1.0)
 COSTS = ("census", "cnn", "fused")
 
 _DEFAULTS = {
