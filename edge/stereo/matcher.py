@@ -207,7 +207,7 @@ class StereoMatcher:
         per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4)  # grey, census, range, disp x2, ...
         per_image += H * W * MedianFilter.BYTES_PER_PIXEL if self.params.median else 0
         per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
-        per_worker += 16 * (W + D + abs(int(min_disp))) * 2  # guided penalty rows
+        per_worker += 17 * (W + D + abs(int(min_disp))) * 2  # guided penalty rows
         per_worker += max(int(feature_dim), 1) * (fw + W) * 4
         fixed = per_image + workers * per_worker
         budget = int(workspace_mb * 2**20) - fixed
@@ -238,7 +238,7 @@ class StereoMatcher:
         self._P = np.empty((nw, 6 * (W + 2) + 2, D + 2), np.int16)
         self._Mv = np.empty((nw, 6 * (W + 2) + 2), np.int16)
         self._rcost = np.empty((nw, W), np.int32)
-        self._G = np.empty((nw, 16, W + D + abs(self.min_disp)), np.int16)
+        self._G = np.empty((nw, 17, W + D + abs(self.min_disp)), np.int16)
         self._grey = np.empty((2, H, W), np.uint8)
         self._census = np.empty((2, H, W), np.uint64)
         self._census_scratch = np.empty((CENSUS_BLOCKS, W), np.uint8)

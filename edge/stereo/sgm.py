@@ -95,8 +95,8 @@ class Workspace(NamedTuple):
     Ccache uint8 (>= rows, W, D) with use_cache (the forward pass keeps each row's costs for
     the backward pass; Crow is then unused); P int16 (6 (W + 2) + 2, D + 2) path vectors and
     Mv int16 (6 (W + 2) + 2,) their minima; rcost int32 (W,); flt float32 (W, F) and frt
-    float32 (F, W + D + |min_disp|) the feature cost's; G int16 (16, W + D + |min_disp|) the
-    guided penalties of one row (``_guide_rows``).
+    float32 (F, W + D + |min_disp|) the feature cost's; G int16 (17, W + D + |min_disp|) the
+    guided penalties of one row and a scratch row (``_guide_rows``).
     """
 
     S: np.ndarray
@@ -124,7 +124,7 @@ def _limit_row(Crow, lo_row, hi_row, min_disp, cost_out):  # pragma: no cover
                 Crow[x, k] = cost_out
 
 
-@njit(cache=True, boundscheck=False)
+@njit(cache=True, boundscheck=False, fastmath=True)
 def _guide_rows(pen, y, yp, backward, min_disp, G):  # pragma: no cover
     """The guided P1 and P2 of row y for each disparity, for the four paths of one pass.
 
@@ -132,7 +132,8 @@ def _guide_rows(pen, y, yp, backward, min_disp, G):  # pragma: no cover
     3 diagonal from xe, as ``sgm_strip`` numbers them), left step e1 (D1 > thresh) and c (0
     P1, 1 P2), the penalty at right column xr in entry j = W - 1 + R0 - xr (R0 =
     max(-min_disp, 0)): reversed, so that a pixel's disparities read one increasing run. A
-    right step that leaves the image counts as above the threshold (as MC-CNN).
+    right step that leaves the image counts as above the threshold (as MC-CNN). Row 16 is
+    scratch (the right step of each entry, 0 or 1); every loop is branch-free and vectorises.
     """
     grey_r = pen.grey_r
     W = grey_r.shape[1]
@@ -148,15 +149,22 @@ def _guide_rows(pen, y, yp, backward, min_disp, G):  # pragma: no cover
             sx = -sx
         vert = 1 if r == 2 else 0
         for j in range(L):
-            xr = W - 1 + r0 - j
-            xn = xr - sx
-            e2 = 1
-            if 0 <= xr < W and 0 <= xn < W:
-                e2 = 1 if abs(np.int32(grey_r[y, xr]) - np.int32(grey_r[yn, xn])) > th else 0
-            for e1 in range(2):
-                row = 4 * r + 2 * e1
-                G[row, j] = tab[vert, e1 + e2, 0]
-                G[row + 1, j] = tab[vert, e1 + e2, 1]
+            G[16, j] = 1
+        row_y = grey_r[y]
+        row_n = grey_r[yn]
+        for xr in range(max(0, sx), min(W, W + sx)):  # both xr and xr - sx inside
+            d2 = abs(np.int16(row_y[xr]) - np.int16(row_n[xr - sx]))
+            G[16, np.uint64(W - 1 + r0 - xr)] = np.int16(d2 > th)
+        for e1 in range(2):
+            row = 4 * r + 2 * e1
+            a1 = tab[vert, e1, 0]
+            b1 = np.int16(tab[vert, e1 + 1, 0] - a1)
+            a2 = tab[vert, e1, 1]
+            b2 = np.int16(tab[vert, e1 + 1, 1] - a2)
+            for j in range(L):
+                e2 = G[16, j]
+                G[row, j] = np.int16(a1 + e2 * b1)
+                G[row + 1, j] = np.int16(a2 + e2 * b2)
 
 
 # fmt: off
@@ -357,7 +365,7 @@ def aggregate_volume(
         np.empty((1, W, D), np.uint8), np.empty((1, 1, W, D), np.uint8), False,
         np.empty((1, 6 * (W + 2) + 2, D + 2), np.int16), np.empty((1, 6 * (W + 2) + 2), np.int16),
         np.empty((1, W), np.int32), np.empty((1, 1, 1), np.float32),
-        np.empty((1, 1, 1), np.float32), np.empty((1, 16, W + D), np.int16),
+        np.empty((1, 1, 1), np.float32), np.empty((1, 17, W + D), np.int16),
     )  # fmt: skip
     strips = np.array([[0, H, 0, H]], np.int64)
     sgm_strips(src, pen, opt, ws, strips, np.empty((H, W), np.float32),
