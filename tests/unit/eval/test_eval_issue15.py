@@ -29,7 +29,7 @@ def test_ours_scores_the_unfilled_map_beside_the_filled_one(png8_scene: Path) ->
     assert rep.settings["fill"] is True
 
 
-def test_guided_method_runs_and_differs_from_uniform(png8_scene: Path) -> None:
+def test_guided_method_runs_with_the_guided_settings(png8_scene: Path) -> None:
     data = png8_scene.parents[1]
     uni = evaluate(data, "ours")
     gd = evaluate(data, "ours-guided")
