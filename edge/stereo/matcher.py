@@ -204,7 +204,8 @@ class StereoMatcher:
         workers = n_workers or numba.get_num_threads()
         # the budget covers every buffer: what is not S (per image and per worker) first
         fw = W + D + abs(int(min_disp)) if feature_dim else 1
-        per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4)  # grey, census, range, disp x2, ...
+        per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4 + 8)  # grey, census, range, disp x2,
+        # labels, queue, confidence x2
         per_image += H * W * MedianFilter.BYTES_PER_PIXEL if self.params.median else 0
         per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
         per_worker += 17 * (W + D + abs(int(min_disp))) * 2  # guided penalty rows
@@ -245,6 +246,7 @@ class StereoMatcher:
         self._range = np.zeros((2, H, W), np.int32)
         self._disp = np.empty((H, W), np.float32)
         self._disp_r = np.empty((H, W), np.float32)
+        self._conf = np.empty((2, H, W), np.float32)
         self._median = MedianFilter((H, W), self.params.median) if self.params.median else None
         self._labels = np.empty((H, W), np.int32)
         self._queue = np.empty(H * W, np.int32)
@@ -279,6 +281,7 @@ class StereoMatcher:
                 self._range,
                 self._disp,
                 self._disp_r,
+                self._conf,
                 self._labels,
                 self._queue,
             )
@@ -301,6 +304,13 @@ class StereoMatcher:
         self.params = params
         self._p2lut = params.p2_lut()
         self._guided_table = params.guided_table()
+
+    @property
+    def confidence(self) -> np.ndarray:
+        """float32 (2, H, W) of the last call: [0] the margin (s - b) / s of the aggregated
+        costs (1 unique .. 0 ambiguous), [1] the winner's matching cost over the largest
+        (0 perfect .. 1); ``edge.stereo.wta``. NaN where the disparity range was empty."""
+        return self._conf
 
     @property
     def right_disparity(self) -> np.ndarray:
@@ -386,7 +396,7 @@ class StereoMatcher:
             self._S, self._T, self._crow, self._ccache, self.cost_cache, self._P, self._Mv,
             self._rcost, self._flt, self._frt, self._G,
         )  # fmt: skip
-        sgm_strips(src, pen, opt, ws, self.strips, self._disp, self._disp_r)
+        sgm_strips(src, pen, opt, ws, self.strips, self._disp, self._disp_r, self._conf)
         if p.lr_max_diff >= 0:
             lr_check(self._disp, self._disp_r, np.float32(p.lr_max_diff))
         if p.speckle_size > 0:

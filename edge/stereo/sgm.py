@@ -169,9 +169,10 @@ def _guide_rows(pen, y, yp, backward, min_disp, G):  # pragma: no cover
 
 # fmt: off
 @njit(cache=True, boundscheck=False, fastmath=True)
-def sgm_strip(src, pen, opt, ws, r0, r1, o0, o1, out_l, out_r):  # pragma: no cover
+def sgm_strip(src, pen, opt, ws, r0, r1, o0, o1, out_l, out_r, out_c):  # pragma: no cover
     """Aggregate rows r0..r1-1 and write disparities of rows o0..o1-1 (r0 <= o0 < o1 <= r1)
-    into out_l / out_r float32 (H, W) (``wta_row``).
+    into out_l / out_r float32 (H, W) and the confidences into out_c float32 (2, H, W)
+    (margin, match: ``wta_row``).
 
     Vector (b * 3 + r) * (W + 2) + xx of ws.P holds direction r (the three non-horizontal
     ones) of row buffer b (double buffered) at column xx - 1, so columns 0 and W + 1 are
@@ -282,12 +283,13 @@ def sgm_strip(src, pen, opt, ws, r0, r1, o0, o1, out_l, out_r):  # pragma: no co
                         for k in range(D):
                             S[sy, x, k] = T[0, x, k]
             if backward and o0 <= y < o1:
-                wta_row(T[0], min_disp, opt.uniq, opt.lo[y], opt.hi[y], opt.use_range,
-                        opt.subpixel, out_l[y], ws.rcost, out_r[y])
+                wta_row(T[0], C, opt.cost_out, min_disp, opt.uniq, opt.lo[y], opt.hi[y],
+                        opt.use_range, opt.subpixel, out_l[y], ws.rcost, out_r[y], out_c[0, y],
+                        out_c[1, y])
 
 
 @njit(cache=True, parallel=True, boundscheck=False)
-def sgm_strips(src, pen, opt, ws, strips, out_l, out_r):  # pragma: no cover
+def sgm_strips(src, pen, opt, ws, strips, out_l, out_r, out_c):  # pragma: no cover
     """Run ``sgm_strip`` over strips in parallel, one workspace slot per worker.
 
     strips int64 (n, 4): rows (r0, r1, o0, o1) per strip. Worker w (0..S.shape[0]-1) takes
@@ -300,7 +302,7 @@ def sgm_strips(src, pen, opt, ws, strips, out_l, out_r):  # pragma: no cover
                          ws.Mv[w], ws.rcost[w], ws.flt[w], ws.frt[w], ws.G[w])
         for i in range(w, n, n_workers):
             sgm_strip(src, pen, opt, mine, strips[i, 0], strips[i, 1], strips[i, 2],
-                      strips[i, 3], out_l, out_r)
+                      strips[i, 3], out_l, out_r, out_c)
 # fmt: on
 
 
@@ -369,5 +371,5 @@ def aggregate_volume(
     )  # fmt: skip
     strips = np.array([[0, H, 0, H]], np.int64)
     sgm_strips(src, pen, opt, ws, strips, np.empty((H, W), np.float32),
-               np.empty((H, W), np.float32))  # fmt: skip
+               np.empty((H, W), np.float32), np.empty((2, H, W), np.float32))  # fmt: skip
     return ws.S[0]

@@ -1,4 +1,12 @@
-"""Winner-take-all with subpixel refinement and uniqueness; right-view disparities; LR check."""
+"""Winner-take-all with subpixel refinement, uniqueness and confidence; right-view
+disparities; LR check.
+
+Confidence (written per row by ``wta_row``, no volume kept): ``margin`` = (s - b) / s of the
+aggregated costs, b the best and s the best more than one step away from it (the
+uniqueness ratio, PKRN's form on the SGM sums; 0 = ambiguous, 1 = unique), and ``match`` =
+the winner's own matching cost before aggregation over the matcher's out-of-range cost (0 =
+a perfect match; for the CNN cost about (1 - cos) / 2: the learned cost's own confidence).
+"""
 
 from __future__ import annotations
 
@@ -11,15 +19,18 @@ _NONE = 2147483647
 
 @njit(cache=True, boundscheck=False, fastmath=True)
 def wta_row(
-    T, min_disp, uniq, lo_row, hi_row, use_range, subpixel, out_l, rcost, out_r
+    T, C, cost_max, min_disp, uniq, lo_row, hi_row, use_range, subpixel, out_l, rcost, out_r,
+    margin, match,
 ):  # pragma: no cover
-    """Winner-take-all for one row T (int16 (W, D)) of aggregated costs.
+    """Winner-take-all for one row T (int16 (W, D)) of aggregated costs; C uint8 (W, D) the
+    same row's matching costs, ``cost_max`` the out-of-range cost (``match``'s unit).
 
     Writes out_l float32 (W,): left disparity with parabola subpixel refinement, NaN when
     the range is empty or the winner is not unique (some cost more than one step away from
     the best is within ``uniq`` percent of it, as OpenCV); out_r float32 (W,): the integer
-    right-view disparity taken from the same costs, NaN where no left pixel maps. rcost
-    int32 (W,) is scratch. Cost and index are packed in one int32 (cost * 65536 + k) so a
+    right-view disparity taken from the same costs, NaN where no left pixel maps; margin and
+    match float32 (W,): the confidences of the module docstring (NaN where the range is
+    empty; written for pixels the uniqueness test rejects too). rcost int32 (W,) is scratch. Cost and index are packed in one int32 (cost * 65536 + k) so a
     plain min finds the first best, and unsigned indices skip Numba's wraparound test: both
     let LLVM vectorise the loops.
     """
@@ -35,6 +46,8 @@ def wta_row(
             hi = min(hi, hi_row[x] - min_disp)
         if lo > hi:
             out_l[x] = INVALID
+            margin[x] = INVALID
+            match[x] = INVALID
             continue
         packed = np.int32(_NONE)
         for k in range(lo, hi + 1):
@@ -48,26 +61,32 @@ def wta_row(
             xr = np.uint64(base - k)
             v = np.int32(np.int32(T[x, np.uint64(k)]) * np.int32(65536) + np.int32(k))
             rcost[xr] = min(rcost[xr], v)
-        if uniq > 0:
-            # the best and its two neighbours masked, a plain min, then restored: this
-            # vectorises; a select loop measured 2x and two loops around bk 2.6x slower
-            ka = max(bk - 1, lo)
-            kb = min(bk + 1, hi)
-            s0 = T[x, ka]
-            s1 = T[x, bk]
-            s2 = T[x, kb]
-            T[x, ka] = np.int16(32767)
-            T[x, bk] = np.int16(32767)
-            T[x, kb] = np.int16(32767)
-            second = np.int16(32767)
-            for k in range(lo, hi + 1):
-                second = min(second, T[x, np.uint64(k)])
-            T[x, kb] = s2
-            T[x, bk] = s1
-            T[x, ka] = s0
-            if np.int32(second) * (100 - uniq) < best * 100:
-                out_l[x] = INVALID
-                continue
+        # the best and its two neighbours masked, a plain min, then restored: this
+        # vectorises; a select loop measured 2x and two loops around bk 2.6x slower
+        ka = max(bk - 1, lo)
+        kb = min(bk + 1, hi)
+        s0 = T[x, ka]
+        s1 = T[x, bk]
+        s2 = T[x, kb]
+        T[x, ka] = np.int16(32767)
+        T[x, bk] = np.int16(32767)
+        T[x, kb] = np.int16(32767)
+        second = np.int16(32767)
+        for k in range(lo, hi + 1):
+            second = min(second, T[x, np.uint64(k)])
+        T[x, kb] = s2
+        T[x, bk] = s1
+        T[x, ka] = s0
+        # no second candidate (a range of <= 3 disparities) counts as unique
+        margin[x] = (
+            np.float32(1.0)
+            if second == 32767 or second <= 0
+            else np.float32(np.int32(second) - best) / np.float32(second)
+        )
+        match[x] = np.float32(C[x, np.uint64(bk)]) / np.float32(cost_max)
+        if uniq > 0 and np.int32(second) * (100 - uniq) < best * 100:
+            out_l[x] = INVALID
+            continue
         d = np.float32(bk)
         if subpixel and lo < bk < hi:
             cm = np.float32(T[x, bk - 1])

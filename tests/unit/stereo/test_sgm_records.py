@@ -70,6 +70,6 @@ def test_disparities_unchanged_on_shared_scenes(shared_stereo, scene, variant) -
 def test_kernel_takes_records() -> None:
     from edge.stereo import sgm
 
-    assert sgm.sgm_strips.py_func.__code__.co_argcount == 7
-    assert sgm.sgm_strip.py_func.__code__.co_argcount == 10
+    assert sgm.sgm_strips.py_func.__code__.co_argcount == 8
+    assert sgm.sgm_strip.py_func.__code__.co_argcount == 11
     assert set(sgm.Penalties._fields) >= {"p1", "p2lut", "guided", "thresh", "table"}
