@@ -116,3 +116,18 @@ def lr_check(disp_l, disp_r, max_diff):  # pragma: no cover
             dr = disp_r[y, xr]
             if np.isnan(dr) or abs(dr - d) > max_diff:
                 disp_l[y, x] = INVALID
+
+
+@njit(cache=True, parallel=True, boundscheck=False)
+def match_check(disp, match, max_match):  # pragma: no cover
+    """In place: NaN where the winner's matching cost ``match`` (float32 (H, W), the
+    matcher's ``confidence[1]``) is above ``max_match`` (a fraction of the out-of-range
+    cost); returns the number of pixels invalidated."""
+    H, W = disp.shape
+    n = np.zeros(H, np.int64)
+    for y in prange(H):
+        for x in range(W):
+            if not np.isnan(disp[y, x]) and match[y, x] > max_match:
+                disp[y, x] = INVALID
+                n[y] += 1
+    return n.sum()
