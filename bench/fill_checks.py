@@ -34,6 +34,7 @@ if str(REPO) not in sys.path:
 import numpy as np  # noqa: E402
 
 from bench._common import DATA_DIR  # noqa: E402
+from bench._fill_variants import BoundedFill, fill_directions, occlusion_mask  # noqa: E402
 from edge.eval.datasets import load_scene  # noqa: E402
 from edge.eval.runner import condition_seed  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
@@ -43,11 +44,6 @@ from edge.stereo import StereoMatcher  # noqa: E402
 from edge.stereo.postprocess import fill_invalid, remove_speckles  # noqa: E402
 from edge.stereo.wta import lr_check  # noqa: E402
 from models.stereo_data import VALIDATION, split_scenes  # noqa: E402
-
-try:  # the bounded fill, once it exists
-    from edge.stereo.postprocess import BoundedFill
-except ImportError:  # pragma: no cover
-    BoundedFill = None  # type: ignore[assignment,misc]
 
 METHODS = [(c, p) for c in ("census", "cnn", "fused") for p in ("uniform", "guided")]
 
@@ -86,10 +82,18 @@ def apply(raw: dict[str, Any], lr: float, uniq: float, match: float, fill: str) 
     H, W = d.shape
     remove_speckles(d, 50, np.float32(1.0), np.empty((H, W), np.int32), np.empty(H * W, np.int32))
     raw["checked"] = d.copy()
-    if fill == "rows":
-        fill_invalid(d)
+    if fill.startswith("dirs"):
+        occ = np.empty((H, W), np.uint8)
+        occlusion_mask(raw["disp"], raw["disp_r"], np.float32(max(lr, 0.0)), occ)
+        if fill.startswith("dirs-bg"):
+            occ[:] = 1  # every hole as an occlusion: the second-lowest everywhere
+        out = np.empty_like(d)
+        fill_directions(d, occ, int(fill.partition(":")[2] or 0), out)
+        return out
+    if fill.startswith("rows"):  # "rows" or "rows:MAX_RUN": the matcher's own fill
+        fill_invalid(d, int(fill.partition(":")[2] or 0))
     elif fill != "none":
-        kind, _, arg = fill.partition(":")
+        arg = fill.partition(":")[2]
         f = BoundedFill((H, W), **json.loads(arg or "{}"))
         d = f(d).copy()
     return d

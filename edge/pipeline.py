@@ -42,15 +42,24 @@ CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 # Issue 15: the image-guided penalties (MC-CNN's rule) per cost and the fused cost, tuned on
 # training scenes with bench/tune_cnn.py (BENCHMARKS.md "Issue 15" has the grids and the
 # figures looked at); never on the validation or blind pairs.
-CENSUS_GUIDED = SGMParams(p1=24, p2=160, penalties="guided", q1=2.0, q2=1.5, guide_thresh=20)
-CNN_GUIDED = SGMParams(p1=48, p2=384, penalties="guided", q1=4.0, q2=2.0, guide_thresh=10, v=1.0)
+# Issue 15 item 5: the checks (left-right tolerance, uniqueness, the winner's own cost) per
+# cost, tuned the same way (bench/fill_checks.py --split train; BENCHMARKS.md "Issue 15:
+# checks, confidence and fill"); a cost whose grid was flat keeps lr 1 / uniqueness 5.
+CENSUS_PARAMS = SGMParams(lr_max_diff=2.0, uniqueness=2, max_match=0.5)
+CENSUS_GUIDED = SGMParams(
+    p1=24, p2=160, penalties="guided", q1=2.0, q2=1.5, guide_thresh=20,
+    lr_max_diff=3.0, uniqueness=2, max_match=0.5,
+)  # fmt: skip
+CNN_GUIDED = SGMParams(
+    p1=48, p2=384, penalties="guided", q1=4.0, q2=2.0, guide_thresh=10, v=1.0, uniqueness=10
+)
 FUSED_COST = FusedCost(lambda_census=160.0, lambda_cnn=4.0, weight=1.0)
 FUSED_PARAMS = SGMParams(p1=16, p2=160, p2_gamma=8.0, uniqueness=5)
 FUSED_GUIDED = SGMParams(p1=32, p2=160, penalties="guided", q1=4.0, q2=1.5, guide_thresh=10, v=1.0)
 COSTS = ("census", "cnn", "fused")
 
 _DEFAULTS = {
-    ("census", "uniform"): SGMParams(),
+    ("census", "uniform"): CENSUS_PARAMS,
     ("census", "guided"): CENSUS_GUIDED,
     ("cnn", "uniform"): CNN_PARAMS,
     ("cnn", "guided"): CNN_GUIDED,
@@ -61,7 +70,7 @@ _DEFAULTS = {
 
 def default_params(cost: str, penalties: str = "uniform") -> SGMParams:
     """The tuned SGM settings of a cost ("census", "cnn", "fused") and a penalty rule
-    ("uniform": each cost's settings before issue 15; "guided": MC-CNN's rule)."""
+    ("uniform": each cost's penalties before issue 15; "guided": MC-CNN's rule)."""
     try:
         return _DEFAULTS[(cost, penalties)]
     except KeyError:
@@ -193,6 +202,7 @@ class StereoPipeline:
 
 __all__ = [
     "CENSUS_GUIDED",
+    "CENSUS_PARAMS",
     "CNN_GUIDED",
     "CNN_PARAMS",
     "COSTS",

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -38,14 +39,15 @@ class Method:
     ``build((H, W), max_disp)`` may allocate a workspace; the returned function is timed.
     ``warmup``: run the first scene once untimed (JIT compilation). ``fill``: the function
     returns the checked, unfilled map; the runner scores it (``*_raw``, ``bad_2_valid``) and
-    then fills a copy with ``fill_invalid`` (the matcher's own last step, timed) for the
-    main scores, so one run gives both.
+    then fills a copy with ``fill_invalid`` (the matcher's own last step, timed, runs longer
+    than ``fill_max_run`` px left invalid when > 0) for the main scores, so one run gives both.
     """
 
     settings: dict[str, Any]
     build: Callable[[tuple[int, int], int], DisparityFn]
     warmup: bool = False
     fill: bool = False
+    fill_max_run: int = 0
 
 
 def _opencv(mode: Mode, bubbles: bool = False) -> Method:
@@ -76,7 +78,7 @@ def _ours(median: int = 0, penalties: str = "uniform") -> Method:
         return StereoMatcher(shape=shape, max_disp=max_disp, paths=8, params=params).compute
 
     settings = {"paths": 8, **asdict(params), "fill": True}
-    return Method(settings=settings, build=build, warmup=True, fill=True)
+    return Method(settings, build, warmup=True, fill=True, fill_max_run=params.fill_max_run)
 
 
 def _ours_learned(
@@ -96,7 +98,7 @@ def _ours_learned(
     if cost == "fused":
         settings["fused"] = asdict(FUSED_COST)
     settings = {**settings, **asdict(params), "fill": True}
-    return Method(settings=settings, build=build, warmup=True, fill=True)
+    return Method(settings, build, warmup=True, fill=True, fill_max_run=params.fill_max_run)
 
 
 def _ours_cnn(model: str | None = None) -> Method:
@@ -228,16 +230,15 @@ def evaluate(
         if not warm:
             fn(to_grey(sc.left), to_grey(sc.right))
             warm = True
+        run = partial(_run, fill=spec.fill, max_run=spec.fill_max_run)
         if overlay is None:
-            row = _run(sc, fn, sc.left, sc.right, sc.name, fill=spec.fill)
+            row = run(sc, fn, sc.left, sc.right, sc.name)
         else:
             per: list[Row] = []
             for k, cond in enumerate(conditions):
                 s = condition_seed(seed, sc.name, k)
                 lb, rb, cov = overlay(sc.left, sc.right, cond, scene_max_disp=sc.gt_max, seed=s)
-                per.append(
-                    _run(sc, fn, lb, rb, sc.name, coverage=float(np.mean(cov)), fill=spec.fill)
-                )
+                per.append(run(sc, fn, lb, rb, sc.name, coverage=float(np.mean(cov))))
                 cells.append((str(cond.name), s, per[-1]))
             row = _mean_row(sc.name, per, max_disp=sc.max_disp, n_gt=per[0].n_gt)
         rows.append(row)
@@ -293,6 +294,7 @@ def _run(
     name: str,
     coverage: float | None = None,
     fill: bool = False,
+    max_run: int = 0,
 ) -> Row:
     gl, gr = to_grey(left), to_grey(right)
     t0 = time.perf_counter()
@@ -309,7 +311,7 @@ def _run(
         raw = {"bad_2_raw": r.bad_2, "density_raw": r.density, "bad_2_valid": bad_v}
         t1 = time.perf_counter()
         disp = np.array(disp, np.float32)  # the matcher's buffer stays as it returned it
-        fill_invalid(disp)
+        fill_invalid(disp, max_run)
         dt += time.perf_counter() - t1
     s = score(disp, sc.gt, sc.mask_nonocc)
     return Row(

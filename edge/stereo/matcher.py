@@ -37,7 +37,7 @@ from edge.stereo.sgm import (
     sgm_strips,
     uniform_table,
 )
-from edge.stereo.wta import lr_check
+from edge.stereo.wta import lr_check, match_check
 
 PENALTY_RULES = ("uniform", "guided")
 
@@ -66,13 +66,15 @@ class SGMParams:
     q2: float = 2.0
     guide_thresh: int = 5  # grey levels
     v: float = 1.5
-    uniqueness: int = 5  # percent; 0 disables the uniqueness test
+    uniqueness: int = 5  # percent; 0 disables the uniqueness test (confidence[0] < this / 100)
+    max_match: float = 1.0  # invalid where the winner's own cost (confidence[1]) is above; 1 off
     subpixel: bool = True
     lr_max_diff: float = 1.0  # px; negative disables the left-right check
     speckle_size: int = 50  # px; 0 disables speckle removal
     speckle_range: float = 1.0  # px: neighbours closer than this join a speckle region
     median: int = 0  # k x k median of the valid disparities after the checks (3 or 5); 0 = off
     fill: bool = False  # fill invalid pixels from the background side of each row (dense output)
+    fill_max_run: int = 0  # px: longer invalid runs stay invalid after the fill; 0 = fill all
     census_window: tuple[int, int] = (9, 7)
 
     def __post_init__(self) -> None:
@@ -82,6 +84,10 @@ class SGMParams:
             raise ValueError(f"p2_gamma must be >= 0, got {self.p2_gamma}")
         if not 0 <= self.uniqueness < 100:
             raise ValueError(f"uniqueness must be in [0, 100), got {self.uniqueness}")
+        if not 0 < self.max_match <= 1:
+            raise ValueError(f"max_match must be in (0, 1], got {self.max_match}")
+        if self.fill_max_run < 0:
+            raise ValueError(f"fill_max_run must be >= 0 (0: no bound), got {self.fill_max_run}")
         if self.speckle_size < 0:
             raise ValueError(f"speckle_size must be >= 0, got {self.speckle_size}")
         if self.median not in (0, 3, 5):
@@ -397,6 +403,8 @@ class StereoMatcher:
             self._rcost, self._flt, self._frt, self._G,
         )  # fmt: skip
         sgm_strips(src, pen, opt, ws, self.strips, self._disp, self._disp_r, self._conf)
+        if p.max_match < 1:
+            match_check(self._disp, self._conf[1], np.float32(p.max_match))
         if p.lr_max_diff >= 0:
             lr_check(self._disp, self._disp_r, np.float32(p.lr_max_diff))
         if p.speckle_size > 0:
@@ -407,7 +415,7 @@ class StereoMatcher:
         if self._median is not None:
             disp = self._median(disp)
         if p.fill:
-            fill_invalid(disp)
+            fill_invalid(disp, p.fill_max_run)
         if out is None:
             return disp
         np.copyto(out, disp)

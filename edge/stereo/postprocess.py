@@ -69,11 +69,13 @@ def to_grey_into(rgb, out):  # pragma: no cover
 
 
 @njit(cache=True, parallel=True, boundscheck=False)
-def fill_invalid(disp):  # pragma: no cover
+def fill_invalid(disp, max_run=0):  # pragma: no cover
     """In place: each run of invalid pixels in a row takes the smaller of the valid
     disparities at its two ends (the background: invalid pixels are mostly occlusions,
     which belong to the farther surface), or the one end a border run has. Rows with no
-    valid pixel stay invalid. Returns the number of pixels filled."""
+    valid pixel stay invalid, and so do runs longer than ``max_run`` px (> 0; 0 fills every
+    run): a wide hole is a region no check trusted, not a gap between two known surfaces.
+    Returns the number of pixels filled."""
     H, W = disp.shape
     filled = np.zeros(H, np.int64)
     for y in prange(H):
@@ -88,7 +90,7 @@ def fill_invalid(disp):  # pragma: no cover
             left = disp[y, x - 1] if x > 0 else np.float32(np.inf)
             right = disp[y, x1] if x1 < W else np.float32(np.inf)
             v = min(left, right)
-            if np.isfinite(v):
+            if np.isfinite(v) and (max_run <= 0 or x1 - x <= max_run):
                 for i in range(x, x1):
                     disp[y, i] = v
                 filled[y] += x1 - x
@@ -211,132 +213,3 @@ def masked_median(disp, mask, use_mask, d0, hist):  # pragma: no cover
         if acc >= half:
             return d0 + (b + 0.5) / 16.0, n
     return d0 + (nb - 0.5) / 16.0, n
-
-
-@njit(cache=True, boundscheck=False)
-def _fill_line(src, dst, run, n, max_run, interp):  # pragma: no cover
-    """One line (a row or a column) of ``BoundedFill``: each run of invalid pixels of
-    ``src`` (1-D views, length n) gets, in ``dst``, the line between its two ends where they
-    are within ``interp`` px of each other, else the smaller (the background), else the one
-    end a border run has; ``run`` gets the run's length (0 at valid pixels). Runs longer
-    than ``max_run`` (> 0) stay invalid."""
-    x = 0
-    while x < n:
-        v = src[x]
-        if not np.isnan(v):
-            dst[x] = v
-            run[x] = 0
-            x += 1
-            continue
-        x1 = x
-        while x1 < n and np.isnan(src[x1]):
-            x1 += 1
-        length = x1 - x
-        a = src[x - 1] if x > 0 else np.float32(np.nan)
-        b = src[x1] if x1 < n else np.float32(np.nan)
-        ok = max_run <= 0 or length <= max_run
-        for i in range(x, x1):
-            run[i] = length
-            dst[i] = INVALID
-            if not ok:
-                continue
-            if np.isnan(a):
-                dst[i] = b
-            elif np.isnan(b):
-                dst[i] = a
-            elif abs(a - b) <= interp:
-                t = np.float32(i - x + 1) / np.float32(length + 1)
-                dst[i] = a + t * (b - a)
-            else:
-                dst[i] = min(a, b)
-        x = x1
-
-
-@njit(cache=True, parallel=True, boundscheck=False)
-def _fill_rows_cols(disp, hv, runs, max_run, interp):  # pragma: no cover
-    H, W = disp.shape
-    for y in prange(H):
-        _fill_line(disp[y], hv[0, y], runs[0, y], W, max_run, interp)
-    for x in prange(W):
-        _fill_line(disp[:, x], hv[1, :, x], runs[1, :, x], H, max_run, interp)
-
-
-@njit(cache=True, parallel=True, boundscheck=False)
-def _merge_fills(disp, hv, runs, interp, out):  # pragma: no cover
-    """out: disp where valid; else the row's and the column's fill, averaged where they
-    agree within ``interp`` px, else the one from the shorter run (the nearer support:
-    an occlusion is a narrow band beside a depth edge, a bubble a blob), the smaller on a
-    tie; else whichever exists. Returns the number of pixels filled."""
-    H, W = disp.shape
-    filled = np.zeros(H, np.int64)
-    for y in prange(H):
-        for x in range(W):
-            v = disp[y, x]
-            if not np.isnan(v):
-                out[y, x] = v
-                continue
-            h = hv[0, y, x]
-            c = hv[1, y, x]
-            if np.isnan(h):
-                v = c
-            elif np.isnan(c):
-                v = h
-            elif abs(h - c) <= interp:
-                v = np.float32(0.5) * (h + c)
-            elif runs[0, y, x] < runs[1, y, x]:
-                v = h
-            elif runs[1, y, x] < runs[0, y, x]:
-                v = c
-            else:
-                v = min(h, c)
-            out[y, x] = v
-            if not np.isnan(v):
-                filled[y] += 1
-    return filled.sum()
-
-
-class BoundedFill:
-    """Fill invalid pixels from their nearest valid ones along the row and the column, up to
-    a run length; leave the rest invalid.
-
-    Each run of invalid pixels, in its row and in its column, is bridged by the line between
-    its two ends where they are within ``interp`` px (a mismatch on one surface, e.g. a
-    bubble), else takes the smaller end (an occlusion belongs to the farther surface, as
-    ``fill_invalid``). A pixel gets the mean of its row's and column's values where they
-    agree, else the value from the shorter of its two runs. Runs longer than ``max_run`` px
-    (0: no bound) are not filled from, and a pixel with no bounded run stays invalid, so
-    large holes (a bubble cloud, a region no check trusted) are left for the caller.
-    Every buffer is allocated here, once: ``BYTES_PER_PIXEL`` per pixel.
-    """
-
-    BYTES_PER_PIXEL = 20  # float32 x 2 + int32 x 2 + float32 output
-
-    def __init__(self, shape: tuple[int, int], max_run: int = 0, interp: float = 1.0) -> None:
-        if max_run < 0:
-            raise ValueError(f"max_run must be >= 0 (0: no bound), got {max_run}")
-        if not interp >= 0:
-            raise ValueError(f"interp must be >= 0 px, got {interp}")
-        H, W = (int(shape[0]), int(shape[1]))
-        if H < 1 or W < 1:
-            raise ValueError(f"shape must be (H >= 1, W >= 1), got {shape}")
-        self.shape = (H, W)
-        self.max_run = int(max_run)
-        self.interp = np.float32(interp)
-        self._hv = np.empty((2, H, W), np.float32)
-        self._runs = np.empty((2, H, W), np.int32)
-        self.out = np.empty((H, W), np.float32)
-        self.filled = 0  # pixels filled by the last call
-
-    @property
-    def nbytes(self) -> int:
-        return self._hv.nbytes + self._runs.nbytes + self.out.nbytes
-
-    def __call__(self, disp: np.ndarray) -> np.ndarray:
-        """float32 (H, W), NaN invalid -> the filled map (``self.out``, reused)."""
-        if not isinstance(disp, np.ndarray) or disp.dtype != np.float32:
-            raise ValueError("disp must be a float32 ndarray")
-        if disp.shape != self.shape:
-            raise ValueError(f"disp must be {self.shape}, got {disp.shape}")
-        _fill_rows_cols(disp, self._hv, self._runs, self.max_run, self.interp)
-        self.filled = int(_merge_fills(disp, self._hv, self._runs, self.interp, self.out))
-        return self.out

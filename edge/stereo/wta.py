@@ -18,10 +18,8 @@ _NONE = 2147483647
 
 
 @njit(cache=True, boundscheck=False, fastmath=True)
-def wta_row(
-    T, C, cost_max, min_disp, uniq, lo_row, hi_row, use_range, subpixel, out_l, rcost, out_r,
-    margin, match,
-):  # pragma: no cover
+def wta_row(T, C, cost_max, min_disp, uniq, lo_row, hi_row, use_range, subpixel, out_l, rcost,
+            out_r, margin, match):  # pragma: no cover  # fmt: skip
     """Winner-take-all for one row T (int16 (W, D)) of aggregated costs; C uint8 (W, D) the
     same row's matching costs, ``cost_max`` the out-of-range cost (``match``'s unit).
 
@@ -30,9 +28,9 @@ def wta_row(
     the best is within ``uniq`` percent of it, as OpenCV); out_r float32 (W,): the integer
     right-view disparity taken from the same costs, NaN where no left pixel maps; margin and
     match float32 (W,): the confidences of the module docstring (NaN where the range is
-    empty; written for pixels the uniqueness test rejects too). rcost int32 (W,) is scratch. Cost and index are packed in one int32 (cost * 65536 + k) so a
-    plain min finds the first best, and unsigned indices skip Numba's wraparound test: both
-    let LLVM vectorise the loops.
+    empty; written for pixels the uniqueness test rejects too). rcost int32 (W,) is scratch.
+    Cost and index are packed in one int32 (cost * 65536 + k) so a plain min finds the first
+    best, and unsigned indices skip Numba's wraparound test: both let LLVM vectorise the loops.
     """
     W = T.shape[0]
     D = T.shape[1]
