@@ -42,14 +42,13 @@ CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 # Issue 15: the image-guided penalties (MC-CNN's rule) per cost and the fused cost, tuned on
 # training scenes with bench/tune_cnn.py (BENCHMARKS.md "Issue 15" has the grids and the
 # figures looked at); never on the validation or blind pairs.
-# Issue 15 item 5: the checks (left-right tolerance, uniqueness, the winner's own cost) per
-# cost, tuned the same way (bench/fill_checks.py --split train; BENCHMARKS.md "Issue 15:
-# checks, confidence and fill"); a cost whose grid was flat keeps lr 1 / uniqueness 5.
-CENSUS_PARAMS = SGMParams(lr_max_diff=2.0, uniqueness=2, max_match=0.5)
-CENSUS_GUIDED = SGMParams(
-    p1=24, p2=160, penalties="guided", q1=2.0, q2=1.5, guide_thresh=20,
-    lr_max_diff=3.0, uniqueness=2, max_match=0.5,
-)  # fmt: skip
+CENSUS_GUIDED = SGMParams(p1=24, p2=160, penalties="guided", q1=2.0, q2=1.5, guide_thresh=20)
+# Issue 15 item 5: the checks (left-right tolerance, uniqueness, the winner's own cost
+# ``max_match``) per cost on the same training pairs (bench/fill_checks.py --split train;
+# BENCHMARKS.md "Issue 15: checks, confidence and fill"). Only the guided CNN's uniqueness
+# moved (5 -> 10 %: 20.52 -> 20.34 %); the census optimum (lr 2-3, uniqueness 2, max_match 0.5;
+# 22.16 -> 21.58 %, guided 20.18 -> 19.68 %) was worse on the validation scenes (11.48 ->
+# 12.35 % with bubbles), so census keeps lr 1 / uniqueness 5, as the other costs (flat grids).
 CNN_GUIDED = SGMParams(
     p1=48, p2=384, penalties="guided", q1=4.0, q2=2.0, guide_thresh=10, v=1.0, uniqueness=10
 )
@@ -59,7 +58,7 @@ FUSED_GUIDED = SGMParams(p1=32, p2=160, penalties="guided", q1=4.0, q2=1.5, guid
 COSTS = ("census", "cnn", "fused")
 
 _DEFAULTS = {
-    ("census", "uniform"): CENSUS_PARAMS,
+    ("census", "uniform"): SGMParams(),
     ("census", "guided"): CENSUS_GUIDED,
     ("cnn", "uniform"): CNN_PARAMS,
     ("cnn", "guided"): CNN_GUIDED,
@@ -202,7 +201,6 @@ class StereoPipeline:
 
 __all__ = [
     "CENSUS_GUIDED",
-    "CENSUS_PARAMS",
     "CNN_GUIDED",
     "CNN_PARAMS",
     "COSTS",
