@@ -34,6 +34,7 @@ def wta_row(T, C, cost_max, min_disp, uniq, lo_row, hi_row, use_range, subpixel,
     """
     W = T.shape[0]
     D = T.shape[1]
+    inv_max = np.float32(1.0) / np.float32(max(cost_max, 1))  # 0 in aggregate_volume
     for x in range(W):
         rcost[x] = _NONE
     for x in range(W):
@@ -81,7 +82,7 @@ def wta_row(T, C, cost_max, min_disp, uniq, lo_row, hi_row, use_range, subpixel,
             if second == 32767 or second <= 0
             else np.float32(np.int32(second) - best) / np.float32(second)
         )
-        match[x] = np.float32(C[x, np.uint64(bk)]) / np.float32(cost_max)
+        match[x] = np.float32(C[x, np.uint64(bk)]) * inv_max
         if uniq > 0 and np.int32(second) * (100 - uniq) < best * 100:
             out_l[x] = INVALID
             continue
