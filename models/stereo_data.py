@@ -140,7 +140,8 @@ class Batch:
 
 
 class CropSampler:
-    """Random training crops from ``pairs`` (probability proportional to valid GT)."""
+    """Random training crops from ``pairs`` (probability proportional to valid GT, or to
+    ``weights``, one per pair: ``models.sim_data.mix_weights`` mixes rendered pairs in)."""
 
     def __init__(
         self,
@@ -151,12 +152,18 @@ class CropSampler:
         n_pix: int = 2048,
         margin: int = 8,
         seed: int = 0,
+        weights: Sequence[float] | np.ndarray | None = None,
     ) -> None:
         self.pairs = list(pairs)
         self.h, self.w, self.wr = h, w, w + slack
         self.n_pix, self.margin = n_pix, margin
         self.rng = np.random.default_rng(seed)
-        weight = np.array([np.isfinite(p.gt).sum() for p in self.pairs], np.float64)
+        if weights is None:
+            weight = np.array([np.isfinite(p.gt).sum() for p in self.pairs], np.float64)
+        else:
+            weight = np.asarray(weights, np.float64)
+            if weight.shape != (len(self.pairs),) or not (weight >= 0).all():
+                raise ValueError(f"need one weight >= 0 per pair ({len(self.pairs)})")
         self.prob = weight / weight.sum()
 
     def sample(self, batch: int) -> Batch:

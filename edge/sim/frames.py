@@ -313,6 +313,7 @@ def render_frame(
     depth_range_m: tuple[float, float] = (0.6, 6.0),
     t_s: float | None = None,
     noise_sigma: float = 1.0,
+    projector: bool = True,
 ) -> SimFrame:
     """Render one synthetic stereo frame of ``size`` = (H, W) pixels.
 
@@ -325,7 +326,8 @@ def render_frame(
     ``focal_px`` (default 0.9 W, about 58 deg horizontal field), ``baseline_m`` (m),
     ``proj_baseline_m``: projector offset right of the left camera (m). ``depth_range_m``:
     allowed target base depths (m). ``t_s``: time (s) of the caustics (None: random).
-    ``noise_sigma``: sensor noise (grey levels, >= 0).
+    ``noise_sigma``: sensor noise (grey levels, >= 0). ``projector``: False renders the
+    scene unlit by the pattern (same seed: the same scene, draws and all, without it).
     """
     h, w = _check_size(size)
     if isinstance(seed, np.random.Generator):
@@ -365,9 +367,9 @@ def render_frame(
     d_bg = fb / z_bg
     z_bg_map = np.full((h, wc), z_bg, np.float32)
     net = caustics((h, wc), rng, t_s=t, scale_px=0.5 * f / z_bg + 8.0)
-    light = caustic_light(net, z_bg, water) * project_pattern(
-        pattern, z_bg_map, focal_px=f, proj_baseline_m=bp
-    )
+    light = caustic_light(net, z_bg, water)
+    if projector:
+        light = light * project_pattern(pattern, z_bg_map, focal_px=f, proj_baseline_m=bp)
     bg = attenuate(bg * light[..., None], float(rng.uniform(0.0, 3.0)), water)
     # drawn before the targets, so a frame with the same seed and fewer targets is the
     # same scene with those targets missing
@@ -386,9 +388,11 @@ def render_frame(
         if len(rows):  # shade only the target's bounding box
             y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
             z = layer.depth_m[y0:y1, x0:x1]
-            lit = caustic_light(net[y0:y1, x0:x1], z, water) * project_pattern(
-                pattern[y0:y1], z, focal_px=f, proj_baseline_m=bp, x0=int(x0)
-            )
+            lit = caustic_light(net[y0:y1, x0:x1], z, water)
+            if projector:
+                lit = lit * project_pattern(
+                    pattern[y0:y1], z, focal_px=f, proj_baseline_m=bp, x0=int(x0)
+                )
             col = layer.colour[y0:y1, x0:x1] * lit[..., None]
             seen[y0:y1, x0:x1] = attenuate(col, z, water, rows=(int(y0), h))
         layers.append((seen, layer.alpha, (fb / layer.depth_m).astype(np.float32)))

@@ -179,3 +179,23 @@ def test_default_backgrounds_are_real_photos_without_the_suim_test_set() -> None
     fr = render_frame(0, (240, 320))
     assert Path(fr.background).is_relative_to(DEFAULT_BACKGROUNDS)
     assert fr.left.shape == (240, 320)
+
+
+def test_projector_off_is_the_same_scene_without_the_pattern(
+    backgrounds: BackgroundLibrary,
+) -> None:
+    """Same seed: the same geometry and draws; only the pattern's texture is gone (on the
+    targets, where it is strongest, the fine detail the pattern adds drops)."""
+    on = _render(backgrounds, 4, n_targets=2, kinds=("fish",))
+    off = _render(backgrounds, 4, n_targets=2, kinds=("fish",), projector=False)
+    np.testing.assert_array_equal(on.disparity, off.disparity)
+    np.testing.assert_array_equal(on.mask, off.mask)
+    assert on.background == off.background and on.kinds == off.kinds
+    inner = cv2.erode(on.mask, np.ones((5, 5), np.uint8)).astype(bool)
+    assert inner.sum() > 30
+
+    def detail(img: np.ndarray) -> float:
+        g = img.astype(np.float32)
+        return float(np.abs(g - cv2.GaussianBlur(g, (0, 0), 2.0))[inner].mean())
+
+    assert detail(on.left) > 1.2 * detail(off.left)
