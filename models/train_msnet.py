@@ -14,6 +14,12 @@ similarities (``--loss hinge``: the GT match must beat each negative 2..10 px of
 ``margin``). Adam, cosine-decayed learning rate, ``--threads`` threads. ``--bubbles``
 draws the pairs from the bubble database (the paper's 8 conditions plus the clean pair):
 the transfer-learning stage, started from ``--init``.
+
+``--arch mc`` trains the small-receptive-field net instead (``models.msnet.MCNet``: ``--depth``
+unpadded 3x3 convolutions, an 11 x 11 patch at depth 4 and ``--norm 3``), same recipe.
+``--sim-fraction F`` draws F of the crops from ``--sim-pairs`` pairs rendered by ``edge.sim``
+(``models.sim_data``: exact disparity, projector on and off, water, caustics; bubbles when
+``--bubbles``), the rest from the real scenes; F = 1 trains on rendered pairs alone.
 The weights are saved next to the ONNX file as ``.pt`` (for ``--init``; not shipped).
 """
 
@@ -31,7 +37,8 @@ from pathlib import Path
 import torch
 
 from models.export import export_onnx
-from models.msnet import MSNet
+from models.msnet import MCNet, MSNet
+from models.sim_data import mix_weights, sim_pairs
 from models.stereo_data import (
     NEG_MAX,
     NEG_MIN,
@@ -131,7 +138,7 @@ def contrastive_loss(
 
 
 def train(
-    net: MSNet,
+    net: MSNet | MCNet,
     sampler: CropSampler,
     steps: int,
     lr: float,
@@ -222,11 +229,14 @@ def _init_card(init: Path | None) -> dict[str, object] | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scales", type=int, default=3)
+    ap.add_argument("--arch", choices=("ms", "mc"), default="ms",
+                    help="ms: MSNet (ms-cnn-fcn-N); mc: MCNet, small receptive field")  # fmt: skip
+    ap.add_argument("--scales", type=int, default=3, help="ms only")
     ap.add_argument("--ch", type=int, default=32)
     ap.add_argument("--depth", type=int, default=4)
     ap.add_argument("--feat", type=int, default=32)
-    ap.add_argument("--norm", type=int, default=5, help="local normalisation window (px)")
+    ap.add_argument("--norm", type=int, default=None,
+                    help="local normalisation window (px; default 5, --arch mc 3)")  # fmt: skip
     ap.add_argument("--eps", type=float, default=0.001, help="local normalisation: std + eps")
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--minutes", type=float, default=None, help="stop early after this")
@@ -237,6 +247,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--loss", choices=("ce", "hinge"), default="ce")
     ap.add_argument("--half", type=int, default=32, help="ce: candidates centre +- half")
     ap.add_argument("--bubbles", action="store_true", help="train on the bubble database")
+    ap.add_argument("--sim-fraction", type=float, default=0.0, help="crops from rendered pairs")
+    ap.add_argument("--sim-pairs", type=int, default=120, help="pairs rendered (seed --seed)")
+    ap.add_argument("--sim-backgrounds", type=Path, default=None,
+                    help="photos behind the rendered targets (edge.sim's default)")  # fmt: skip
     ap.add_argument("--init", type=Path, default=None, help="start from these weights (.pt)")
     ap.add_argument("--checkpoint-every", type=int, default=0, help="save the .pt every N steps")
     ap.add_argument("--seed", type=int, default=0)
@@ -248,7 +262,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    net = MSNet(args.scales, args.ch, args.depth, args.feat, args.norm, args.eps)
+    if not 0.0 <= args.sim_fraction <= 1.0:
+        print(f"error: --sim-fraction must be in [0, 1], got {args.sim_fraction}", file=sys.stderr)
+        return 2
+    if args.norm is None:
+        args.norm = 3 if args.arch == "mc" else 5
+    net: MSNet | MCNet
+    if args.arch == "mc":
+        net = MCNet(args.ch, args.depth, args.feat, args.norm, args.eps)
+    else:
+        net = MSNet(args.scales, args.ch, args.depth, args.feat, args.norm, args.eps)
     if args.init is not None:
         state = torch.load(args.init, map_location="cpu", weights_only=True)
         try:
@@ -257,16 +280,25 @@ def main(argv: Sequence[str] | None = None) -> int:
             first = str(exc).strip().splitlines()[-1].strip()
             print(f"error: {args.init} does not fit this architecture: {first}", file=sys.stderr)
             return 2
-    train_paths, _ = split_scenes(args.data_dir)
-    if not train_paths:
+    train_paths = split_scenes(args.data_dir)[0] if args.sim_fraction < 1 else []
+    if not train_paths and args.sim_fraction < 1:
         print(f"error: no scenes under {args.data_dir}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     pairs = load_pairs(train_paths)
     if args.bubbles:
         pairs = bubble_database(pairs, seed=args.seed)
-    print(f"{len(pairs)} training pairs in {time.perf_counter() - t0:.0f}s", flush=True)
-    sampler = CropSampler(pairs, h=args.crop, w=args.crop, seed=args.seed)
+    rendered = []
+    if args.sim_fraction > 0:
+        rendered = sim_pairs(
+            args.sim_pairs, args.seed, bubbles=args.bubbles, backgrounds=args.sim_backgrounds
+        )
+    weights = mix_weights(pairs, rendered, args.sim_fraction)
+    print(f"{len(pairs)} real + {len(rendered)} rendered training pairs in "
+          f"{time.perf_counter() - t0:.0f}s", flush=True)  # fmt: skip
+    sampler = CropSampler(
+        [*pairs, *rendered], h=args.crop, w=args.crop, seed=args.seed, weights=weights
+    )
     log = train(
         net,
         sampler,
@@ -290,18 +322,37 @@ def main(argv: Sequence[str] | None = None) -> int:
         "name": name,
         "task": "dense matching features: cost(d) = 1 - <f_L(x, y), f_R(x - d, y)>",
         "architecture": {
-            "class": "models.msnet.MSNet",
+            "class": f"models.msnet.{type(net).__name__}",
+            "scales": net.scales,
             **net.config,
             "receptive_field_px": net.receptive_field,
-            "paper": f"ms-cnn-fcn-{args.scales} (Ichimaru, Furukawa, Kawasaki, WACV)",
+            "paper": (
+                f"ms-cnn-fcn-{args.scales} (Ichimaru, Furukawa, Kawasaki, WACV)"
+                if args.arch == "ms"
+                else "MC-CNN-fast style (Zbontar & LeCun, JMLR 2016), unpadded, small RF"
+            ),
         },
         "input_spec": "grey image / 255, float32 (N, 1, H, W); local normalisation inside",
         "output_spec": "float32 (N, F, H, W), unit length along F",
         "training": {
-            "data": "shared Middlebury 2001-2014 and ETH3D scenes (../shared/data/stereo)",
+            "data": (
+                "shared Middlebury 2001-2014 and ETH3D scenes (../shared/data/stereo)"
+                if train_paths
+                else "rendered pairs only (models.sim_data)"
+            ),
             "training_scenes": [scene_key(p) for p in train_paths],
             "validation_scenes": list(VALIDATION),
             "bubble_database": bool(args.bubbles),
+            "rendered": (
+                {
+                    "source": "models.sim_data (edge.sim.frames.render_frame), exact GT",
+                    "pairs": len(rendered),
+                    "fraction_of_crops": args.sim_fraction,
+                    "seed": args.seed,
+                }
+                if rendered
+                else None
+            ),
             "init": str(args.init) if args.init else None,
             "init_card": _init_card(args.init),
             "steps_done": int(log[-1]["step"]) if log else 0,

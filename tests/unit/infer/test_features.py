@@ -30,6 +30,22 @@ def model3(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def model_mc(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An (untrained) small-receptive-field MCNet (11 x 11 patch), exported like the others."""
+    from models.export import export_onnx
+    from models.msnet import MCNet
+
+    torch.manual_seed(0)
+    net = MCNet(ch=8, depth=4, feat=8, norm=3)
+    path = tmp_path_factory.mktemp("m") / "mc.onnx"
+    arch = {"class": "models.msnet.MCNet", "scales": net.scales, **net.config,
+            "receptive_field_px": net.receptive_field}  # fmt: skip
+    export_onnx(net, torch.zeros(1, 1, 64, 64), path, {"architecture": arch},
+                output_names=("features",))  # fmt: skip
+    return path
+
+
 def _pair(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(5)
     return (rng.integers(0, 256, (h, w), dtype=np.uint8),
@@ -60,6 +76,33 @@ def test_tiled_equals_untiled(model3: Path, shape: tuple[int, int]) -> None:
     for a, b in zip(ref, got, strict=True):
         assert np.abs(a - b).max() <= 1e-4
     assert np.allclose(np.linalg.norm(got[0], axis=0), 1.0, atol=1e-4)
+
+
+@pytest.mark.parametrize("shape", [(150, 203), (229, 66)])
+@pytest.mark.parametrize("halo", [None, 5])
+def test_tiled_equals_untiled_for_the_small_receptive_field_net(
+    model_mc: Path, shape: tuple[int, int], halo: int | None
+) -> None:
+    """The card's default halo, and a halo of exactly the net's receptive radius (5 px: the
+    replicated border must not reach inside a tile), both give the untiled features."""
+    m = load_model(model_mc)
+    left, right = _pair(*shape)
+    ref = [
+        f.copy()
+        for f in FeatureExtractor(m, shape, tile_rows=None, config=SessionConfig(1))(left, right)
+    ]
+    tiled = FeatureExtractor(m, shape, tile_rows=16, config=SessionConfig(1), halo=halo)
+    assert len(tiled.windows) >= 3 and tiled.halo >= 5
+    got = tiled(left, right)
+    for a, b in zip(ref, got, strict=True):
+        assert np.abs(a - b).max() <= 1e-4
+    from models.msnet import MCNet
+
+    torch.manual_seed(0)
+    net = MCNet(ch=8, depth=4, feat=8, norm=3).eval()
+    with torch.no_grad():
+        want = net(torch.from_numpy(left[None, None] / np.float32(255))).numpy()[0]
+    np.testing.assert_allclose(got[0], want, atol=1e-4)
 
 
 def test_features_equal_torch_on_the_whole_image(model3: Path) -> None:

@@ -12,7 +12,7 @@ import pytest
 torch = pytest.importorskip("torch", reason="torch is the training extra")
 
 from models.export import MAX_BYTES, export_onnx, sha256_file  # noqa: E402
-from models.msnet import MSNet  # noqa: E402
+from models.msnet import MCNet, MSNet  # noqa: E402
 from models.stereo_data import CropSampler, Pair  # noqa: E402
 from models.train_msnet import train  # noqa: E402
 
@@ -35,10 +35,10 @@ def _tiny_pairs(n: int = 2, h: int = 96, w: int = 160, d: int = 6) -> list[Pair]
     return out
 
 
-@pytest.mark.parametrize("scales", [1, 2, 3])
-def test_train_export_and_onnxruntime_agree(scales: int, tmp_path: Path) -> None:
+@pytest.mark.parametrize("scales", [1, 2, 3, "mc"])
+def test_train_export_and_onnxruntime_agree(scales: int | str, tmp_path: Path) -> None:
     torch.manual_seed(0)
-    net = MSNet(scales, ch=8, depth=2, feat=8)
+    net = MCNet(ch=8, depth=4, feat=8) if scales == "mc" else MSNet(int(scales), 8, 2, 8)
     sampler = CropSampler(_tiny_pairs(), h=48, w=64, slack=32, n_pix=256, seed=1)
     log = train(net, sampler, steps=6, lr=3e-3, batch=2, margin=0.3, log_every=3)
     assert len(log) == 2 and all(np.isfinite(e["loss"]) for e in log)
@@ -112,3 +112,52 @@ def test_init_weights_of_another_architecture_are_one_clear_error(
     err = capsys.readouterr().err
     assert str(other) in err and "does not fit this architecture" in err
     assert not (tmp_path / "m.onnx").exists()
+
+
+@pytest.mark.parametrize(("depth", "norm", "side"), [(4, 3, 11), (3, 3, 9), (4, 5, 13)])
+def test_mcnet_patch_is_exactly_its_receptive_field(depth: int, norm: int, side: int) -> None:
+    """One changed input pixel changes exactly the outputs within the patch radius (an
+    11 x 11 patch at depth 4, norm 3), and the output keeps the input's size."""
+    torch.manual_seed(0)
+    net = MCNet(ch=8, depth=depth, feat=8, norm=norm).eval()
+    assert net.receptive_field == side
+    x = torch.rand(1, 1, 41, 47)
+    x2 = x.clone()
+    x2[0, 0, 20, 23] += 0.5
+    with torch.no_grad():
+        y, y2 = net(x), net(x2)
+    assert y.shape == (1, 8, 41, 47)
+    ys, xs = np.nonzero((y2 - y).abs().sum(1)[0].numpy() > 0)
+    r = side // 2
+    assert (ys.min(), ys.max(), xs.min(), xs.max()) == (20 - r, 20 + r, 23 - r, 23 + r)
+    with pytest.raises(ValueError, match="odd norm"):
+        MCNet(norm=4)
+
+
+def test_cli_trains_mcnet_on_rendered_pairs_and_writes_its_card(tmp_path: Path) -> None:
+    """--arch mc --sim-fraction 1: rendered pairs alone (no real scenes), an ONNX file that
+    onnxruntime runs and a card naming the architecture, its patch and the rendered data."""
+    import cv2
+
+    from edge.formats.images import write_image
+    from models.train_msnet import main
+
+    bg = tmp_path / "bg"
+    bg.mkdir()
+    small = np.random.default_rng(5).integers(0, 256, (12, 16, 3)).astype(np.uint8)
+    write_image(bg / "p.png", cv2.resize(small, (320, 240), interpolation=cv2.INTER_CUBIC))
+    out = tmp_path / "mc.onnx"
+    argv = ["--arch", "mc", "--ch", "8", "--feat", "8", "--steps", "2", "--batch", "1",
+            "--crop", "64", "--half", "12", "--sim-fraction", "1", "--sim-pairs", "2",
+            "--sim-backgrounds", str(bg), "--data-dir", str(tmp_path / "none"),
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    card = json.loads(out.with_suffix(".json").read_text())
+    arch = card["architecture"]
+    assert arch["class"] == "models.msnet.MCNet" and arch["receptive_field_px"] == 11
+    assert (arch["scales"], arch["depth"], arch["norm"]) == (1, 4, 3)
+    assert card["training"]["rendered"]["pairs"] == 2
+    assert card["training"]["training_scenes"] == [] and card["training"]["steps_done"] == 2
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    got = sess.run(None, {"image": np.zeros((1, 1, 30, 41), np.float32)})[0]
+    assert got.shape == (1, 8, 30, 41)
