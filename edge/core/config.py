@@ -139,6 +139,9 @@ class StereoConfig:
     max_disp: int = 128
     min_disp: int = 0
     cost: str = "cnn"  # census | cnn | fused (census + the CNN, edge.stereo.fused)
+    # SGM penalties: "uniform" (one P1, P2 per cost) or "guided" (MC-CNN's image-guided
+    # rule, ~1.3x the kernel's time); per-cost settings in edge.pipeline.default_params
+    penalties: str = "uniform"
     model: str = DEFAULT_CNN  # a name in models/ or a path to an .onnx with its card
     segment: bool = True
     seg_model: str = DEFAULT_SEG
@@ -152,6 +155,7 @@ class StereoConfig:
         _range("stereo.max_disp", self.max_disp, 1, 1024)
         _range("stereo.min_disp", self.min_disp, 0, self.max_disp - 1)
         _choice("stereo.cost", self.cost, ("census", "cnn", "fused"))
+        _choice("stereo.penalties", self.penalties, ("uniform", "guided"))
         _check("stereo.paths", self.paths in (4, 8), f"must be 4 or 8; got {self.paths!r}")
         _check("stereo.median", self.median in (0, 3, 5),
                f"must be 0 (off), 3 or 5; got {self.median!r}")  # fmt: skip

@@ -219,6 +219,7 @@ class Runtime:
             st.max_disp,
             st.min_disp,
             cost=st.cost,
+            penalties=st.penalties,
             model=st.model,
             paths=st.paths,
             median=st.median,

@@ -6,6 +6,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
 from edge.log.recorder import Recorder
@@ -121,3 +123,23 @@ def test_the_simulated_rig_is_calibrated_by_construction(tmp_path: Path) -> None
     rt.run()
     assert rt.calibrated and rt.notices.drain() == []
     assert min(points) > 0
+
+
+def test_the_runtime_takes_the_penalty_rule_from_its_config(tmp_path: Path) -> None:
+    """`stereo.penalties = "guided"`: the runtime's matcher runs MC-CNN's image-guided rule
+    with the cost's tuned settings (edge.pipeline.default_params), and it changes the map."""
+    from edge.pipeline import default_params
+
+    maps = {}
+    for rule in ("uniform", "guided"):
+        over = {"stereo.penalties": rule, "camera.width": 160, "camera.height": 120,
+                "stereo.max_disp": 32}  # fmt: skip
+        cfg = with_overrides(_cfg(tmp_path), over)
+        rt = Runtime(cfg, frames=2)
+        assert rt.pipeline.matcher.params == default_params("census", rule)
+        out: list[Any] = []
+        rt.on_frame.append(lambda slot, out=out: out.append(slot.disparity.copy()))
+        rt.run()
+        maps[rule] = out[-1]
+    assert maps["uniform"].shape == maps["guided"].shape
+    assert not np.array_equal(maps["uniform"], maps["guided"], equal_nan=True)
