@@ -76,7 +76,7 @@ from firmware_interface.mavlink.messages import (
     TimesyncOut,
 )
 from firmware_interface.mavlink.signing import SigningSetup
-from firmware_interface.mavlink.vehicle import VehicleState, VehicleTracker
+from firmware_interface.mavlink.vehicle import Pose, VehicleState, VehicleTracker
 
 TELEMETRY_IDS = frozenset(
     {
@@ -455,13 +455,21 @@ class VehicleLinkLoop:
         for msg in msgs:
             self._dispatch(msg, now, now_ns)
 
+    def local_ns(self, unix_ns: int) -> int:
+        """A Unix-ns stamp (a frame's capture time) on this loop's clock, the pose ring's."""
+        return unix_ns + self._clock_ns() - int(self._wall() * 1e9)
+
+    def pose_at_unix(self, unix_ns: int) -> Pose | None:
+        """The vehicle pose nearest to a Unix-ns stamp (read from other threads: the ring
+        is a fixed list whose entries are replaced whole)."""
+        return self.tracker.pose_at(self.local_ns(unix_ns))
+
     def _collect_photos(self, now: float, now_ns: int) -> None:
         results: list[PhotoResult] = self._backend(self.backend.poll_photos, [])
         if not results:
             return
-        to_local_ns = now_ns - int(self._wall() * 1e9)  # Unix ns -> the pose ring's clock
         for r in results:
-            stamp = r.stamp_ns + to_local_ns if r.stamp_ns > 0 else now_ns
+            stamp = self.local_ns(r.stamp_ns) if r.stamp_ns > 0 else now_ns
             utc_us = r.time_utc_us or r.stamp_ns // 1000
             for out in self.camera.photo_done(
                 r.token, ok=r.ok, now_s=now, file_url=r.file_url, stamp_ns=stamp,

@@ -279,10 +279,8 @@ class VehicleLink:
         self._thread = start_thread(self.loop, self._stop)
 
     def pose_at(self, stamp_ns: int) -> Any:
-        """The vehicle pose nearest to a frame's capture time (Unix ns; the tracker keeps
-        the link's monotonic clock, so the stamp is converted first)."""
-        mono = stamp_ns - (time.time_ns() - time.monotonic_ns())
-        return self.loop.tracker.pose_at(mono)
+        """The vehicle pose nearest to a frame's capture time (Unix ns)."""
+        return self.loop.pose_at_unix(stamp_ns)
 
     def status(self) -> dict[str, Any]:
         st = self.loop.tracker.state(time.monotonic_ns())
