@@ -292,7 +292,6 @@ class Runtime:
         self._error: BaseException | None = None
         self._capture_done = threading.Event()
         self._set_state("calibrated", self.calibrated)
-        self._set_state("recording", self.recording.is_set())
         if not self.calibrated:
             self.notices.post(WARNING, "uncalibrated: disparity only, no ranges")
 
@@ -371,7 +370,6 @@ class Runtime:
 
     def _recording_changed(self, on: bool) -> None:
         """The switch's listener (any thread): the projector follows; never blocks."""
-        self._set_state("recording", on)
         if self.projector is not None:
             self.projector.follow(on)
 
@@ -650,6 +648,7 @@ class Runtime:
             "valid_ratio": round(recent[-1][2], 4) if recent else None,
             "target_range_m": round(float(np.median(ranges)), 3) if ranges else None,
             "faults": faults,
+            "recording": self.recording.is_set(),  # read from the switch, not kept twice
         }
         for key in ("losses", "reopens"):  # a live camera's (edge.camera.sources.OpenCVSource)
             if hasattr(self.source, key):
@@ -668,7 +667,6 @@ class Runtime:
             self._set_state("link", link)
             if link["open"]:
                 self.fault("link", None)
-        self._set_state("recording", self.recording.is_set())
 
     def _close_side(self) -> None:
         for part in (self.vehicle, self.projector):
