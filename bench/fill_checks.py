@@ -41,7 +41,7 @@ from edge.formats.images import to_grey  # noqa: E402
 from edge.pipeline import DEFAULT_CNN, FEATURE_SCALE, FUSED_COST, default_params  # noqa: E402
 from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # noqa: E402
 from edge.stereo import StereoMatcher  # noqa: E402
-from edge.stereo.postprocess import fill_invalid, remove_speckles  # noqa: E402
+from edge.stereo.postprocess import MedianFilter, fill_invalid, remove_speckles  # noqa: E402
 from edge.stereo.wta import lr_check  # noqa: E402
 from models.stereo_data import VALIDATION, split_scenes  # noqa: E402
 
@@ -70,8 +70,16 @@ def cases(split: str, n_scenes: int, n_cond: int) -> list[tuple[Any, np.ndarray,
     return out
 
 
-def apply(raw: dict[str, Any], lr: float, uniq: float, match: float, fill: str) -> np.ndarray:
-    """The checks and the fill on a copy of an unchecked map; returns the final map."""
+def apply(
+    raw: dict[str, Any], lr: float, uniq: float, match: float, fill: str, median: int = 0
+) -> np.ndarray:
+    """The checks, the fill and the median after it (``SGMParams.fill_median``, the
+    matcher's last step) on a copy of an unchecked map; returns the final map."""
+    d = _fill(raw, lr, uniq, match, fill)
+    return MedianFilter(d.shape, median)(d).copy() if median else d
+
+
+def _fill(raw: dict[str, Any], lr: float, uniq: float, match: float, fill: str) -> np.ndarray:
     d = raw["disp"].copy()
     m, c = raw["conf"]
     d[m < uniq / 100.0] = np.nan
@@ -123,6 +131,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--uniq", type=float, nargs="+", default=[5.0])
     ap.add_argument("--match", type=float, nargs="+", default=[1.0])
     ap.add_argument("--fill", nargs="+", default=["rows"])
+    ap.add_argument("--fill-median", type=int, nargs="+", default=[0],
+                    help="k x k median after the fill (SGMParams.fill_median): 0 3 5")  # fmt: skip
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
@@ -158,21 +168,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             d = m.compute(to_grey(lft), to_grey(rgt), features=feat).copy()
             raws.append({"disp": d, "disp_r": m.right_disparity.copy(),
                          "conf": m.confidence.copy(), "gt": sc.gt, "kind": kind})  # fmt: skip
-        for lr, uq, mt, fl in itertools.product(args.lr, args.uniq, args.match, args.fill):
+        grid = itertools.product(args.lr, args.uniq, args.match, args.fill, args.fill_median)
+        for lr, uq, mt, fl, fm in grid:
             per: dict[str, list[tuple[float, ...]]] = {"clean": [], "bubbles": []}
             for raw in raws:
-                est = apply(raw, lr, uq, mt, fl)
+                est = apply(raw, lr, uq, mt, fl, fm)
                 per[raw["kind"]].append(scores(est, raw["checked"], raw["gt"]))
             row = {k: np.mean(v, axis=0).tolist() for k, v in per.items() if v}
             allm = np.mean([s for v in per.values() for s in v], axis=0).tolist()
             results.append({"method": f"{cost}-{pen}", "lr": lr, "uniq": uq, "match": mt,
-                            "fill": fl, **row, "all": allm})  # fmt: skip
+                            "fill": fl, "fill_median": fm, **row, "all": allm})  # fmt: skip
             txt = "  ".join(
                 f"{k}: raw {100 * v[0]:5.2f} dens {100 * v[1]:5.2f} valid {100 * v[2]:5.2f} "
                 f"filled {100 * v[3]:5.2f}"
                 for k, v in row.items()
             )
-            print(f"{cost}-{pen} lr {lr} uniq {uq} match {mt} fill {fl}: {txt}  "
+            print(f"{cost}-{pen} lr {lr} uniq {uq} match {mt} fill {fl} median {fm}: {txt}  "
                   f"all filled {100 * allm[3]:.2f}", flush=True)  # fmt: skip
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))

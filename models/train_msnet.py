@@ -210,6 +210,19 @@ def train(
     return log
 
 
+def _load_weights(path: Path) -> dict[str, torch.Tensor]:
+    """A state dict from a .pt, or from a shipped .onnx: the exporter keeps the module's
+    parameter names as the graph's initializers, so the ONNX file (in git, unlike the .pt)
+    is enough to start a transfer stage; ``load_state_dict`` then checks every name."""
+    if path.suffix != ".onnx":
+        return torch.load(path, map_location="cpu", weights_only=True)
+    import onnx
+    from onnx import numpy_helper
+
+    graph = onnx.load(str(path)).graph
+    return {i.name: torch.from_numpy(numpy_helper.to_array(i).copy()) for i in graph.initializer}
+
+
 def _init_card(init: Path | None) -> dict[str, object] | None:
     """What the ``--init`` weights were: their card's recipe (the card beside the .pt), so a
     fine-tuned net's card tells the whole chain of commands that reproduces it."""
@@ -251,7 +264,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--sim-pairs", type=int, default=120, help="pairs rendered (seed --seed)")
     ap.add_argument("--sim-backgrounds", type=Path, default=None,
                     help="photos behind the rendered targets (edge.sim's default)")  # fmt: skip
-    ap.add_argument("--init", type=Path, default=None, help="start from these weights (.pt)")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="start from these weights: a .pt, or the shipped .onnx")  # fmt: skip
     ap.add_argument("--checkpoint-every", type=int, default=0, help="save the .pt every N steps")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
@@ -273,7 +287,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         net = MSNet(args.scales, args.ch, args.depth, args.feat, args.norm, args.eps)
     if args.init is not None:
-        state = torch.load(args.init, map_location="cpu", weights_only=True)
+        state = _load_weights(args.init)
         try:
             net.load_state_dict(state)
         except RuntimeError as exc:  # another architecture: say which file, not a traceback

@@ -39,8 +39,9 @@ class Method:
     ``build((H, W), max_disp)`` may allocate a workspace; the returned function is timed.
     ``warmup``: run the first scene once untimed (JIT compilation). ``fill``: the function
     returns the checked, unfilled map; the runner scores it (``*_raw``, ``bad_2_valid``) and
-    then fills a copy with ``fill_invalid`` (the matcher's own last step, timed, runs longer
-    than ``fill_max_run`` px left invalid when > 0) for the main scores, so one run gives both.
+    then fills a copy with ``fill_invalid`` (the matcher's own last steps, timed: runs longer
+    than ``fill_max_run`` px left invalid when > 0, then the ``fill_median`` x ``fill_median``
+    median when > 0) for the main scores, so one run gives both.
     """
 
     settings: dict[str, Any]
@@ -48,6 +49,7 @@ class Method:
     warmup: bool = False
     fill: bool = False
     fill_max_run: int = 0
+    fill_median: int = 0
 
 
 def _opencv(mode: Mode, bubbles: bool = False) -> Method:
@@ -78,7 +80,10 @@ def _ours(median: int = 0, penalties: str = "uniform") -> Method:
         return StereoMatcher(shape=shape, max_disp=max_disp, paths=8, params=params).compute
 
     settings = {"paths": 8, **asdict(params), "fill": True}
-    return Method(settings, build, warmup=True, fill=True, fill_max_run=params.fill_max_run)
+    return Method(
+        settings, build, warmup=True, fill=True,
+        fill_max_run=params.fill_max_run, fill_median=params.fill_median,
+    )  # fmt: skip
 
 
 def _ours_learned(
@@ -98,7 +103,10 @@ def _ours_learned(
     if cost == "fused":
         settings["fused"] = asdict(FUSED_COST)
     settings = {**settings, **asdict(params), "fill": True}
-    return Method(settings, build, warmup=True, fill=True, fill_max_run=params.fill_max_run)
+    return Method(
+        settings, build, warmup=True, fill=True,
+        fill_max_run=params.fill_max_run, fill_median=params.fill_median,
+    )  # fmt: skip
 
 
 def _ours_cnn(model: str | None = None) -> Method:
@@ -230,7 +238,7 @@ def evaluate(
         if not warm:
             fn(to_grey(sc.left), to_grey(sc.right))
             warm = True
-        run = partial(_run, fill=spec.fill, max_run=spec.fill_max_run)
+        run = partial(_run, fill=spec.fill, max_run=spec.fill_max_run, median=spec.fill_median)
         if overlay is None:
             row = run(sc, fn, sc.left, sc.right, sc.name)
         else:
@@ -295,6 +303,7 @@ def _run(
     coverage: float | None = None,
     fill: bool = False,
     max_run: int = 0,
+    median: int = 0,
 ) -> Row:
     gl, gr = to_grey(left), to_grey(right)
     t0 = time.perf_counter()
@@ -302,7 +311,7 @@ def _run(
     dt = time.perf_counter() - t0
     raw: dict[str, float | None] = {}
     if fill:
-        from edge.stereo.postprocess import fill_invalid
+        from edge.stereo.postprocess import MedianFilter, fill_invalid
 
         r = score(disp, sc.gt)
         both = np.isfinite(sc.gt) & np.isfinite(disp)
@@ -312,6 +321,8 @@ def _run(
         t1 = time.perf_counter()
         disp = np.array(disp, np.float32)  # the matcher's buffer stays as it returned it
         fill_invalid(disp, max_run)
+        if median:
+            disp = MedianFilter(disp.shape, median)(disp)
         dt += time.perf_counter() - t1
     s = score(disp, sc.gt, sc.mask_nonocc)
     return Row(

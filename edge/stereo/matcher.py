@@ -75,6 +75,10 @@ class SGMParams:
     median: int = 0  # k x k median of the valid disparities after the checks (3 or 5); 0 = off
     fill: bool = False  # fill invalid pixels from the background side of each row (dense output)
     fill_max_run: int = 0  # px: longer invalid runs stay invalid after the fill; 0 = fill all
+    # k x k median of the filled map (3 or 5; 0 = off): MC-CNN's order, interpolation then
+    # median, which smooths the fill's row streaks (issue 15: -0.2 .. -0.4 points bad-2 on
+    # the training scenes for every cost, where a median before the fill gave half that)
+    fill_median: int = 5
     census_window: tuple[int, int] = (9, 7)
 
     def __post_init__(self) -> None:
@@ -92,6 +96,8 @@ class SGMParams:
             raise ValueError(f"speckle_size must be >= 0, got {self.speckle_size}")
         if self.median not in (0, 3, 5):
             raise ValueError(f"median must be 0 (off), 3 or 5, got {self.median}")
+        if self.fill_median not in (0, 3, 5):
+            raise ValueError(f"fill_median must be 0 (off), 3 or 5, got {self.fill_median}")
         if self.penalties not in PENALTY_RULES:
             raise ValueError(f"penalties must be one of {PENALTY_RULES}, got {self.penalties!r}")
         if not (self.q1 >= 1 and self.q2 >= 1 and self.v >= 1):
@@ -254,6 +260,8 @@ class StereoMatcher:
         self._disp_r = np.empty((H, W), np.float32)
         self._conf = np.empty((2, H, W), np.float32)
         self._median = MedianFilter((H, W), self.params.median) if self.params.median else None
+        fk = self.params.fill_median if self.params.fill else 0
+        self._fill_median = MedianFilter((H, W), fk) if fk else None
         self._labels = np.empty((H, W), np.int32)
         self._queue = np.empty(H * W, np.int32)
         self._no_volume = np.zeros((1, 1, 1), np.uint8)
@@ -291,16 +299,17 @@ class StereoMatcher:
                 self._labels,
                 self._queue,
             )
-        ) + (self._median.nbytes if self._median is not None else 0)
+        ) + sum(m.nbytes for m in (self._median, self._fill_median) if m is not None)
 
     def set_params(self, params: SGMParams, fused: FusedCost | None = None) -> None:
         """New penalties and checks (and fused-cost constants, for a fused matcher) on the
-        same buffers (the tuning scripts); the census window and the median size stay."""
-        if (params.census_window, params.median) != (
-            self.params.census_window,
-            self.params.median,
-        ):
-            raise ValueError("set_params cannot change census_window or median")
+        same buffers (the tuning scripts); the census window and the median sizes stay."""
+
+        def sizes(p: SGMParams) -> tuple[object, ...]:
+            return p.census_window, p.median, p.fill_median if p.fill else 0
+
+        if sizes(params) != sizes(self.params):
+            raise ValueError("set_params cannot change census_window, median or fill_median")
         if fused is not None:
             if self.fused is None:
                 raise ValueError("this matcher was built without a fused cost")
@@ -416,6 +425,8 @@ class StereoMatcher:
             disp = self._median(disp)
         if p.fill:
             fill_invalid(disp, p.fill_max_run)
+            if self._fill_median is not None:
+                disp = self._fill_median(disp)
         if out is None:
             return disp
         np.copyto(out, disp)

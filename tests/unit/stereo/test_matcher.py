@@ -126,6 +126,26 @@ def test_fill_makes_output_dense_with_background_values() -> None:
     assert np.isfinite(disp[:, 16:]).all()
 
 
+def test_fill_median_runs_after_the_fill_and_is_checked() -> None:
+    from edge.stereo.postprocess import MedianFilter
+
+    rng = np.random.default_rng(6)
+    left, right = textured_pair(48, 80, 6.0, seed=9)
+    left[10:40, 30:36] = rng.integers(0, 256, (30, 6))  # holes for the fill to cross
+    plain = StereoMatcher((48, 80), 16, params=SGMParams(fill=True, fill_median=0))
+    filled = plain.compute(left, right).copy()
+    for k in (3, 5):
+        m = StereoMatcher((48, 80), 16, params=SGMParams(fill=True, fill_median=k))
+        got = m.compute(left, right)
+        # MC-CNN's order: the median sees the filled map, holes included, not the checked one
+        np.testing.assert_array_equal(got, MedianFilter(filled.shape, k)(filled))
+        assert not np.array_equal(got, filled)
+    with pytest.raises(ValueError, match="fill_median"):
+        SGMParams(fill=True, fill_median=4)
+    with pytest.raises(ValueError, match="fill_median"):
+        plain.set_params(SGMParams(fill=True, fill_median=5))
+
+
 def test_tiled_result_close_to_untiled_on_real_scene(shared_stereo) -> None:
     from edge.eval.datasets import load_scene
     from edge.formats.images import to_grey
