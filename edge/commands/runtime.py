@@ -267,12 +267,25 @@ def _build_and_run(
             raise
         if on_frame is not None:
             rt.on_frame.append(on_frame)
+        live = None
+        if cfg.live.enabled:
+            from edge.commands.live import attach
+
+            try:
+                live = attach(rt, cfg)
+            except BaseException:
+                rt.source.close()
+                if sink is not None:
+                    sink.close()
+                raise
         running()
         progress = _Progress(frames, duration, args.quiet)
         try:
             summary = rt.run(stop, duration_s=duration, progress=progress)
         finally:  # run() closes everything it started, also when starting fails
             progress.done()
+            if live is not None:
+                live.close()
     return rt, summary
 
 

@@ -322,6 +322,54 @@ class ProjectorConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class LiveConfig:
+    """The live view topside (edge.live): a Foxglove WebSocket server, off by default.
+
+    ``host`` is the address bound (loopback by default; the tether's interface on the
+    vehicle); ``port`` 0 takes a free one. ``max_kbps`` is the budget of all topics together
+    (kilobits per second of message data, a token bucket of one second's worth); a message
+    due while the bucket is empty is dropped and counted (health ``live.dropped_budget``).
+    Each topic has its own rate (Hz): images as JPEG (CompressedImage, ``image_scale`` of the
+    camera's size at ``jpeg_quality``), the disparity colour-mapped as JPEG ("colour") or
+    RawImage 16UC1 in 1/16 px ("16bit", 0 invalid), clouds decimated to ``max_points``. At
+    most ``max_clients`` connect at a time (others get HTTP 503); a client slower than the
+    budget has its oldest queued messages dropped beyond ``client_buffer_kb`` (counted,
+    ``live.dropped_client``). Clients may change nothing on the vehicle unless
+    ``allow_commands`` (then: the recording switch, edge.live.server).
+    """
+
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: int = 8765
+    max_kbps: float = 2000.0
+    max_clients: int = 2
+    allow_commands: bool = False
+    image_hz: float = 2.0
+    disparity_hz: float = 1.0
+    points_hz: float = 1.0
+    health_hz: float = 1.0
+    state_hz: float = 5.0  # /vehicle/state and /stereo/band
+    image_scale: float = 0.5
+    jpeg_quality: int = 70
+    disparity: str = "colour"  # colour (CompressedImage JPEG) | 16bit (RawImage 16UC1)
+    max_points: int = 20000
+    client_buffer_kb: float = 512.0
+
+    def __post_init__(self) -> None:
+        _check("live.host", bool(self.host), "must name an address (127.0.0.1 = loopback)")
+        _range("live.port", self.port, 0, 65535)
+        _range("live.max_kbps", self.max_kbps, 8.0, 1e6)
+        _range("live.max_clients", self.max_clients, 1, 64)
+        for key in ("image_hz", "disparity_hz", "points_hz", "health_hz", "state_hz"):
+            _range(f"live.{key}", getattr(self, key), 0.0, 60.0)
+        _range("live.image_scale", self.image_scale, 0.05, 1.0)
+        _range("live.jpeg_quality", self.jpeg_quality, 1, 100)
+        _choice("live.disparity", self.disparity, ("colour", "16bit"))
+        _range("live.max_points", self.max_points, 1, 10_000_000)
+        _range("live.client_buffer_kb", self.client_buffer_kb, 16.0, 65536.0)
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     schema_version: int = SCHEMA_VERSION
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -332,6 +380,7 @@ class Config:
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
     projector: ProjectorConfig = field(default_factory=ProjectorConfig)
+    live: LiveConfig = field(default_factory=LiveConfig)
 
     def __post_init__(self) -> None:
         _check(
@@ -441,6 +490,7 @@ __all__ = [
     "CameraConfig",
     "CaptureConfig",
     "Config",
+    "LiveConfig",
     "MavlinkConfig",
     "OpenCVConfig",
     "PointsConfig",

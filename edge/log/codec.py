@@ -80,9 +80,12 @@ _CI_DATA = CompressedImage.DESCRIPTOR.fields_by_name["data"].number
 
 
 def image_encoding(img: NDArray[np.generic]) -> str:
-    """foxglove RawImage encoding of an array: mono8, rgb8 or 32FC1 (ValueError otherwise)."""
+    """foxglove RawImage encoding of an array: mono8, rgb8, 16UC1 or 32FC1 (ValueError
+    otherwise)."""
     if img.dtype == np.uint8 and img.ndim == 2:
         return "mono8"
+    if img.dtype == np.uint16 and img.ndim == 2:
+        return "16UC1"
     if img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3:
         return "rgb8"
     if img.dtype == np.float32 and img.ndim == 2:
@@ -91,7 +94,8 @@ def image_encoding(img: NDArray[np.generic]) -> str:
 
 
 def encode_raw_image(img: NDArray[np.generic], stamp_ns_: int, frame_id: str) -> bytes:
-    """foxglove.RawImage bytes of uint8 (H, W) / (H, W, 3) RGB or float32 (H, W) (little endian)."""
+    """foxglove.RawImage bytes of uint8 (H, W) / (H, W, 3) RGB, uint16 (H, W) or float32
+    (H, W) (little endian)."""
     enc = image_encoding(img)
     h, w = img.shape[:2]
     if img.dtype.byteorder == ">":
@@ -119,6 +123,25 @@ def encode_png_image(img: NDArray[np.uint8], stamp_ns_: int, frame_id: str) -> b
         timestamp=stamp(stamp_ns_), frame_id=frame_id, format="png"
     ).SerializeToString()
     return _with_data(head, _CI_DATA, png)
+
+
+def encode_jpeg_image(
+    img: NDArray[np.uint8], stamp_ns_: int, frame_id: str, quality: int = 70
+) -> bytes:
+    """foxglove.CompressedImage bytes (format jpeg, ``quality`` 1-100) of uint8 (H, W) or
+    (H, W, 3) RGB; lossy, for the live view's bandwidth (recordings stay raw or PNG)."""
+    import cv2
+
+    if img.dtype != np.uint8 or image_encoding(img) not in ("mono8", "rgb8"):
+        raise ValueError(f"jpeg images must be uint8 (H, W) or (H, W, 3), got {img.dtype}")
+    arr = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR) if img.ndim == 3 else img
+    ok, jpg = cv2.imencode(".jpg", arr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("OpenCV could not encode the image as JPEG")
+    head = CompressedImage(
+        timestamp=stamp(stamp_ns_), frame_id=frame_id, format="jpeg"
+    ).SerializeToString()
+    return _with_data(head, _CI_DATA, jpg)
 
 
 def encode_calibration(cal: CalibrationRecord, stamp_ns_: int, right: bool) -> bytes:
@@ -195,6 +218,7 @@ _RAW_DTYPES: dict[str, tuple[np.dtype[Any], int]] = {
     "mono8": (np.dtype(np.uint8), 1),
     "rgb8": (np.dtype(np.uint8), 3),
     "bgr8": (np.dtype(np.uint8), 3),  # recordings from before rgb8: flipped to RGB on decoding
+    "16UC1": (np.dtype("<u2"), 1),
     "32FC1": (np.dtype("<f4"), 1),
 }
 
@@ -209,8 +233,8 @@ def _parse(cls: Any, data: bytes, what: str) -> Any:
 
 
 def decode_image(schema_name: str, data: bytes) -> tuple[NDArray[np.generic], int]:
-    """(image, stamp_ns) of a foxglove.RawImage (mono8, rgb8, bgr8, 32FC1) or CompressedImage
-    (png); a colour image is (H, W, 3) RGB."""
+    """(image, stamp_ns) of a foxglove.RawImage (mono8, rgb8, bgr8, 16UC1, 32FC1) or
+    CompressedImage (png, jpeg); a colour image is (H, W, 3) RGB."""
     if schema_name == "foxglove.CompressedImage":
         import cv2
 

@@ -138,6 +138,10 @@ COMPRESSED_IMAGE_SPECS: dict[str, TopicSpec] = {
     t: _proto(t, CompressedImage) for t in (LEFT_IMAGE, RIGHT_IMAGE)
 }
 
+# the live view (edge.live) sends the disparity colour-mapped as a JPEG when [live] disparity =
+# "colour"; a recording's disparity is always RawImage 32FC1
+COMPRESSED_DISPARITY_SPEC = _proto(DISPARITY, CompressedImage)
+
 # the schema names a topic may carry in a file we wrote
 ACCEPTED_SCHEMAS: dict[str, frozenset[str]] = {
     t: frozenset(

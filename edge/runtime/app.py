@@ -34,6 +34,8 @@ recording switch,   (own lock)   edge.runtime.channels; the side loops see only 
 photo desk,                      ``SideReport`` (publish, fault) and the health board
 notices, health
 json_topics         (deque)      append / popleft are atomic; the record thread drains it
+on_record, on_json  record       taps called in the record thread (edge.live copies into its
+                                 own mailbox: a pointer swap under its lock, never a wait)
 ==================  ===========  ============================================================
 """
 
@@ -285,6 +287,11 @@ class Runtime:
         self.health = HealthMonitor(cfg.recorder.directory, self.clock_ns)
         self.on_health: list[Callable[[dict[str, Any]], None]] = []
         self.on_frame: list[Callable[[FrameSlot], None]] = []  # in the compute thread
+        # taps that must not wait (edge.live's mailbox): in the record thread, every frame
+        # before its slot is freed, every JSON message; health_parts merge into health
+        self.on_record: list[Callable[[FrameSlot], None]] = []
+        self.on_json: list[Callable[[str, int, dict[str, Any]], None]] = []
+        self.health_parts: list[Callable[[], dict[str, Any]]] = []
         self._stats_lock = threading.Lock()  # _lat and _recent: compute writes, health reads
         self._lat: dict[str, deque[float]] = {k: deque(maxlen=4096) for k in (*STAGES, "total")}
         self._recent: deque[tuple[float, float | None, float]] = deque(maxlen=64)
@@ -552,6 +559,8 @@ class Runtime:
                     self._sink_call(self.sink.poll)
                 continue
             try:
+                for cb in self.on_record:
+                    cb(slot)
                 self._record(slot)
             finally:
                 self.pool.put(slot)
@@ -621,6 +630,8 @@ class Runtime:
     def _drain_json(self) -> None:
         while self.json_topics:
             topic, stamp, obj = self.json_topics.popleft()
+            for cb in self.on_json:
+                cb(topic, stamp, obj)
             if self.sink is not None:
                 try:
                     self.sink.write_json(topic, stamp, obj)
@@ -656,6 +667,8 @@ class Runtime:
         if self.sink is not None:
             runtime["recorder"] = self._sink_status
         runtime.update(state)
+        for part in self.health_parts:
+            runtime.update(part())
         return self.health.snapshot(runtime)
 
     def _side_tick(self) -> None:

@@ -1,0 +1,95 @@
+"""The live view's bandwidth budget: a pure function of the topics' rates, sizes and time.
+
+Each topic has a rate (Hz; 0 = never): it is *due* one period after it was last served. A due
+topic with fresh data is *admitted* when the shared token bucket is not in debt, else it is
+*dropped* (counted) and waits a period again, so a budget too small for the rates loses
+whole messages at a steady pace instead of queueing them. The bucket fills at ``max_kbps``
+(kilobits of message data per second) up to one second's worth; it starts empty and a sent
+message's bytes are debited after encoding (the size is known only then), so over any span T
+the bytes sent are at most ``rate * T`` plus one message. Time is passed in (seconds, any
+monotonic origin).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class TopicStats:
+    sent: int = 0
+    bytes: int = 0
+    dropped: int = 0  # due, with data, but the budget was spent
+
+
+class TokenBucket:
+    """Bytes per second ``rate_Bps`` with room for ``burst_s`` seconds; may go into debt."""
+
+    def __init__(self, rate_Bps: float, burst_s: float = 1.0) -> None:
+        if not rate_Bps > 0 or not burst_s > 0:
+            raise ValueError(f"rate and burst must be > 0, got {rate_Bps}, {burst_s}")
+        self.rate_Bps = float(rate_Bps)
+        self.capacity = self.rate_Bps * burst_s
+        self.tokens = 0.0
+        self._t: float | None = None
+
+    def refill(self, now_s: float) -> None:
+        if self._t is not None and now_s > self._t:
+            self.tokens = min(self.capacity, self.tokens + (now_s - self._t) * self.rate_Bps)
+        if self._t is None or now_s > self._t:
+            self._t = now_s
+
+    def ready(self, now_s: float) -> bool:
+        self.refill(now_s)
+        return self.tokens >= 0.0
+
+    def spend(self, nbytes: int) -> None:
+        self.tokens -= nbytes
+
+
+@dataclass
+class Budget:
+    """Per-topic rates (Hz) under one bucket of ``max_kbps``."""
+
+    max_kbps: float
+    rates_hz: dict[str, float]
+    topics: dict[str, TopicStats] = field(init=False)
+    _next: dict[str, float] = field(init=False)
+    _bucket: TokenBucket = field(init=False)
+
+    def __post_init__(self) -> None:
+        for topic, hz in self.rates_hz.items():
+            if not hz >= 0:
+                raise ValueError(f"{topic}: rate must be >= 0 Hz, got {hz}")
+        self._bucket = TokenBucket(self.max_kbps * 1000.0 / 8.0)
+        self.topics = {t: TopicStats() for t in self.rates_hz}
+        self._next = dict.fromkeys(self.rates_hz, float("-inf"))
+
+    def due(self, topic: str, now_s: float) -> bool:
+        """The topic's period has passed since it was last served (admitted or dropped)."""
+        return self.rates_hz.get(topic, 0.0) > 0 and now_s >= self._next[topic]
+
+    def admit(self, topic: str, now_s: float) -> bool:
+        """A due topic has data: True to send it (then :meth:`spent`), False if dropped."""
+        self._next[topic] = now_s + 1.0 / self.rates_hz[topic]
+        if self._bucket.ready(now_s):
+            return True
+        self.topics[topic].dropped += 1
+        return False
+
+    def spent(self, topic: str, nbytes: int) -> None:
+        st = self.topics[topic]
+        st.sent += 1
+        st.bytes += nbytes
+        self._bucket.spend(nbytes)
+
+    @property
+    def dropped(self) -> int:
+        return sum(t.dropped for t in self.topics.values())
+
+    @property
+    def bytes(self) -> int:
+        return sum(t.bytes for t in self.topics.values())
+
+
+__all__ = ["Budget", "TokenBucket", "TopicStats"]
