@@ -1,6 +1,6 @@
 """The live view's bandwidth budget: a pure function of the topics' rates, sizes and time.
 
-Each topic has a rate (Hz; 0 = never): it is *due* one period after it was last served. A due
+Each topic has a rate (Hz; 0 = never): it is *due* one period after it was last due. A due
 topic with fresh data is *admitted* when the shared token bucket is not in debt, else it is
 *dropped* (counted) and waits a period again, so a budget too small for the rates loses
 whole messages at a steady pace instead of queueing them. The bucket fills at ``max_kbps``
@@ -71,7 +71,9 @@ class Budget:
 
     def admit(self, topic: str, now_s: float) -> bool:
         """A due topic has data: True to send it (then :meth:`spent`), False if dropped."""
-        self._next[topic] = now_s + 1.0 / self.rates_hz[topic]
+        period = 1.0 / self.rates_hz[topic]
+        nxt = self._next[topic] + period  # keeps the phase: late ticks do not slow the rate
+        self._next[topic] = nxt if nxt > now_s else now_s + period
         if self._bucket.ready(now_s):
             return True
         self.topics[topic].dropped += 1

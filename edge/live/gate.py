@@ -21,6 +21,7 @@ import threading
 from dataclasses import dataclass, field
 
 _READ = 256 * 1024
+_SNDBUF = 64 * 1024
 _MAX_FROM_CLIENT = 1 << 20  # a client's unsent requests (subscribe, ...): far more than real
 _BUSY = b"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
 
@@ -158,6 +159,9 @@ class Gate:
         for s in (client, up):
             s.setblocking(False)
             s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        # a small kernel buffer towards the client: a slow client shows at once in the
+        # gate's own bounded queue (and the tether's latency stays low)
+        client.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SNDBUF)
         conn = _Conn(client, up)
         self._conns.append(conn)
         with self._lock:

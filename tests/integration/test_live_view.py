@@ -1,0 +1,290 @@
+"""The live view (issue 19) against real peers on loopback: Foxglove's own TypeScript client
+(@foxglove/ws-protocol) on a running ``auv-edge run``, a client that stops reading, the
+client limit, the bind address and commands.
+
+The TypeScript client needs node and ``npm ci --prefix tests/integration/live_ts``; skipped
+with a reason otherwise. The others use a small WebSocket client on a raw socket.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("foxglove", reason="the live view needs foxglove-sdk (extra [live])")
+
+from edge.core.config import LiveConfig  # noqa: E402
+from edge.live.server import COMMAND_TOPIC, LiveServer  # noqa: E402
+from edge.log import schemas  # noqa: E402
+from edge.log.reader import open_recording  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+TS_DIR = Path(__file__).with_name("live_ts")
+TOPICS = (schemas.LEFT_IMAGE, schemas.DISPARITY, schemas.POINTS, schemas.HEALTH)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _run(port: int, *extra: str, output: Path | None = None) -> subprocess.Popen[bytes]:
+    sets = {
+        "camera.width": 160, "camera.height": 120, "camera.fps": 4, "stereo.max_disp": 48,
+        "stereo.cost": "census", "stereo.segment": "false", "projector.port": '""',
+        "live.enabled": "true", "live.port": port,
+    }  # fmt: skip
+    args = [sys.executable, "-m", "edge.cli", "run", "--duration", "600", "--quiet"]
+    args += ["-o", str(output)] if output else ["--no-record"]
+    args += [x for k, v in sets.items() for x in ("--set", f"{k}={v}")] + list(extra)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)  # fmt: skip
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err.decode()[-3000:]
+
+
+class WsClient:
+    """Just enough of a WebSocket client (RFC 6455) for the Foxglove protocol's JSON side."""
+
+    def __init__(self, port: int, rcvbuf: int | None = None) -> None:
+        self.sock = socket.socket()
+        if rcvbuf:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        self.sock.settimeout(30.0)
+        self.sock.connect(("127.0.0.1", port))
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall(
+            (f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
+             f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+             "Sec-WebSocket-Protocol: foxglove.sdk.v1, foxglove.websocket.v1\r\n\r\n").encode()
+        )  # fmt: skip
+        self.buf = b""
+        while b"\r\n\r\n" not in self.buf:
+            chunk = self.sock.recv(4096)
+            if not chunk:
+                break
+            self.buf += chunk
+        head, _, self.buf = self.buf.partition(b"\r\n\r\n")
+        self.status = head.split(b"\r\n")[0].decode()
+
+    def _recv(self, n: int) -> bytes:
+        while len(self.buf) < n:
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise ConnectionError("closed")
+            self.buf += chunk
+        out, self.buf = self.buf[:n], self.buf[n:]
+        return out
+
+    def frame(self) -> tuple[int, bytes]:
+        b0, b1 = self._recv(2)
+        n = b1 & 0x7F
+        if n == 126:
+            n = int.from_bytes(self._recv(2), "big")
+        elif n == 127:
+            n = int.from_bytes(self._recv(8), "big")
+        return b0 & 0x0F, self._recv(n)
+
+    def json_until(self, op: str) -> dict[str, Any]:
+        while True:
+            opcode, data = self.frame()
+            if opcode == 1:
+                msg = json.loads(data)
+                if msg.get("op") == op:
+                    return msg
+
+    def send(self, payload: bytes, opcode: int) -> None:
+        mask = os.urandom(4)
+        n = len(payload)
+        head = bytes([0x80 | opcode])
+        head += bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + n.to_bytes(2, "big")
+        self.sock.sendall(head + mask + bytes(c ^ mask[i % 4] for i, c in enumerate(payload)))
+
+    def send_json(self, obj: dict[str, Any]) -> None:
+        self.send(json.dumps(obj).encode(), 1)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _wait_port(port: int, proc: subprocess.Popen[bytes], timeout_s: float = 240.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+            return
+        except OSError:
+            time.sleep(0.5)
+    raise AssertionError(f"the live port {port} never opened")
+
+
+def _wait_frames(port: int, timeout_s: float = 240.0) -> None:
+    """Until health says frames are being processed (the first run compiles Numba)."""
+    c = WsClient(port)
+    try:
+        adv = c.json_until("advertise")
+        health = next(ch["id"] for ch in adv["channels"] if ch["topic"] == schemas.HEALTH)
+        c.send_json({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": health}]})
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            opcode, data = c.frame()
+            if opcode == 2 and data[0] == 1 and json.loads(data[13:]).get("fps", 0) > 1.0:
+                return
+        raise AssertionError("no frames from the runtime")
+    finally:
+        c.close()
+
+
+@pytest.fixture
+def node() -> str:
+    exe = shutil.which("node")
+    if exe is None:
+        pytest.skip("node is not installed")
+    if not (TS_DIR / "node_modules" / "@foxglove" / "ws-protocol").is_dir():
+        pytest.skip("run `npm ci --prefix tests/integration/live_ts` first")
+    return exe
+
+
+def test_ws_protocol_client_decodes_every_message_at_the_configured_rates(node: str) -> None:
+    port = _free_port()
+    proc = _run(port)
+    try:
+        _wait_port(port, proc)
+        _wait_frames(port)
+        res = subprocess.run(
+            [node, str(TS_DIR / "client.mjs"), f"ws://127.0.0.1:{port}", "12", *TOPICS],
+            capture_output=True, timeout=120, check=False, cwd=TS_DIR,
+        )  # fmt: skip
+    finally:
+        _stop(proc)
+    assert res.returncode == 0, res.stdout.decode()[-2000:] + res.stderr.decode()[-2000:]
+    out = json.loads(res.stdout)
+    assert out["errors"] == []
+    assert out["serverInfo"]["capabilities"] == []  # no commands by default
+    ch = out["channels"]
+    assert ch[schemas.LEFT_IMAGE]["schemaName"] == "foxglove.CompressedImage"
+    assert ch[schemas.DISPARITY]["schemaName"] == "foxglove.CompressedImage"  # colour JPEG
+    assert ch[schemas.POINTS]["schemaName"] == "foxglove.PointCloud"
+    assert ch[schemas.HEALTH]["schemaEncoding"] == "jsonschema"
+    first = out["first"]
+    assert first[schemas.LEFT_IMAGE]["format"] == "jpeg"
+    assert first[schemas.LEFT_IMAGE]["data"]["bytes"] > 100
+    assert first[schemas.POINTS]["point_stride"] == 16
+    assert first[schemas.POINTS]["data"]["bytes"] % 16 == 0
+    assert "live" in first[schemas.HEALTH] and first[schemas.HEALTH]["live"]["clients"] >= 1
+    # the defaults: image 2 Hz, disparity, points and health 1 Hz (the sim gives 4 fps)
+    for topic, hz in ((schemas.LEFT_IMAGE, 2.0), (schemas.DISPARITY, 1.0),
+                      (schemas.POINTS, 1.0), (schemas.HEALTH, 1.0)):  # fmt: skip
+        times = out["times"][topic]
+        assert len(times) >= 12 * hz * 0.5, (topic, len(times))
+        period = statistics.median(b - a for a, b in zip(times, times[1:]))
+        assert 0.6 / hz < period < 1.6 / hz, (topic, period)
+
+
+def _rss_kb(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+def test_a_client_that_stops_reading_costs_no_memory_and_its_drops_are_counted(
+    tmp_path: Path,
+) -> None:
+    port = _free_port()
+    rec = tmp_path / "run.mcap"
+    # far more than the client takes: the gate's per-client bound has to drop
+    proc = _run(port, "--set", "live.max_kbps=50000", "--set", "live.image_scale=1.0",
+                "--set", "live.image_hz=4", "--set", "live.jpeg_quality=100",
+                "--set", "live.client_buffer_kb=64", "--set", "recorder.fsync=off",
+                output=rec)  # fmt: skip
+    c = None
+    try:
+        _wait_port(port, proc)
+        _wait_frames(port)
+        c = WsClient(port, rcvbuf=4096)
+        adv = c.json_until("advertise")
+        ids = [ch["id"] for ch in adv["channels"] if ch["topic"] in TOPICS]
+        c.send_json({"op": "subscribe",
+                     "subscriptions": [{"id": i, "channelId": ch} for i, ch in enumerate(ids)]})  # fmt: skip
+        time.sleep(5.0)  # the queues fill up to their bounds
+        before = _rss_kb(proc.pid)
+        time.sleep(30.0)  # the client reads nothing
+        after = _rss_kb(proc.pid)
+    finally:
+        if c is not None:
+            c.close()
+        _stop(proc)
+    assert after - before <= 5 * 1024, (before, after)
+    health = [h for _, h in open_recording(rec).json(schemas.HEALTH)]
+    live = health[-1]["live"]
+    assert live["dropped_client"] > 0
+    assert live["bytes"] > 0
+
+
+class _Switch:
+    """A real Commands object: remembers what it was told."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[bool, str]] = []
+
+    def set_recording(self, on: bool, reason: str) -> None:
+        self.calls.append((on, reason))
+
+
+def _command(c: WsClient) -> None:
+    c.send_json({"op": "advertise", "channels": [
+        {"id": 7, "topic": COMMAND_TOPIC, "encoding": "json", "schemaName": "auv_edge.Cmd"}]})  # fmt: skip
+    time.sleep(0.3)
+    c.send(b"\x01" + (7).to_bytes(4, "little") + json.dumps({"on": False}).encode(), 2)
+
+
+def test_loopback_by_default_a_client_limit_and_no_commands_unless_allowed() -> None:
+    assert LiveConfig().host == "127.0.0.1" and LiveConfig().allow_commands is False
+    switch = _Switch()
+    with LiveServer(LiveConfig(port=0, max_clients=1), (24, 32), max_disp=16,
+                    commands=switch) as srv:  # fmt: skip
+        assert srv.gate._listen.getsockname()[0] == "127.0.0.1"
+        a = WsClient(srv.port)
+        assert a.status.split()[1] == "101"
+        b = WsClient(srv.port)  # one too many
+        assert b.status.split()[1] == "503"
+        b.close()
+        info = a.json_until("serverInfo")
+        assert info["capabilities"] == []
+        _command(a)
+        time.sleep(1.0)
+        a.close()
+        assert srv.stats()["live"]["rejected"] == 1
+    assert switch.calls == []  # refused: the vehicle's state is not a client's to change
+
+    with LiveServer(LiveConfig(port=0, allow_commands=True), (24, 32), max_disp=16,
+                    commands=switch) as srv:  # fmt: skip
+        a = WsClient(srv.port)
+        assert "clientPublish" in a.json_until("serverInfo")["capabilities"]
+        _command(a)
+        t0 = time.monotonic()
+        while not switch.calls and time.monotonic() - t0 < 10:
+            time.sleep(0.1)
+        a.close()
+    assert switch.calls == [(False, "live client")]
