@@ -164,7 +164,7 @@ def main() -> int:
         inside = [(t, h["frames"]) for t, h in health if a <= t <= b]
         (t0, n0), (t1, n1) = inside[0], inside[-1]
         fps[mode].append((n1 - n0) / ((t1 - t0) / 1e9))
-    live = health[-1]["live"]
+    live = health[-1][1]["live"]
     w, wo = statistics.mean(fps["with"]), statistics.mean(fps["without"])
     out = {
         "budget_kbps": args.kbps, "received_kbps": round(kbps, 1),

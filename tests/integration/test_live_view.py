@@ -9,6 +9,7 @@ with a reason otherwise. The others use a small WebSocket client on a raw socket
 from __future__ import annotations
 
 import base64
+import itertools
 import json
 import os
 import shutil
@@ -25,10 +26,10 @@ import pytest
 
 pytest.importorskip("foxglove", reason="the live view needs foxglove-sdk (extra [live])")
 
-from edge.core.config import LiveConfig  # noqa: E402
-from edge.live.server import COMMAND_TOPIC, LiveServer  # noqa: E402
-from edge.log import schemas  # noqa: E402
-from edge.log.reader import open_recording  # noqa: E402
+from edge.core.config import LiveConfig
+from edge.live.server import COMMAND_TOPIC, LiveServer
+from edge.log import schemas
+from edge.log.reader import open_recording
 
 REPO = Path(__file__).resolve().parents[2]
 TS_DIR = Path(__file__).with_name("live_ts")
@@ -58,7 +59,7 @@ def _run(port: int, *extra: str, output: Path | None = None) -> subprocess.Popen
 def _stop(proc: subprocess.Popen[bytes]) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err.decode()[-3000:]
 
 
@@ -197,7 +198,7 @@ def test_ws_protocol_client_decodes_every_message_at_the_configured_rates(node: 
                       (schemas.POINTS, 1.0), (schemas.HEALTH, 1.0)):  # fmt: skip
         times = out["times"][topic]
         assert len(times) >= 12 * hz * 0.5, (topic, len(times))
-        period = statistics.median(b - a for a, b in zip(times, times[1:]))
+        period = statistics.median(b - a for a, b in itertools.pairwise(times))
         assert 0.6 / hz < period < 1.6 / hz, (topic, period)
 
 
@@ -225,8 +226,8 @@ def test_a_client_that_stops_reading_costs_no_memory_and_its_drops_are_counted(
         c = WsClient(port, rcvbuf=4096)
         adv = c.json_until("advertise")
         ids = [ch["id"] for ch in adv["channels"] if ch["topic"] in TOPICS]
-        c.send_json({"op": "subscribe",
-                     "subscriptions": [{"id": i, "channelId": ch} for i, ch in enumerate(ids)]})  # fmt: skip
+        subs = [{"id": i, "channelId": ch} for i, ch in enumerate(ids)]
+        c.send_json({"op": "subscribe", "subscriptions": subs})
         time.sleep(5.0)  # the queues fill up to their bounds
         before = _rss_kb(proc.pid)
         time.sleep(30.0)  # the client reads nothing
@@ -253,8 +254,8 @@ class _Switch:
 
 
 def _command(c: WsClient) -> None:
-    c.send_json({"op": "advertise", "channels": [
-        {"id": 7, "topic": COMMAND_TOPIC, "encoding": "json", "schemaName": "auv_edge.Cmd"}]})  # fmt: skip
+    chan = {"id": 7, "topic": COMMAND_TOPIC, "encoding": "json", "schemaName": "auv_edge.Cmd"}
+    c.send_json({"op": "advertise", "channels": [chan]})
     time.sleep(0.3)
     c.send(b"\x01" + (7).to_bytes(4, "little") + json.dumps({"on": False}).encode(), 2)
 
@@ -288,3 +289,55 @@ def test_loopback_by_default_a_client_limit_and_no_commands_unless_allowed() -> 
             time.sleep(0.1)
         a.close()
     assert switch.calls == [(False, "live client")]
+
+
+def test_live_serves_a_recording_at_its_own_pace(tmp_path: Path) -> None:
+    import numpy as np
+
+    from edge.core.config import RecorderConfig
+    from edge.log.recorder import Recorder
+    from edge.log.records import FrameRecord
+
+    rng = np.random.default_rng(0)
+    cfg = RecorderConfig(min_free_mb=0, fsync="off")
+    with Recorder(cfg, tmp_path, "rec") as rec:
+        for i in range(40):  # 4 s of frames at 10 fps
+            t = 10**18 + i * 10**8
+            img = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+            disp = rng.random((48, 64), dtype=np.float32) * 16
+            pts = rng.normal(size=(30, 3)).astype(np.float32)
+            cols = rng.integers(0, 256, (30, 3), dtype=np.uint8)
+            rec.write_frame(FrameRecord(i, t, img, img, disp, pts, cols, None, ()))
+            rec.write_json(schemas.HEALTH, t, {"fps": 10.0, "seq": i})
+    port = _free_port()
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    t0 = time.monotonic()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "edge.cli", "live", str(rec.files[0]), "--set", f"live.port={port}"],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    got: dict[int, int] = {}
+    try:
+        _wait_port(port, proc, timeout_s=60)
+        c = WsClient(port)
+        adv = c.json_until("advertise")
+        ids = {ch["id"]: ch["topic"] for ch in adv["channels"]}
+        subs = [{"id": cid, "channelId": cid} for cid, t in ids.items() if t in TOPICS]
+        c.send_json({"op": "subscribe", "subscriptions": subs})
+        try:
+            while True:
+                opcode, data = c.frame()
+                if opcode == 2 and data[0] == 1:
+                    sub = int.from_bytes(data[1:5], "little")
+                    got[sub] = got.get(sub, 0) + 1
+        except (ConnectionError, OSError):
+            pass  # the server ends at the file's end
+        c.close()
+    finally:
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err.decode()[-2000:]
+    assert time.monotonic() - t0 >= 3.5  # at the recording's pace, not all at once
+    by_topic = {ids[k]: n for k, n in got.items()}
+    assert by_topic.get(schemas.LEFT_IMAGE, 0) >= 3  # 2 Hz over ~4 s
+    assert by_topic.get(schemas.HEALTH, 0) >= 2 and by_topic.get(schemas.POINTS, 0) >= 2
+    assert "served" in out.decode()
