@@ -57,9 +57,24 @@ def test_png_round_trip_lossless() -> None:
 
 def test_bad_images_raise_value_error() -> None:
     with pytest.raises(ValueError, match="cannot record"):
-        codec.encode_raw_image(np.zeros((4, 4), np.uint16), 0, "f")
+        codec.encode_raw_image(np.zeros((4, 4), np.int16), 0, "f")
     with pytest.raises(ValueError, match="cannot record"):
         codec.encode_raw_image(np.zeros((4, 4, 4), np.uint8), 0, "f")
+
+
+def test_live_encodings_round_trip_16uc1_and_jpeg() -> None:
+    d16 = np.arange(12, dtype=np.uint16).reshape(3, 4) * 1000  # 1/16 px disparities
+    back, t = codec.decode_image("foxglove.RawImage", codec.encode_raw_image(d16, 5, "f"))
+    assert t == 5 and back.dtype == np.dtype("<u2")
+    np.testing.assert_array_equal(back, d16)
+    img = np.zeros((16, 16, 3), np.uint8)
+    img[:, :, 0] = 200  # red, RGB in and out
+    back, _ = codec.decode_image(
+        "foxglove.CompressedImage", codec.encode_jpeg_image(img, 1, "f", 90)
+    )
+    assert back.shape == (16, 16, 3) and abs(int(back[8, 8, 0]) - 200) < 8 and back[8, 8, 2] < 10
+    with pytest.raises(ValueError, match="jpeg"):
+        codec.encode_jpeg_image(np.zeros((4, 4), np.float32), 0, "f")  # type: ignore[arg-type]
 
 
 def test_decode_rejects_garbage_and_inconsistent_sizes() -> None:
