@@ -34,12 +34,15 @@ recording switch,   (own lock)   edge.runtime.channels; the side loops see only 
 photo desk,                      ``SideReport`` (publish, fault) and the health board
 notices, health
 json_topics         (deque)      append / popleft are atomic; the record thread drains it
+_stamps             each loop    one key per loop, written only by that loop; ``progress()``
+                                 copies them (edge.runtime.notify, the watchdog)
 ==================  ===========  ============================================================
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import statistics
 import threading
 import time
@@ -62,6 +65,7 @@ from edge.runtime.channels import (
     RecordingSwitch,
 )
 from edge.runtime.health import HealthMonitor, rss_mb
+from edge.runtime.notify import LOOPS, Progress, ServiceNotifier
 from edge.runtime.pool import FrameSlot, SlotPool, SlotQueue
 from edge.stereo.postprocess import masked_median
 
@@ -291,6 +295,8 @@ class Runtime:
         self._seq = 0
         self._error: BaseException | None = None
         self._capture_done = threading.Event()
+        # each loop's last unit of work (time.monotonic(); inf once it ended): the watchdog's
+        self._stamps: dict[str, float] = dict.fromkeys(LOOPS, time.monotonic())
         self._set_state("calibrated", self.calibrated)
         if not self.calibrated:
             self.notices.post(WARNING, "uncalibrated: disparity only, no ranges")
@@ -398,6 +404,7 @@ class Runtime:
         stall_s = getattr(src, "stall_s", 2.0)
         try:
             while not stop.is_set():
+                self._stamps["capture"] = time.monotonic()  # a read returned (frame or not)
                 slot = self.pool.get(timeout_s=0.5)
                 if slot is None:
                     continue
@@ -430,12 +437,14 @@ class Runtime:
                 self._seq += 1
                 self.summary.frames_captured += 1
                 while not self.capture_q.put(slot, timeout_s=0.5):
+                    self._stamps["capture"] = time.monotonic()  # waiting on compute
                     if stop.is_set():
                         self.pool.put(slot)
                         return
         except BaseException as exc:  # pragma: no cover - reported by the supervisor
             self._error = exc
         finally:
+            self._stamps["capture"] = math.inf  # ended: never stale
             self.capture_q.close()
             self._capture_done.set()
 
@@ -515,6 +524,7 @@ class Runtime:
         frame count is reached. Every processed frame is handed to the recorder."""
         try:
             while True:
+                self._stamps["compute"] = time.monotonic()  # a frame done, or an idle wait
                 slot = self.capture_q.get(timeout_s=0.5)
                 if slot is None:
                     if self.capture_q.closed:
@@ -525,7 +535,9 @@ class Runtime:
                     cb(slot)
                 self.summary.frames_processed += 1
                 while not self.record_q.put(slot, timeout_s=0.5):
-                    pass  # the recorder drains; a live run drops its oldest instead
+                    # the recorder drains (its own stamp says if it hangs); a live run
+                    # drops its oldest instead
+                    self._stamps["compute"] = time.monotonic()
                 if self.frames is not None and self.summary.frames_processed >= self.frames:
                     stop.set()
                     return
@@ -533,6 +545,7 @@ class Runtime:
             self._error = exc
             stop.set()
         finally:
+            self._stamps["compute"] = math.inf
             self.record_q.close()
 
     def _record_loop(self) -> None:
@@ -540,6 +553,7 @@ class Runtime:
         was on at its capture time, or when a photo asked before its capture waits for it
         (written durably: the photo is reported only once it is in the file)."""
         while True:
+            self._stamps["record"] = time.monotonic()  # a frame written, or an idle wait
             self._drain_json()
             self.photos.expire()
             slot = self.record_q.get(timeout_s=0.2)
@@ -547,6 +561,7 @@ class Runtime:
                 if self.record_q.closed:
                     self._drain_json()
                     self.photos.fail_all("recording ended")
+                    self._stamps["record"] = math.inf
                     return
                 if self.sink is not None:
                     self._sink_call(self.sink.poll)
@@ -677,6 +692,10 @@ class Runtime:
             except Exception as exc:  # closing must not hide the run's result
                 log.warning("closing %s failed: %s", type(part).__name__, exc)
 
+    def progress(self) -> Progress:
+        """The loops' stamps and the frame count (read-only; any thread)."""
+        return Progress(dict(self._stamps), self.summary.frames_processed)
+
     def healthy(self) -> bool:
         return self._error is None and "compute" not in self._faults
 
@@ -697,6 +716,7 @@ class Runtime:
         ]
         period = self.cfg.runtime.health_period_s
         next_health = time.monotonic()
+        notifier: ServiceNotifier | None = None
         try:  # everything started from here on is closed in the finally, also on a failed start
             if self.projector is not None:
                 self.projector.open()
@@ -705,8 +725,12 @@ class Runtime:
                 self.vehicle.start(_Report(self))
             self.source.open()
             t0 = time.monotonic()
+            self._stamps.update(dict.fromkeys(LOOPS, t0))
             for t in threads:
                 t.start()
+            notifier = ServiceNotifier.from_env(self.progress)  # None unless under systemd
+            if notifier is not None:
+                notifier.start()
             while threads[2].is_alive():
                 if duration_s is not None and time.monotonic() - t0 >= duration_s:
                     stop.set()
@@ -730,6 +754,8 @@ class Runtime:
             stop.set()
         finally:
             stop.set()
+            if notifier is not None:
+                notifier.close()  # STOPPING=1: the file's close below is the stop's work
             for t in threads:
                 if t.ident is not None:
                     t.join(timeout=30.0)
