@@ -17,6 +17,7 @@ the cameras, the serial line and the component id.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -137,25 +138,35 @@ def check_cameras(cfg: Config) -> Iterator[Check]:
         fps = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9 or 1e-9)
         detail += f" at {fps:.2f} frames/s (camera.fps {cam.fps:g})"
         if fps < 0.8 * cam.fps:
-            yield Check("cameras", WARN, detail,
-                        "the cameras deliver fewer frames than camera.fps: lower it, or check "
-                        "their exposure (a long exposure caps the rate) and the USB bus")  # fmt: skip
+            yield Check(
+                "cameras",
+                WARN,
+                detail,
+                "the cameras deliver fewer frames than camera.fps: lower it, or "
+                "check their exposure (a long one caps the rate) and the USB bus",
+            )
             return
     unpaired = int(getattr(src, "unpaired", 0))
     if unpaired:
         detail += f", {unpaired} frames not paired within {cam.opencv.pair_tolerance_ms:g} ms"
         if unpaired > len(stamps):
-            yield Check("cameras", WARN, detail,
-                        "the two cameras drift apart: hardware-trigger them, or raise "
-                        "camera.opencv.pair_tolerance_ms")  # fmt: skip
+            yield Check(
+                "cameras",
+                WARN,
+                detail,
+                "the two cameras drift apart: hardware-trigger them, or raise "
+                "camera.opencv.pair_tolerance_ms",
+            )
             return
     yield Check("cameras", PASS, detail)
 
 
 def _camera_fix(cfg: Config) -> str:
     if cfg.camera.source == "opencv":
-        return ("plug the cameras in and set camera.opencv.left/right to their "
-                "/dev/v4l/by-id/ names (`ls -l /dev/v4l/by-id/`); the user needs the video group")  # fmt: skip
+        return (
+            "plug the cameras in and set camera.opencv.left/right to their /dev/v4l/by-id/ "
+            "names (`ls -l /dev/v4l/by-id/`); the user needs the video group"
+        )
     return "check camera.source and camera.path"
 
 
@@ -169,7 +180,7 @@ def check_projector(cfg: Config) -> Iterator[Check]:
 
     port = cfg.projector.port
     if not port:
-        yield Check("projector", PASS, "off (projector.port = \"\")")
+        yield Check("projector", PASS, 'off (projector.port = "")')
         return
     with _projector_port(port) as url:
         drv = ProjectorDriver(url, keepalive_s=cfg.projector.keepalive_s)
@@ -177,20 +188,32 @@ def check_projector(cfg: Config) -> Iterator[Check]:
             drv.open(background=False)
             st = drv.refresh_status()
         except ProjectorLinkDown as exc:
-            yield Check("projector", FAIL, f"{port}: {exc.reason}",
-                        "plug in the projector's USB-UART and set projector.port to its "
-                        "/dev/serial/by-id/ name (`ls -l /dev/serial/by-id/`); the user needs "
-                        "the dialout group")  # fmt: skip
+            yield Check(
+                "projector",
+                FAIL,
+                f"{port}: {exc.reason}",
+                "plug in the projector's USB-UART and set projector.port to its "
+                "/dev/serial/by-id/ name (`ls -l /dev/serial/by-id/`); the user needs "
+                "the dialout group",
+            )
             return
         except ProjectorVersionError as exc:
-            yield Check("projector", FAIL, f"{port}: {exc}",
-                        "update the projector's firmware to this auv-edge's protocol "
-                        "(firmware_interface/projector/SPEC.md)")  # fmt: skip
+            yield Check(
+                "projector",
+                FAIL,
+                f"{port}: {exc}",
+                "update the projector's firmware to this auv-edge's protocol "
+                "(firmware_interface/projector/SPEC.md)",
+            )
             return
         except ProjectorError as exc:
-            yield Check("projector", FAIL, f"{port}: no handshake ({exc})",
-                        "is the projector powered? is projector.port its controller (not "
-                        "the autopilot)? 115200 8N1 unless ?baud=")  # fmt: skip
+            yield Check(
+                "projector",
+                FAIL,
+                f"{port}: no handshake ({exc})",
+                "is the projector powered? is projector.port its controller (not "
+                "the autopilot)? 115200 8N1 unless ?baud=",
+            )
             return
         finally:
             drv.close(turn_off=False)
@@ -202,24 +225,16 @@ def check_projector(cfg: Config) -> Iterator[Check]:
         yield Check("projector", PASS, detail)
 
 
-class _projector_port:
+@contextlib.contextmanager
+def _projector_port(port: str) -> Iterator[str]:
     """``emulator``: serve the reference firmware on a pty for the check (the sim rig's)."""
+    if port != "emulator":
+        yield port
+        return
+    from firmware_interface.projector.emulator import serve_emulator
 
-    def __init__(self, port: str) -> None:
-        self.port = port
-        self._emu = None
-
-    def __enter__(self) -> str:
-        if self.port != "emulator":
-            return self.port
-        from firmware_interface.projector.emulator import serve_emulator
-
-        self._emu = serve_emulator()
-        return str(self._emu.__enter__().port_path)
-
-    def __exit__(self, *exc: object) -> None:
-        if self._emu is not None:
-            self._emu.__exit__(None, None, None)
+    with serve_emulator() as emu:
+        yield emu.port_path
 
 
 def check_mavlink(cfg: Config) -> Iterator[Check]:
@@ -235,11 +250,14 @@ def check_mavlink(cfg: Config) -> Iterator[Check]:
     m = cfg.mavlink
     comp = m.component_id
     if m.url and comp in BLUEOS_CAMERA_IDS:  # free now, but the camera manager may start later
-        yield Check("mavlink.component_id", WARN,
-                    f"{comp} is in 100-105, which BlueOS's camera manager claims",
-                    "on BlueOS set mavlink.component_id outside 100-105 (deploy/blueos uses 192, "
-                    "MAV_COMP_ID_ONBOARD_COMPUTER2); without BlueOS 100 is the camera id "
-                    "QGroundControl's camera panel looks for")  # fmt: skip
+        yield Check(
+            "mavlink.component_id",
+            WARN,
+            f"{comp} is in 100-105, which BlueOS's camera manager claims",
+            "on BlueOS set mavlink.component_id outside 100-105 (deploy/blueos uses 192, "
+            "MAV_COMP_ID_ONBOARD_COMPUTER2); without BlueOS 100 is the camera id "
+            "QGroundControl's camera panel looks for",
+        )
     if not m.url:
         yield Check("mavlink", PASS, 'off (mavlink.url = ""): no vehicle link, no clock check')
         return
@@ -265,33 +283,52 @@ def check_mavlink(cfg: Config) -> Iterator[Check]:
                     skew_s = time.time() - msg.time_unix_usec / 1e6
             time.sleep(0.05)
     except MavlinkError as exc:
-        yield Check("mavlink", FAIL, f"{m.url}: {exc}",
-                    "check mavlink.url: BlueOS/mavlink-router need a UDP server endpoint for "
-                    "it (udpout:127.0.0.1:PORT), or the autopilot's serial port")  # fmt: skip
+        yield Check(
+            "mavlink",
+            FAIL,
+            f"{m.url}: {exc}",
+            "check mavlink.url: BlueOS/mavlink-router need a UDP server endpoint for "
+            "it (udpout:127.0.0.1:PORT), or the autopilot's serial port",
+        )
         return
     finally:
         link.close()
     if autopilot is None:
-        yield Check("mavlink", FAIL, f"{m.url}: no autopilot heartbeat in {MAVLINK_LISTEN_S:g} s",
-                    "is the autopilot powered and the router endpoint up? (BlueOS: Vehicle > "
-                    "MAVLink Endpoints)")  # fmt: skip
+        yield Check(
+            "mavlink",
+            FAIL,
+            f"{m.url}: no autopilot heartbeat in {MAVLINK_LISTEN_S:g} s",
+            "is the autopilot powered and the router endpoint up? (BlueOS: Vehicle > "
+            "MAVLink Endpoints)",
+        )
         return
     yield Check("mavlink", PASS, f"{m.url}: heartbeat of system {autopilot.sysid}")
     if taken:
-        yield Check("mavlink.component_id", FAIL,
-                    f"{comp} already sends heartbeats on system {autopilot.sysid}",
-                    "stop the other component (a running auv-edge service? BlueOS's camera "
-                    "manager takes 100-105) or pick a free mavlink.component_id")  # fmt: skip
+        yield Check(
+            "mavlink.component_id",
+            FAIL,
+            f"{comp} already sends heartbeats on system {autopilot.sysid}",
+            "stop the other component (a running auv-edge service? BlueOS's camera "
+            "manager takes 100-105) or pick a free mavlink.component_id",
+        )
     else:
         yield Check("mavlink.component_id", PASS, f"{comp} is free on system {autopilot.sysid}")
     if skew_s is None:
-        yield Check("clock", WARN, "no SYSTEM_TIME with a time from the autopilot",
-                    "the autopilot has no time yet (GPS or the ground station sets it); "
-                    "photo and recording times are this computer's")  # fmt: skip
+        yield Check(
+            "clock",
+            WARN,
+            "no SYSTEM_TIME with a time from the autopilot",
+            "the autopilot has no time yet (GPS or the ground station sets it); "
+            "photo and recording times are this computer's",
+        )
     elif abs(skew_s) > 1.0:
-        yield Check("clock", WARN, f"this clock is {skew_s:+.1f} s from the autopilot's",
-                    "enable NTP or chrony on the companion computer (BlueOS syncs it from "
-                    "the ground station)")  # fmt: skip
+        yield Check(
+            "clock",
+            WARN,
+            f"this clock is {skew_s:+.1f} s from the autopilot's",
+            "enable NTP or chrony on the companion computer (BlueOS syncs it from "
+            "the ground station)",
+        )
     else:
         yield Check("clock", PASS, f"within {abs(skew_s):.2f} s of the autopilot's")
 
@@ -303,23 +340,32 @@ def check_calibration(cfg: Config) -> Iterator[Check]:
     live = cfg.camera.source in ("opencv", "files")
     if not file:
         if live:
-            yield Check("calibration", FAIL, "calibration.file is not set: ranges and points "
-                        "would be invented", "calibrate the rig behind its port (`auv-edge "
-                        "calibrate`) and set calibration.file")  # fmt: skip
+            yield Check(
+                "calibration",
+                FAIL,
+                "calibration.file is not set: ranges and points would be invented",
+                "calibrate the rig behind its port (`auv-edge calibrate`) and set calibration.file",
+            )
         else:
             yield Check("calibration", PASS, f"the {cfg.camera.source} source's own rig")
         return
     if not Path(file).is_file():
-        yield Check("calibration", FAIL, f"{file} does not exist (the run would stop)",
-                    "copy the calibration set there or fix calibration.file")  # fmt: skip
+        yield Check(
+            "calibration",
+            FAIL,
+            f"{file} does not exist (the run would stop)",
+            "copy the calibration set there or fix calibration.file",
+        )
         return
     calset = read_calibration(file)
     w, h = calset.image_size
     if (w, h) != (cfg.camera.width, cfg.camera.height):
-        yield Check("calibration", FAIL,
-                    f"{file} is for {w}x{h}, the cameras run at "
-                    f"{cfg.camera.width}x{cfg.camera.height}",
-                    "set camera.width/height to the calibration's, or calibrate at this size")  # fmt: skip
+        yield Check(
+            "calibration",
+            FAIL,
+            f"{file} is for {w}x{h}, the cameras run at {cfg.camera.width}x{cfg.camera.height}",
+            "set camera.width/height to the calibration's, or calibrate at this size",
+        )
         return
     yield Check("calibration", PASS, f"{file}: {w}x{h}, {len(calset.bands)} depth bands")
 
@@ -337,18 +383,27 @@ def check_disk(cfg: Config) -> Iterator[Check]:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        yield Check("disk", FAIL, f"{folder}: cannot create ({exc.strerror})",
-                    "create it, owned by the auv-edge user (install.sh does)")  # fmt: skip
+        yield Check(
+            "disk",
+            FAIL,
+            f"{folder}: cannot create ({exc.strerror})",
+            "create it, owned by the auv-edge user (install.sh does)",
+        )
         return
     st = os.statvfs(folder)
     free_mb = st.f_bavail * st.f_frsize / 1e6
     rate = recording_rate_mb_s(cfg)
     need_mb = max(cfg.recorder.min_free_mb, cfg.mavlink.capture.low_disk_mib * 1.048576)
     minutes = (free_mb - need_mb) / rate / 60 if rate > 0 else float("inf")
-    detail = f"{folder}: {free_mb / 1e3:.1f} GB free, about {max(0.0, minutes):.0f} min of recording"
+    left_min = max(0.0, minutes)
+    detail = f"{folder}: {free_mb / 1e3:.1f} GB free, about {left_min:.0f} min of recording"
     if free_mb < need_mb:
-        yield Check("disk", FAIL, detail, f"free at least {need_mb:.0f} MB (old recordings: "
-                    "copy them off and delete them)")  # fmt: skip
+        yield Check(
+            "disk",
+            FAIL,
+            detail,
+            f"free at least {need_mb:.0f} MB (old recordings: copy them off and delete them)",
+        )
     elif minutes < 30:
         yield Check("disk", WARN, detail, "free space for a longer mission")
     else:
@@ -356,16 +411,28 @@ def check_disk(cfg: Config) -> Iterator[Check]:
     try:
         speed = _write_speed_mb_s(folder, max(16.0, rate * WRITE_TEST_S))
     except OSError as exc:
-        yield Check("disk write", FAIL, f"{folder}: {exc.strerror or exc}",
-                    "the recording folder must be writable by the auv-edge user")  # fmt: skip
+        yield Check(
+            "disk write",
+            FAIL,
+            f"{folder}: {exc.strerror or exc}",
+            "the recording folder must be writable by the auv-edge user",
+        )
         return
     detail = f"{speed:.0f} MB/s sustained (fsynced), recording needs up to {rate:.1f} MB/s"
     if speed < rate:
-        yield Check("disk write", FAIL, detail, "record to a faster disk (a USB 3 SSD), "
-                    "or lower camera.fps / the image size")  # fmt: skip
+        yield Check(
+            "disk write",
+            FAIL,
+            detail,
+            "record to a faster disk (a USB 3 SSD), or lower camera.fps / the image size",
+        )
     elif speed < 2 * rate:
-        yield Check("disk write", WARN, detail, "little headroom: a slower moment of the card "
-                    "drops frames; a faster disk is safer")  # fmt: skip
+        yield Check(
+            "disk write",
+            WARN,
+            detail,
+            "little headroom: a slower moment of the card drops frames; a faster disk is safer",
+        )
     else:
         yield Check("disk write", PASS, detail)
 
@@ -403,8 +470,13 @@ def check_models(cfg: Config) -> Iterator[Check]:
         try:
             mf = load_model(name)
         except ModelError as exc:
-            yield Check("models", FAIL, str(exc), "reinstall auv-edge (install.sh) or point "
-                        "stereo.model / stereo.seg_model at a model with its card")  # fmt: skip
+            yield Check(
+                "models",
+                FAIL,
+                str(exc),
+                "reinstall auv-edge (install.sh) or point "
+                "stereo.model / stereo.seg_model at a model with its card",
+            )
             continue
         yield Check("models", PASS, f"{mf.path.name}: sha256 {mf.sha256[:12]}... matches its card")
 
@@ -421,17 +493,25 @@ def check_cpu(cfg: Config) -> Iterator[Check]:
     arch = platform.machine()
     want = {"x86_64": ("avx2", "fma"), "aarch64": ("asimd",)}.get(arch, ())
     missing = [f for f in want if f not in flags]
-    detail = f"{arch}, {cores} cores; {' '.join(f for f in want if f in flags) or 'no SIMD flags read'}"
+    have = " ".join(f for f in want if f in flags) or "no SIMD flags read"
+    detail = f"{arch}, {cores} cores; {have}"
     if missing:
-        yield Check("cpu", WARN, f"{detail}; missing {' '.join(missing)}",
-                    "the kernels run without these, slower: expect a lower frame rate "
-                    "than BENCHMARKS.md")  # fmt: skip
+        yield Check(
+            "cpu",
+            WARN,
+            f"{detail}; missing {' '.join(missing)}",
+            "the kernels run without these, slower: expect a lower frame rate than BENCHMARKS.md",
+        )
     else:
         yield Check("cpu", PASS, detail)
     threads = cfg.stereo.threads
     if cores and threads > cores:
-        yield Check("cpu threads", WARN, f"stereo.threads = {threads} on {cores} cores",
-                    f"set stereo.threads <= {cores}: more threads than cores only contend")  # fmt: skip
+        yield Check(
+            "cpu threads",
+            WARN,
+            f"stereo.threads = {threads} on {cores} cores",
+            f"set stereo.threads <= {cores}: more threads than cores contend",
+        )
     else:
         yield Check("cpu threads", PASS, f"stereo.threads = {threads} on {cores} cores")
 
@@ -441,15 +521,23 @@ def check_numba_cache(cfg: Config) -> Iterator[Check]:
 
     folder = configure_cache() or Path(os.environ.get("NUMBA_CACHE_DIR") or "__pycache__")
     if not folder.is_dir() or not os.access(folder, os.W_OK):
-        yield Check("numba cache", WARN, f"{folder}: missing or not writable",
-                    "every start compiles the kernels (about 25 s): set NUMBA_CACHE_DIR to a "
-                    "writable folder (the unit uses /var/cache/auv-edge/numba)")  # fmt: skip
+        yield Check(
+            "numba cache",
+            WARN,
+            f"{folder}: missing or not writable",
+            "every start compiles the kernels (about 25 s): set NUMBA_CACHE_DIR to a "
+            "writable folder (the unit uses /var/cache/auv-edge/numba)",
+        )
         return
     n = sum(1 for _ in folder.rglob("*.nbi"))
     if n == 0:
-        yield Check("numba cache", WARN, f"{folder}: empty",
-                    "the first start compiles the kernels (about 25 s): run install.sh again "
-                    "(it warms the cache) before the vehicle goes out")  # fmt: skip
+        yield Check(
+            "numba cache",
+            WARN,
+            f"{folder}: empty",
+            "the first start compiles the kernels (about 25 s): run install.sh again "
+            "(it warms the cache) before the vehicle goes out",
+        )
     else:
         yield Check("numba cache", PASS, f"{folder}: {n} compiled kernels")
 

@@ -99,11 +99,10 @@ class ServiceNotifier:
         self.stale_logged: tuple[str, ...] = ()
 
     @classmethod
-    def from_env(
-        cls, progress: Callable[[], Progress], environ: Mapping[str, str] | None = None
-    ) -> ServiceNotifier | None:
-        """A notifier on ``NOTIFY_SOCKET`` (None when unset: not run by systemd)."""
-        env = os.environ if environ is None else environ
+    def from_env(cls, progress: Callable[[], Progress]) -> ServiceNotifier | None:
+        """A notifier on ``NOTIFY_SOCKET`` (None when unset: not run by systemd). The
+        environment is the process's: sdnotify reads NOTIFY_SOCKET from it itself."""
+        env = os.environ
         if not env.get("NOTIFY_SOCKET"):
             return None
         watchdog_s = None

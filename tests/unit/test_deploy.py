@@ -5,12 +5,18 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from edge.core.checks import check_config, is_vehicle
 from edge.core.config import Config, load_config
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
 
 REPO = Path(__file__).resolve().parents[2]
 DEPLOY = REPO / "deploy"
@@ -92,8 +98,6 @@ def _install(prefix: Path, *extra: str) -> subprocess.CompletedProcess[str]:
 def _fake_venv(prefix: Path) -> Path:
     """PREFIX/opt/auv-edge/.venv/bin/auv-edge: this checkout's CLI in this interpreter, where
     the unit's ExecStart points (install.sh --prefix installs no venv)."""
-    import sys
-
     exe = prefix / "opt" / "auv-edge" / ".venv" / "bin" / "auv-edge"
     exe.parent.mkdir(parents=True, exist_ok=True)
     exe.write_text(f'#!/bin/sh\nPYTHONPATH="{REPO}" exec "{sys.executable}" -m edge.cli "$@"\n')
@@ -210,7 +214,6 @@ def test_install_prefix_then_doctor_passes_on_the_sim_rig_and_fails_unplugged(
     tmp_path: Path,
 ) -> None:
     import json
-    import sys
 
     sys.path.insert(0, str(REPO / "tests" / "unit" / "mavlink"))
     from mavlink_kit import free_udp_port
@@ -282,7 +285,6 @@ def test_blueos_extension_labels_follow_the_documented_format() -> None:
     requirements ("core >= X.Y")."""
     import json
     import re
-    import tomllib
 
     labels = _dockerfile_labels(DEPLOY / "blueos" / "Dockerfile")
     version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
@@ -323,8 +325,6 @@ def test_blueos_config_uses_the_router_and_a_free_component_id() -> None:
 
 
 def test_pyproject_has_the_systemd_extra() -> None:
-    import tomllib
-
     extras = tomllib.loads((REPO / "pyproject.toml").read_text())["project"][
         "optional-dependencies"
     ]
