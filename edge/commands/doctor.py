@@ -535,8 +535,9 @@ def check_numba_cache(cfg: Config) -> Iterator[Check]:
             "numba cache",
             WARN,
             f"{folder}: empty",
-            "the first start compiles the kernels (about 25 s): run install.sh again "
-            "(it warms the cache) before the vehicle goes out",
+            "the first start compiles the kernels (about 25 s): warm it before the vehicle "
+            "goes out (install.sh does; or `auv-edge run --source sim --frames 2 --no-record` "
+            "with this config, as the service's user)",
         )
     else:
         yield Check("numba cache", PASS, f"{folder}: {n} compiled kernels")
