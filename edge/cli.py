@@ -32,6 +32,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "edge.commands.log",
     "edge.commands.projector",
     "edge.commands.live",
+    "edge.commands.doctor",
 )
 SAMPLE_DIR = Path(__file__).resolve().parent / "data" / "middlebury2003_cones"
 
