@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from edge import __version__
+from edge.core.config import StereoConfig
 from edge.core.errors import EdgeError, ShapeMismatchError
 
 EXIT_USAGE = 2
@@ -59,6 +60,9 @@ def _register_modules(sub: argparse._SubParsersAction) -> None:
         importlib.import_module(name).register(sub)
 
 
+_STEREO = StereoConfig()  # the runtime's defaults are the one-pair command's too
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="auv-edge", description="On-board dense 3-D vision for AUVs.")
     p.add_argument("--version", action="version", version=f"auv-edge {__version__}")
@@ -72,11 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--min-disp", type=_positive_int, default=0, help="smallest disparity")
     s.add_argument("--paths", type=int, choices=(4, 8), default=8, help="SGM paths")
     s.add_argument(
-        "--cost", choices=("census", "cnn", "fused"), default="census",
+        "--cost", choices=("census", "cnn", "fused"), default=_STEREO.cost,
         help="matching cost (fused: census + the CNN, AD-Census form)",
     )  # fmt: skip
     s.add_argument(
-        "--penalties", choices=("uniform", "guided"), default="uniform",
+        "--penalties", choices=("uniform", "guided"), default=_STEREO.penalties,
         help="SGM penalties: uniform, or image-guided (MC-CNN's rule)",
     )  # fmt: skip
     s.add_argument("--model", default=None, help="matching network (.onnx or a name in models/)")

@@ -109,10 +109,10 @@ class StereoPipeline:
     shape: tuple[int, int]
     max_disp: int
     min_disp: int = 0
-    cost: str = "census"
+    cost: str = _RUN.cost
     model: str | Path | ModelFile = DEFAULT_CNN
     params: SGMParams | None = None
-    penalties: str = "uniform"  # the rule of the default params (ignored with params)
+    penalties: str = _RUN.penalties  # the rule of the default params (ignored with params)
     fused: FusedCost | None = None
     paths: int = _RUN.paths
     median: int | None = None  # overrides params.median (the runtime's stereo.median)

@@ -138,10 +138,15 @@ DEFAULT_SEG = "unet"
 class StereoConfig:
     max_disp: int = 128
     min_disp: int = 0
-    cost: str = "cnn"  # census | cnn | fused (census + the CNN, edge.stereo.fused)
+    # The default cost and penalty rule are the best measured with bubbles (issue 15,
+    # BENCHMARKS.md "Issue 15: the default"): on the 6 validation scenes x (clean + 8 bubble
+    # conditions), dense bad-2 after the fill and its median, census + guided 4.62 / 10.74 %
+    # against fused + guided 5.36 / 11.04 %, census + uniform 4.45 / 11.08 % and the CNN
+    # (msnet1w_trans) 6.75 / 12.81 %, the default before; and 3x faster than the CNN path.
+    cost: str = "census"  # census | cnn | fused (census + the CNN, edge.stereo.fused)
     # SGM penalties: "uniform" (one P1, P2 per cost) or "guided" (MC-CNN's image-guided
     # rule, ~1.3x the kernel's time); per-cost settings in edge.pipeline.default_params
-    penalties: str = "uniform"
+    penalties: str = "guided"
     model: str = DEFAULT_CNN  # a name in models/ or a path to an .onnx with its card
     segment: bool = True
     seg_model: str = DEFAULT_SEG

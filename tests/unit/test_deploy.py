@@ -318,7 +318,8 @@ def test_blueos_config_uses_the_router_and_a_free_component_id() -> None:
     cfg = load_config(DEPLOY / "blueos" / "auv-edge.toml")
     assert is_vehicle(cfg)
     assert cfg.mavlink.url == "tcp:127.0.0.1:5777"  # BlueOS's router, Internal Link
-    assert cfg.mavlink.component_id not in range(100, 106)  # BlueOS's camera manager's
+    # QGC's camera panel looks at 100-105 only; BlueOS's video streams count up from 100
+    assert cfg.mavlink.component_id == 105
     assert cfg.recorder.directory.startswith("/var/lib/auv-edge/")
     # the image starts with this file when the extension's /etc/auv-edge has none
     assert "deploy/blueos/auv-edge.toml" in (DEPLOY / "blueos" / "Dockerfile").read_text()
