@@ -3,10 +3,14 @@
     pipe = StereoPipeline((H, W), max_disp=128, cost="cnn")   # everything allocated here
     disp = pipe.process(left, right)                          # float32 (H, W), NaN invalid
 
-Stages: grey conversion -> [segmentation -> per-pixel disparity range] -> matching cost
-(census, the multi-scale CNN's features (tiled), or both fused) -> SGM with uniform or
-image-guided penalties -> WTA + subpixel -> LR check ->
-speckles [-> median] [-> fill]. Models are verified ``ModelFile`` objects, or names / paths that are
+Stages: grey conversion -> [segmentation -> per-pixel disparity range [-> target window]]
+-> matching cost (census, the multi-scale CNN's features (tiled), or both fused) -> SGM with
+uniform or image-guided penalties -> WTA + subpixel -> LR check -> speckles [-> median]
+[-> fill]. With ``window`` (and ``segment``) every stage after the segmentation runs in the
+target's window only (``edge.stereo.window``: the mask's box grown by the halo and a margin,
+over the band the frames before measured; ``last_window``), or on the whole frame at the
+full range when the mask is unsure (``last_window`` None). Models are verified
+``ModelFile`` objects, or names / paths that are
 read and checked once here at construction; images are arrays. The stage timings of the
 last frame are in ``timings`` (seconds), for the health monitor and the benchmarks.
 """
@@ -23,6 +27,7 @@ import numpy as np
 from edge.core.config import DEFAULT_CNN, DEFAULT_SEG, StereoConfig
 from edge.stereo import SGMParams, StereoMatcher
 from edge.stereo.fused import FusedCost
+from edge.stereo.window import MARGIN_PX, TargetBand, Window, plan_window
 
 if TYPE_CHECKING:
     from edge.infer import ModelFile
@@ -122,6 +127,7 @@ class StereoPipeline:
     segment: bool = False
     seg_model: str | Path | ModelFile | None = None
     target_disp: tuple[int, int] | None = None  # the target's disparity band; None: all
+    window: bool = _RUN.window  # with segment: stereo only in the target's window
     timings: StageTimes = field(default_factory=StageTimes)
 
     def __post_init__(self) -> None:
@@ -150,6 +156,13 @@ class StereoPipeline:
             self.segmenter = Segmenter(seg, (H, W), SessionConfig(threads=self.threads))
             self._range = (np.empty((H, W), np.int32), np.empty((H, W), np.int32))
         self._has_range = np.empty((H, W), bool)  # scratch: rows that need features
+        full = self.target_disp or (self.min_disp, self.max_disp - 1)
+        self.band = TargetBand(full, MARGIN_PX)  # the per-frame feedback, in one place
+        self.last_window: Window | None = None  # the last frame's window (None: whole frame)
+        cw, ch = params.census_window if self.cost != "cnn" else (1, 1)
+        self.halo = max(cw // 2, ch // 2, self.extractor.halo if self.extractor else 0)
+        if self.extractor is not None and self.segment and self.window:
+            self.extractor.warm_up()
         self._rows = np.empty(H, bool)
         if self.median is not None:
             params = replace(params, median=self.median)
@@ -165,6 +178,17 @@ class StereoPipeline:
             fused=(self.fused or FUSED_COST) if self.cost == "fused" else None,
         )
 
+    def _plan(self, mask: np.ndarray) -> Window | None:
+        """The window of this frame's mask over the band the frames before measured, or
+        None (an unsure mask: the whole frame at the full range; the band starts again)."""
+        win = plan_window(mask, self.band.current(), halo=self.halo, margin=MARGIN_PX)
+        if win is not None and self.extractor is not None:
+            if self.extractor.tile_for(win.rows, win.cols) is None:
+                win = None
+        if win is None:
+            self.band.reset()
+        return win
+
     def process(
         self,
         left: np.ndarray,
@@ -179,22 +203,36 @@ class StereoPipeline:
         gr = self.matcher.as_grey(right, 1, "right")
         t1 = time.perf_counter()
         t.grey = t1 - t0
+        win = None
         if self.segmenter is not None and disp_range is None:
-            lo, hi = self.target_disp or (self.min_disp, self.max_disp - 1)
             self.last_mask = self.segmenter(gl)
-            disp_range = self._range_from_mask(self.last_mask, lo, hi, out=self._range)
+            if self.window:
+                win = self._plan(self.last_mask)
+                if win is not None:
+                    disp_range = self._range_from_mask(
+                        self.last_mask, win.d_lo, win.d_hi, out=self._range
+                    )
+            else:
+                lo, hi = self.target_disp or (self.min_disp, self.max_disp - 1)
+                disp_range = self._range_from_mask(self.last_mask, lo, hi, out=self._range)
+        self.last_window = win
         t1b = time.perf_counter()
         t.segment = t1b - t1
         features = None
         if self.extractor is not None:
-            rows = None
-            if disp_range is not None:  # only the rows where some pixel has a range
-                np.less_equal(disp_range[0], disp_range[1], out=self._has_range)
-                rows = np.any(self._has_range, axis=1, out=self._rows)
-            features = self.extractor(gl, gr, rows)
+            if win is not None:
+                features = self.extractor.crop(gl, gr, win.y0, win.y1, win.x0, win.x1)
+            else:
+                rows = None
+                if disp_range is not None:  # only the rows where some pixel has a range
+                    np.less_equal(disp_range[0], disp_range[1], out=self._has_range)
+                    rows = np.any(self._has_range, axis=1, out=self._rows)
+                features = self.extractor(gl, gr, rows)
         t2 = time.perf_counter()
         t.features = t2 - t1b
-        disp = self.matcher.compute(gl, gr, disp_range=disp_range, features=features)
+        disp = self.matcher.compute(gl, gr, disp_range=disp_range, features=features, window=win)
+        if win is not None and self.last_mask is not None:
+            self.band.update(disp, self.last_mask)
         t.match = time.perf_counter() - t2
         return disp
 

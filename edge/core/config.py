@@ -150,6 +150,9 @@ class StereoConfig:
     threads: int = 2
     tile_rows: int = 480  # one feature window for a 480-row frame
     workspace_mb: float = 160.0
+    # with segment: features, cost, SGM and checks only in the target's window (its box,
+    # halo and margin, over its disparity band); an unsure mask runs the whole frame
+    window: bool = True
 
     def __post_init__(self) -> None:
         _range("stereo.max_disp", self.max_disp, 1, 1024)

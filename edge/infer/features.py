@@ -25,6 +25,10 @@ import onnxruntime as ort
 from edge.core.errors import ModelError, ShapeMismatchError
 from edge.infer.session import ModelFile, SessionConfig, make_session
 
+# a target window's tile is one of these fractions of the frame in rows and in columns
+# (16 fixed shapes at most, each planned once by ORT)
+TILE_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+
 
 def receptive_radius(arch: dict[str, object]) -> int:
     """Radius (px, full scale) of the pixels that reach one output of an MSNet described by
@@ -107,12 +111,91 @@ class FeatureExtractor:
         inp = self.session.get_inputs()[0].name
         outp = self.session.get_outputs()[0].name
         self.windows_run = 0  # windows computed in the last call
-        self._io = []
+        self._io = [self._bind(inp, outp, v, (self.win, self._W)) for v in range(2)]
+        # target windows (``crop``): a few fixed tile shapes, each bound once to packed views
+        # of the same buffers (ORT plans memory per shape: a window of any size reuses one)
+        tr = sorted({min(self.win, -(-int(self._H * f) // a) * a) for f in TILE_FRACTIONS})
+        tc = sorted({min(self._W, -(-int(self._W * f) // a) * a) for f in TILE_FRACTIONS})
+        self.tile_shapes = [(r, c) for r in tr for c in tc]
+        self._tiles = {t: [self._bind(inp, outp, v, t) for v in range(2)] for t in self.tile_shapes}
+
+    def _bind(self, inp: str, outp: str, view: int, tile: tuple[int, int]) -> ort.IOBinding:
+        """An IO binding of view ``view`` for a (rows, cols) tile: packed views of _in, _out."""
+        r, c = tile
+        F = self.feature_dim
+        x = self._in[view].reshape(-1)[: r * c].reshape(1, 1, r, c)
+        y = self._out[view].reshape(-1)[: F * r * c].reshape(1, F, r, c)
+        io = self.session.io_binding()
+        io.bind_ortvalue_input(inp, ort.OrtValue.ortvalue_from_numpy(x))
+        io.bind_ortvalue_output(outp, ort.OrtValue.ortvalue_from_numpy(y))
+        return io
+
+    def warm_up(self) -> None:
+        """Run every tile shape once, largest first, so ORT's arena and memory patterns are
+        planned at start-up and a window of any size allocates nothing new."""
+        self._in.fill(0.5)
+        for t in sorted(self.tile_shapes, key=lambda t: -t[0] * t[1]):
+            for io in self._tiles[t]:
+                self.session.run_with_iobinding(io)
+
+    def tile_for(self, rows: int, cols: int) -> tuple[int, int] | None:
+        """The smallest fixed tile that holds a (rows, cols) crop at an aligned start, or None
+        when none does (a crop taller than the row tile: run the whole frame)."""
+        a = self.align
+        need_r, need_c = rows + a - 1, cols + a - 1  # the start is rounded down to the grid
+        fits = [
+            t
+            for t in self.tile_shapes
+            if t[0] >= min(need_r, self._H) and t[1] >= min(need_c, self._W)
+        ]
+        return min(fits, key=lambda t: t[0] * t[1]) if fits else None
+
+    def crop(
+        self, left: np.ndarray, right: np.ndarray, y0: int, y1: int, x0: int, x1: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Features of rows y0..y1-1, columns x0..x1-1 only: (left, right) float32 (F, rows,
+        cols), C-contiguous views packed into ``features`` (valid until the next call).
+
+        The crop runs in the smallest fixed tile that holds it (``tile_for``), placed on
+        the pooling grid and inside the image; features equal the whole image's wherever
+        the crop's pixel is ``halo`` inside the tile or the image edge (the caller grows
+        its crop by the halo)."""
+        H, W = self.shape
+        if not (0 <= y0 < y1 <= H and 0 <= x0 < x1 <= W):
+            raise ValueError(f"crop rows {y0}..{y1}, columns {x0}..{x1} outside {self.shape}")
+        tile = self.tile_for(y1 - y0, x1 - x0)
+        if tile is None:
+            raise ValueError(f"a {y1 - y0}-row crop exceeds the {self.win}-row tile")
+        tr, tc = tile
+        a = self.align
+        ty = min(y0 // a * a, self._H - tr)
+        tx = min(x0 // a * a, self._W - tc)
+        F = self.feature_dim
+        h, w = y1 - y0, x1 - x0
+        out = []
+        for v, img in enumerate((left, right)):
+            self._fill_tile(v, img, ty, tx, tr, tc)
+        for io in self._tiles[tile]:
+            self.session.run_with_iobinding(io)
         for v in range(2):
-            io = self.session.io_binding()
-            io.bind_ortvalue_input(inp, ort.OrtValue.ortvalue_from_numpy(self._in[v : v + 1]))
-            io.bind_ortvalue_output(outp, ort.OrtValue.ortvalue_from_numpy(self._out[v : v + 1]))
-            self._io.append(io)
+            res = self._out[v].reshape(-1)[: F * tr * tc].reshape(F, tr, tc)
+            dst = self.features[v].reshape(-1)[: F * h * w].reshape(F, h, w)
+            np.copyto(dst, res[:, y0 - ty : y1 - ty, x0 - tx : x1 - tx])
+            out.append(dst)
+        self.windows_run = 1
+        return out[0], out[1]
+
+    def _fill_tile(self, view: int, img: np.ndarray, ty: int, tx: int, tr: int, tc: int) -> None:
+        """The tile's input: rows ty.., columns tx.. of the image / 255, the last row and
+        column repeated where the tile passes the (aligned) image's end."""
+        H, W = self.shape
+        dst = self._in[view].reshape(-1)[: tr * tc].reshape(tr, tc)
+        nr, nc = min(tr, H - ty), min(tc, W - tx)
+        np.multiply(img[ty : ty + nr, tx : tx + nc], np.float32(1 / 255), out=dst[:nr, :nc])
+        if nr < tr:
+            dst[nr:, :nc] = dst[nr - 1, :nc]
+        if nc < tc:
+            dst[:, nc:] = dst[:, nc - 1 : nc]
 
     @property
     def buffer_bytes(self) -> int:

@@ -228,6 +228,7 @@ class Runtime:
             workspace_mb=st.workspace_mb,
             segment=st.segment,
             seg_model=st.seg_model,
+            window=st.window,
         )
         self.last_health: dict[str, Any] = {}
         self.health_board = HealthBoard()
@@ -498,8 +499,21 @@ class Runtime:
                     {"band": new_band, "previous": band, "distance_m": b.distance_m,
                      "median_depth_m": self.selector.median_depth_m, "seq": slot.seq},
                 )  # fmt: skip
+        win = pipe.last_window
+        H, W = pipe.shape
+        window = {
+            "window": "full" if win is None else "target",
+            "window_px": [H, W] if win is None else [win.rows, win.cols],
+            "window_disp": (
+                [pipe.min_disp, pipe.max_disp - 1] if win is None else [win.d_lo, win.d_hi]
+            ),
+        }
+        self._set_state("window", window["window"])
+        self._set_state("window_px", window["window_px"])
+        self._set_state("window_disp", window["window_disp"])
         slot.stats = {
             **slot.stats,
+            **window,
             "timings_ms": {k: round(v * 1e3, 2) for k, v in timings.items()},
             "valid_ratio": round(valid_ratio, 4),
             "target_range_m": None if target_m is None else round(target_m, 3),

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -37,6 +38,7 @@ from edge.stereo.sgm import (
     sgm_strips,
     uniform_table,
 )
+from edge.stereo.window import Window
 from edge.stereo.wta import lr_check, match_check
 
 PENALTY_RULES = ("uniform", "guided")
@@ -211,7 +213,8 @@ class StereoMatcher:
         # the budget covers every buffer: what is not S (per image and per worker) first
         fw = W + D + abs(int(min_disp)) if feature_dim else 1
         per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4 + 8)  # grey, census, range, disp x2,
-        # labels, queue, confidence x2
+        # labels, queue, confidence x2; and a window's grey, disparities and confidences
+        per_image += H * W * (2 + 4 + 4 + 8)
         per_image += H * W * MedianFilter.BYTES_PER_PIXEL if self.params.median else 0
         per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
         per_worker += 17 * (W + D + abs(int(min_disp))) * 2  # guided penalty rows
@@ -264,6 +267,23 @@ class StereoMatcher:
         self._flt = np.empty((nw, W if self.feature_dim else 1, nf), np.float32)
         self._no_features = no_features()
         self._uniform_table = uniform_table()
+        self.overlap = int(overlap)
+        # a window's own grey crops and outputs (the full-frame ones stay whole for the
+        # caller); the rest of a window's views are packed into the buffers above
+        self._wgrey = np.empty((2, H, W), np.uint8)
+        self._wstrips = np.empty_like(self.strips)
+        self._wdisp = np.empty((H, W), np.float32)
+        self._wdisp_r = np.empty((H, W), np.float32)
+        self._wconf = np.empty((2, H, W), np.float32)
+        self._full_views = _Views(
+            Workspace(
+                self._S, self._T, self._crow, self._ccache, self.cost_cache, self._P, self._Mv,
+                self._rcost, self._flt, self._frt, self._G,
+            ),
+            self.strips, self.min_disp, self._grey, self._census, self._census_scratch,
+            self._range[0], self._range[1], self._disp, self._disp_r, self._conf, self._labels,
+            self._queue,
+        )  # fmt: skip
 
     @property
     def workspace_bytes(self) -> int:
@@ -290,6 +310,10 @@ class StereoMatcher:
                 self._conf,
                 self._labels,
                 self._queue,
+                self._wgrey,
+                self._wdisp,
+                self._wdisp_r,
+                self._wconf,
             )
         ) + (self._median.nbytes if self._median is not None else 0)
 
@@ -348,6 +372,7 @@ class StereoMatcher:
         disp_range: tuple[np.ndarray, np.ndarray] | None = None,
         out: np.ndarray | None = None,
         features: tuple[np.ndarray, np.ndarray] | None = None,
+        window: Window | None = None,
     ) -> np.ndarray:
         """Rectified uint8 pair (grey or RGB) -> float32 (H, W) left disparity, NaN invalid.
 
@@ -356,37 +381,141 @@ class StereoMatcher:
         given, else the matcher's buffer, valid until the next call. features: learned
         (fl, fr) float32 (F, H, W) unit vectors replace the census cost, or join it with
         ``fused`` (the images still steer the penalties).
+
+        window (``edge.stereo.window.Window``): every stage runs on rows y0..y1-1 and columns
+        x0..x1-1 only, over disparities d_lo..d_hi, in views of the full-frame buffers (no
+        allocation); features are then (F, rows, cols) of the window; outside it the output
+        is NaN. The confidences and right disparities are NaN outside too.
         """
         gl = self.as_grey(left, 0, "left")
         gr = self.as_grey(right, 1, "right")
-        use_range = disp_range is not None
         if disp_range is not None:
-            lo, hi = disp_range
-            for name, m in (("lo", lo), ("hi", hi)):
+            for name, m in (("lo", disp_range[0]), ("hi", disp_range[1])):
                 if np.shape(m) != self.shape:
                     raise ValueError(
                         f"disp_range {name} map must be {self.shape}, got {np.shape(m)}"
                     )
-            np.copyto(self._range[0], lo, casting="unsafe")
-            np.copyto(self._range[1], hi, casting="unsafe")
+        if window is None:
+            if disp_range is not None:
+                np.copyto(self._range[0], disp_range[0], casting="unsafe")
+                np.copyto(self._range[1], disp_range[1], casting="unsafe")
+            v = self._full_views
+            self._check_features(features, (self.feature_dim, *self.shape))
+            disp = self._run(v, gl, gr, disp_range is not None, features)
+        else:
+            v = self._window_views(window)
+            y0, y1, x0, x1 = window.y0, window.y1, window.x0, window.x1
+            np.copyto(v.grey[0], gl[y0:y1, x0:x1])
+            np.copyto(v.grey[1], gr[y0:y1, x0:x1])
+            if disp_range is not None:
+                np.copyto(v.lo, disp_range[0][y0:y1, x0:x1], casting="unsafe")
+                np.copyto(v.hi, disp_range[1][y0:y1, x0:x1], casting="unsafe")
+            self._check_features(features, (self.feature_dim, window.rows, window.cols))
+            wd = self._run(v, v.grey[0], v.grey[1], disp_range is not None, features)
+            for full, part in ((self._disp, wd), (self._disp_r, v.disp_r)):
+                full.fill(np.nan)
+                full[y0:y1, x0:x1] = part
+            self._conf.fill(np.nan)
+            self._conf[:, y0:y1, x0:x1] = v.conf
+            disp = self._disp
+        if out is None:
+            return disp
+        np.copyto(out, disp)
+        return out
+
+    def _check_features(
+        self, features: tuple[np.ndarray, np.ndarray] | None, want: tuple[int, int, int]
+    ) -> None:
+        if features is None:
+            if self.fused is not None:
+                raise ValueError("this matcher's fused cost needs features")
+            return
+        for name, f in zip(("left", "right"), features, strict=True):
+            if not self.feature_dim:
+                raise ValueError("this matcher was built without feature_dim")
+            if f.shape != want or f.dtype != np.float32 or not f.flags.c_contiguous:
+                raise ValueError(f"{name} features must be C-contiguous float32 {want}")
+
+    def _window_views(self, win: Window) -> _Views:
+        """Packed (C-contiguous) views of the workspace for a window: same buffers, the
+        window's shape; strips planned within the aggregation buffer's size."""
+        H, W = self.shape
+        h, w, D, d0 = win.rows, win.cols, win.n_disp, win.d_lo
+        if not (0 <= win.y0 < win.y1 <= H and 0 <= win.x0 < win.x1 <= W and w >= 2):
+            raise ValueError(f"window {tuple(win)} is not inside the frame {self.shape}")
+        if d0 < self.min_disp or win.d_hi >= self.max_disp:
+            raise ValueError(
+                f"window disparities {d0}..{win.d_hi} outside {self.min_disp}..{self.max_disp - 1}"
+            )
+        strips, rows = self._clip_strips(win.y0, win.y1)
+        nw = self.n_workers
+        cache = nw * rows * w * D <= self._ccache.size
+        nf = max(self.feature_dim, 1)
+        fw = w + D + abs(d0)
+        feat = self.feature_dim > 0
+        return _Views(
+            Workspace(
+                _packed(self._S, (nw, rows, w, D)),
+                _packed(self._T, (nw, 1, w, D)),
+                _packed(self._crow, (nw, w, D)),
+                _packed(self._ccache, (nw, rows if cache else 1, w, D)),
+                cache,
+                _packed(self._P, (nw, 6 * (w + 2) + 2, D + 2)),
+                _packed(self._Mv, (nw, 6 * (w + 2) + 2)),
+                _packed(self._rcost, (nw, w)),
+                _packed(self._flt, (nw, w, nf)) if feat else self._flt[:nw],
+                _packed(self._frt, (nw, nf, fw)) if feat else self._frt[:nw],
+                _packed(self._G, (nw, 17, fw)),
+            ),
+            strips,
+            d0,
+            _packed(self._wgrey, (2, h, w)),
+            _packed(self._census, (2, h, w)),
+            _packed(self._census_scratch, (CENSUS_BLOCKS, w)),
+            _packed(self._range[0], (h, w)),
+            _packed(self._range[1], (h, w)),
+            _packed(self._wdisp, (h, w)),
+            _packed(self._wdisp_r, (h, w)),
+            _packed(self._wconf, (2, h, w)),
+            _packed(self._labels, (h, w)),
+            self._queue[: h * w],
+        )
+
+    def _clip_strips(self, y0: int, y1: int) -> tuple[np.ndarray, int]:
+        """The whole frame's strips clipped to rows y0..y1-1, in window rows, and the most
+        rows one holds. The same seams as the whole frame: outside the window the range is
+        empty and every path crosses at a constant cost, so a strip that starts above the
+        window reaches it flat, exactly as the clipped strip starts (the windowed result
+        equals the whole frame's; the window's own strips would move the seams)."""
+        buf = self._wstrips
+        n = 0
+        for r0, r1, o0, o1 in self.strips:
+            k0, k1 = max(o0, y0), min(o1, y1)
+            if k0 < k1:
+                buf[n] = (max(r0, y0) - y0, min(r1, y1) - y0, k0 - y0, k1 - y0)
+                n += 1
+        strips = buf[:n]
+        return strips, int((strips[:, 1] - strips[:, 0]).max())
+
+    def _run(
+        self,
+        v: _Views,
+        gl: np.ndarray,
+        gr: np.ndarray,
+        use_range: bool,
+        features: tuple[np.ndarray, np.ndarray] | None,
+    ) -> np.ndarray:
+        """Cost, SGM, checks and filters on one set of views -> the disparity view."""
         p = self.params
         mode = COST_CENSUS
         fl = fr = self._no_features
-        cl, cr = self._census[0], self._census[1]
+        cl, cr = v.census[0], v.census[1]
         if features is not None:
             fl, fr = features
-            want = (self.feature_dim, *self.shape)
-            for name, f in (("left", fl), ("right", fr)):
-                if not self.feature_dim:
-                    raise ValueError("this matcher was built without feature_dim")
-                if f.shape != want or f.dtype != np.float32 or not f.flags.c_contiguous:
-                    raise ValueError(f"{name} features must be C-contiguous float32 {want}")
             mode = COST_FEATURES if self.fused is None else COST_FUSED
-        elif self.fused is not None:
-            raise ValueError("this matcher's fused cost needs features")
         if mode != COST_FEATURES:
-            census_transform(gl, self.params.census_window, cl, self._census_scratch)
-            census_transform(gr, self.params.census_window, cr, self._census_scratch)
+            census_transform(gl, self.params.census_window, cl, v.census_scratch)
+            census_transform(gr, self.params.census_window, cr, v.census_scratch)
         scale = Q_SCALE if mode == COST_FUSED else self.feature_scale
         guided = p.penalties == "guided"
         src = CostSource(mode, cl, cr, self._no_volume, fl, fr, np.float32(scale), self._fuse_lut)
@@ -395,28 +524,46 @@ class StereoMatcher:
             self._guided_table if guided else self._uniform_table,
         )  # fmt: skip
         opt = Search(
-            self.min_disp, self.paths == 8, p.uniqueness, p.subpixel, use_range,
-            self._range[0], self._range[1], self._cost_out, False,
+            v.min_disp, self.paths == 8, p.uniqueness, p.subpixel, use_range, v.lo, v.hi,
+            self._cost_out, False,
         )  # fmt: skip
-        ws = Workspace(
-            self._S, self._T, self._crow, self._ccache, self.cost_cache, self._P, self._Mv,
-            self._rcost, self._flt, self._frt, self._G,
-        )  # fmt: skip
-        sgm_strips(src, pen, opt, ws, self.strips, self._disp, self._disp_r, self._conf)
+        sgm_strips(src, pen, opt, v.ws, v.strips, v.disp, v.disp_r, v.conf)
+        disp = v.disp
         if p.max_match < 1:
-            match_check(self._disp, self._conf[1], np.float32(p.max_match))
+            match_check(disp, v.conf[1], np.float32(p.max_match))
         if p.lr_max_diff >= 0:
-            lr_check(self._disp, self._disp_r, np.float32(p.lr_max_diff))
+            lr_check(disp, v.disp_r, np.float32(p.lr_max_diff))
         if p.speckle_size > 0:
-            remove_speckles(
-                self._disp, p.speckle_size, np.float32(p.speckle_range), self._labels, self._queue
-            )
-        disp = self._disp
+            remove_speckles(disp, p.speckle_size, np.float32(p.speckle_range), v.labels, v.queue)
         if self._median is not None:
             disp = self._median(disp)
         if p.fill:
             fill_invalid(disp, p.fill_max_run)
-        if out is None:
-            return disp
-        np.copyto(out, disp)
-        return out
+        return disp
+
+
+class _Views(NamedTuple):
+    """What one ``compute`` touches: the whole frame's buffers or packed views of them."""
+
+    ws: Workspace
+    strips: np.ndarray
+    min_disp: int
+    grey: np.ndarray
+    census: np.ndarray
+    census_scratch: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    disp: np.ndarray
+    disp_r: np.ndarray
+    conf: np.ndarray
+    labels: np.ndarray
+    queue: np.ndarray
+
+
+def _packed(buf: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """A C-contiguous view of the first prod(shape) elements of ``buf`` (C-contiguous)."""
+    n = math.prod(shape)
+    flat = buf.reshape(-1)
+    if n > flat.size:
+        raise ValueError(f"a {shape} view does not fit a buffer of {flat.size} elements")
+    return flat[:n].reshape(shape)

@@ -176,13 +176,21 @@ class MedianFilter:
         return sum(a.nbytes for a in (self._zeroed, self._valid, self._full, self._med, self.out))
 
     def __call__(self, disp: np.ndarray) -> np.ndarray:
-        """float32 (H, W), NaN invalid -> the filtered map (``self.out``, reused)."""
-        _zero_invalid(disp, self._zeroed, self._valid)
-        cv2.erode(self._valid, self._kernel, dst=self._full, borderType=cv2.BORDER_CONSTANT,
-                  borderValue=0)  # fmt: skip
-        cv2.medianBlur(self._zeroed, self.k, dst=self._med)
-        _merge_medians(disp, self._med, self._full, self.k, self.out)
-        return self.out
+        """float32 (H, W), NaN invalid -> the filtered map (``self.out``, reused). A smaller
+        (h, w) map (a target window) is filtered in packed views of the same buffers and
+        the result is an (h, w) view of ``self.out``."""
+        bufs: tuple[np.ndarray, ...] = (self._zeroed, self._valid, self._full, self._med, self.out)
+        shape = disp.shape
+        if shape != self.out.shape:
+            if len(shape) != 2 or shape[0] * shape[1] > self.out.size:
+                raise ValueError(f"median: map {shape} larger than the filter's {self.out.shape}")
+            bufs = tuple(a.reshape(-1)[: shape[0] * shape[1]].reshape(shape) for a in bufs)
+        zeroed, valid, full, med, out = bufs
+        _zero_invalid(disp, zeroed, valid)
+        cv2.erode(valid, self._kernel, dst=full, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        cv2.medianBlur(zeroed, self.k, dst=med)
+        _merge_medians(disp, med, full, self.k, out)
+        return out
 
 
 @njit(cache=True, boundscheck=False)

@@ -161,3 +161,31 @@ def test_missing_and_corrupt_model_files_are_named_with_their_hash(
     mf = load_model(garbage, expected_sha256=hashlib.sha256(b"not an onnx file").hexdigest())
     with pytest.raises(ModelError, match="onnxruntime cannot load"):
         make_session(mf)
+
+
+@pytest.mark.parametrize("crop", [(10, 70, 20, 110), (0, 150, 150, 203), (100, 150, 0, 30)])
+def test_a_crop_equals_the_whole_image_halo_inside(
+    model3: Path, crop: tuple[int, int, int, int]
+) -> None:
+    """A target window's crop runs in one of the fixed tile shapes on the pooling grid:
+    its features equal the whole image's wherever the pixel is ``halo`` inside the crop or
+    at the image's edge; the crop is a packed view of the extractor's buffer."""
+    m = load_model(model3)
+    shape = (150, 203)
+    left, right = _pair(*shape)
+    whole = FeatureExtractor(m, shape, tile_rows=None, config=SessionConfig(1))
+    ref = [f.copy() for f in whole(left, right)]
+    whole.warm_up()
+    y0, y1, x0, x1 = crop
+    assert whole.tile_for(y1 - y0, x1 - x0) in whole.tile_shapes
+    got = whole.crop(left, right, y0, y1, x0, x1)
+    g = whole.halo
+    iy0, iy1 = (y0 + g if y0 else 0), (y1 - g if y1 < shape[0] else y1)
+    ix0, ix1 = (x0 + g if x0 else 0), (x1 - g if x1 < shape[1] else x1)
+    for a, b in zip(ref, got, strict=True):
+        assert b.shape == (8, y1 - y0, x1 - x0) and b.flags.c_contiguous
+        assert np.shares_memory(b, whole.features)
+        inner = b[:, iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0]
+        assert np.abs(inner - a[:, iy0:iy1, ix0:ix1]).max() <= 1e-4
+    with pytest.raises(ValueError, match="outside"):
+        whole.crop(left, right, 0, 151, 0, 10)

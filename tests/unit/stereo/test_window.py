@@ -1,0 +1,122 @@
+"""The target window: planning, the band's feedback, and windowed == whole frame inside the
+target (rendered frames, census with both penalty rules) in the matcher's own buffers."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import cv2
+import numpy as np
+import pytest
+
+from edge.infer.segment import range_from_mask
+from edge.sim.rig import SimRig
+from edge.stereo import SGMParams, StereoMatcher
+from edge.stereo.window import TargetBand, Window, plan_window
+
+
+def _mask(h: int, w: int, box: tuple[int, int, int, int]) -> np.ndarray:
+    m = np.zeros((h, w), np.uint8)
+    y0, y1, x0, x1 = box
+    m[y0:y1, x0:x1] = 1
+    return m
+
+
+def test_plan_window_grows_the_box_by_halo_margin_and_the_band() -> None:
+    win = plan_window(_mask(240, 320, (100, 140, 150, 200)), (10, 30), halo=4, margin=8)
+    assert win == Window(88, 152, 150 - 12 - 30, 212, 10, 30)
+    assert (win.rows, win.cols, win.n_disp) == (64, 212 - 108, 21)
+    # clipped at the frame's edges
+    edge = plan_window(_mask(240, 320, (0, 20, 0, 30)), (0, 5), halo=4, margin=8)
+    assert edge is not None and (edge.y0, edge.x0, edge.y1, edge.x1) == (0, 0, 32, 42)
+
+
+@pytest.mark.parametrize("box", [None, (10, 12, 10, 12), (0, 230, 0, 310)])
+def test_an_unsure_mask_runs_the_whole_frame(box: tuple[int, int, int, int] | None) -> None:
+    """Empty, tiny (under 0.2 % of the frame) or covering most of it: None."""
+    mask = np.zeros((240, 320), np.uint8) if box is None else _mask(240, 320, box)
+    assert plan_window(mask, (0, 63), halo=4, margin=8) is None
+
+
+def test_plan_window_bad_input() -> None:
+    with pytest.raises(ValueError, match="uint8"):
+        plan_window(np.zeros((10, 10), bool), (0, 5), halo=1, margin=1)
+    with pytest.raises(ValueError, match="lo <= hi"):
+        plan_window(np.zeros((10, 10), np.uint8), (5, 0), halo=1, margin=1)
+
+
+def test_target_band_follows_the_target_and_resets() -> None:
+    band = TargetBand((0, 127), margin=8, min_pixels=10)
+    assert band.current() == (0, 127)
+    disp = np.full((50, 60), np.nan, np.float32)
+    mask = _mask(50, 60, (10, 40, 10, 50))
+    disp[10:40, 10:50] = np.linspace(40, 50, 40, dtype=np.float32)[None, :]
+    assert band.update(disp, mask) == (32, 58)
+    # the target comes nearer: its disparities reach the band's top, which grows by 2 margins
+    disp[10:40, 10:50] = np.float32(58)
+    assert band.update(disp, mask) == (50, 74)
+    disp[:] = np.nan  # no valid target pixels: the full range again
+    assert band.update(disp, mask) is None and band.current() == (0, 127)
+
+
+def _rendered(i: int, size: tuple[int, int] = (240, 320)) -> tuple[np.ndarray, ...]:
+    """A rendered frame, its GT mask dilated as the U-Net's is, and the band of its GT."""
+    f = SimRig(size, seed=3).frame(i)
+    mask = cv2.dilate(f.mask, np.ones((9, 9), np.uint8))
+    d = f.disparity[f.mask > 0]
+    return f.left, f.right, mask, np.array([int(d.min()) - 4, int(d.max()) + 4])
+
+
+@pytest.mark.parametrize("penalties", ["uniform", "guided"])
+def test_windowed_census_equals_the_whole_frame_inside_the_target(penalties: str) -> None:
+    """Same disparities where both are valid, the same pixels valid; NaN outside the window.
+    A small workspace forces several strips (the seams must not move)."""
+    H, W = 240, 320
+    m = StereoMatcher((H, W), 64, params=SGMParams(penalties=penalties, median=5),
+                      workspace_mb=24)  # fmt: skip
+    assert len(m.strips) >= 2
+    for i in (0, 4):
+        left, right, mask, (lo, hi) = _rendered(i)
+        lo, hi = max(lo, 0), min(hi, 63)
+        rng = range_from_mask(mask, lo, hi)
+        whole = m.compute(left, right, disp_range=rng).copy()
+        win = plan_window(mask, (lo, hi), halo=4, margin=8)
+        assert win is not None and win.rows * win.cols < H * W
+        part = m.compute(left, right, disp_range=rng, window=win)
+        both = np.isfinite(whole) & np.isfinite(part)
+        assert both.sum() > 1000
+        np.testing.assert_array_equal(np.isfinite(whole), np.isfinite(part))
+        np.testing.assert_allclose(part[both], whole[both], atol=1e-5, rtol=0)
+        outside = np.ones((H, W), bool)
+        outside[win.y0 : win.y1, win.x0 : win.x1] = False
+        assert np.isnan(part[outside]).all() and np.isnan(m.confidence[:, outside]).all()
+
+
+def test_a_window_allocates_nothing_after_warmup() -> None:
+    left, right, mask, (lo, hi) = _rendered(0)
+    m = StereoMatcher((240, 320), 64, params=SGMParams(median=5))
+    rng = range_from_mask(mask, max(lo, 0), min(hi, 63))
+    wins = [
+        plan_window(mask, (max(lo, 0), min(hi, 63)), halo=4, margin=8),
+        Window(20, 100, 30, 200, 5, 40),
+    ]
+    for w in wins:
+        m.compute(left, right, disp_range=rng, window=w)
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    for _ in range(2):
+        for w in wins:
+            m.compute(left, right, disp_range=rng, window=w)
+    current, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak - base < 256 * 1024, f"peak {peak - base} bytes traced in windowed compute()"
+    assert current - base < 64 * 1024
+
+
+def test_a_bad_window_is_refused() -> None:
+    m = StereoMatcher((40, 60), 16)
+    img = np.zeros((40, 60), np.uint8)
+    with pytest.raises(ValueError, match="not inside the frame"):
+        m.compute(img, img, window=Window(0, 50, 0, 60, 0, 15))
+    with pytest.raises(ValueError, match="disparities"):
+        m.compute(img, img, window=Window(0, 40, 0, 60, 0, 16))
