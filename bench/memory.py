@@ -15,6 +15,14 @@ above the pre-call level, and net growth), Numba NRT allocations inside the kern
 calls (``/proc/self/status`` VmRSS).
 
     .venv/bin/python bench/memory.py [--json bench/results/memory.json]
+    .venv/bin/python bench/memory.py --components [--json bench/results/memory_components.json]
+
+``--components`` (issue 16): the runtime's parts at its size (640x480x128, the default
+config), one fresh process per ORT setting, VmRSS after each step: imports, the U-Net
+session and 3 runs, the feature net's session and 3 whole-frame runs (the arena), the target
+window's fixed tile shapes warmed up, the matcher (workspace) and 3 CNN computes, the slot
+pool, and the recorder writing 20 frames; the ORT settings are the arena on / off and the
+memory pattern on / off.
 """
 
 from __future__ import annotations
@@ -55,6 +63,14 @@ def _rss_now() -> int:
     """Current resident set size in bytes (VmRSS)."""
     for line in Path("/proc/self/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    return -1
+
+
+def _hwm() -> int:
+    """Peak resident set size in bytes (VmHWM)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
             return int(line.split()[1]) * 1024
     return -1
 
@@ -146,6 +162,88 @@ def _alloc(run: Any) -> dict[str, Any]:
     }
 
 
+COMPONENT_VARIANTS = ("arena+pattern", "arena", "pattern", "plain")
+
+
+def _components(variant: str) -> dict[str, Any]:
+    """One process: VmRSS after each part of the runtime is built and run (module docstring)."""
+    steps: list[tuple[str, int, int]] = []
+
+    def mark(name: str) -> None:
+        steps.append((name, _rss_now(), _hwm()))
+
+    mark("python")
+    import numpy as np
+
+    from edge.core.config import Config
+    from edge.infer import FeatureExtractor, SessionConfig, load_model
+    from edge.infer.segment import Segmenter
+    from edge.pipeline import FEATURE_SCALE, default_params
+    from edge.runtime.pool import SlotPool
+    from edge.runtime.sink import open_sink
+    from edge.sim.rig import SimRig
+    from edge.stereo import StereoMatcher
+
+    cfg = Config()
+    st = cfg.stereo
+    h, w = cfg.camera.height, cfg.camera.width
+    rig = SimRig((h, w), seed=0)
+    f = rig.frame(0)
+    left, right = (v if v.ndim == 2 else np.ascontiguousarray(v[..., 1]) for v in (f.left, f.right))
+    mark("imports + one rendered frame")
+    sc = SessionConfig(st.threads, arena="arena" in variant, mem_pattern="pattern" in variant)
+    seg = Segmenter(load_model(st.seg_model), (h, w), sc)
+    for _ in range(3):
+        seg(left)
+    mark("U-Net session + 3 runs")
+    ext = FeatureExtractor(load_model(st.model), (h, w), st.tile_rows, sc)
+    mark("feature session (built)")
+    for _ in range(3):
+        ext(left, right)
+    mark("feature net: 3 whole-frame runs")
+    ext.warm_up()
+    for _ in range(3):
+        ext.crop(left, right, 100, 300, 50, 400)
+    mark("window tiles warmed up + 3 crops")
+    m = StereoMatcher(
+        (h, w), st.max_disp, st.min_disp, params=default_params(st.cost, st.penalties),
+        workspace_mb=st.workspace_mb, feature_dim=ext.feature_dim, feature_scale=FEATURE_SCALE,
+    )  # fmt: skip
+    for _ in range(3):
+        m.compute(left, right, features=ext(left, right))
+    mark("matcher workspace + 3 CNN computes")
+    rt = cfg.runtime
+    pool = SlotPool(rt.queue_frames + rt.record_queue_frames + 2, (h, w), (h // 2) * (w // 2))
+    mark("slot pool")
+    tmp = tempfile.TemporaryDirectory(prefix="auv-edge-mem-")
+    sink = open_sink(cfg, Path(tmp.name) / "m.mcap")
+    slot = pool.slots[0]
+    np.copyto(slot.left, left)
+    np.copyto(slot.right, right)
+    from edge.camera import FrameInfo
+
+    for i in range(20):
+        slot.seq, slot.info = i, FrameInfo(i * 500_000_000, i)
+        sink.write_frame(slot, rig_calibration(rig))
+    mark("recorder: 20 frames")
+    sink.close()
+    tmp.cleanup()
+    return {
+        "variant": variant,
+        "steps": [{"step": n, "rss": r, "hwm": p} for n, r, p in steps],
+        "matcher_workspace_bytes": m.workspace_bytes,
+        "extractor_buffer_bytes": ext.buffer_bytes,
+        "tile_shapes": ext.tile_shapes,
+    }
+
+
+def rig_calibration(rig: Any) -> Any:
+    from edge.camera import PinholeRig
+
+    h, w = rig.size
+    return PinholeRig(rig.focal_px, w / 2 - 0.5, h / 2 - 0.5, rig.baseline_m, (h, w))
+
+
 # --- parent side -------------------------------------------------------------------------
 
 
@@ -175,6 +273,31 @@ def run_case(case: str) -> dict[str, Any]:
     finally:
         if tmp is not None:
             tmp.cleanup()
+
+
+def _run_components(path: Path | None) -> int:
+    from bench._common import load_average, machine, write_json
+
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    doc: dict[str, Any] = {"machine": machine(), "load_before": load_average(), "variants": {}}
+    for v in COMPONENT_VARIANTS:
+        proc = subprocess.run(
+            [sys.executable, __file__, "--child-components", v],
+            capture_output=True, text=True, env=env, cwd=REPO, check=False,
+        )  # fmt: skip
+        if proc.returncode:
+            raise RuntimeError(f"{v} failed:\n{proc.stderr}")
+        r = json.loads(proc.stdout.strip().splitlines()[-1])
+        doc["variants"][v] = r
+        prev = 0
+        print(f"ORT {v}:")
+        for s in r["steps"]:
+            print(f"  {s['step']:<40} {s['rss'] / MB:7.1f} MB ({(s['rss'] - prev) / MB:+6.1f}),"
+                  f" peak {s['hwm'] / MB:7.1f}")  # fmt: skip
+            prev = s["rss"]
+    out = write_json("memory_components", doc, path)
+    print(f"wrote {out}")
+    return 0
 
 
 def render(doc: dict[str, Any]) -> str:
@@ -230,12 +353,19 @@ def render(doc: dict[str, Any]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--child", choices=CASES, help=argparse.SUPPRESS)
+    ap.add_argument("--child-components", choices=COMPONENT_VARIANTS, help=argparse.SUPPRESS)
+    ap.add_argument("--components", action="store_true", help="the runtime's parts (issue 16)")
     ap.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     ap.add_argument("--json", type=Path, default=None, help="default bench/results/memory.json")
     args = ap.parse_args(argv)
     if args.child:
         print(json.dumps(_child(args.child)))
         return 0
+    if args.child_components:
+        print(json.dumps(_components(args.child_components)))
+        return 0
+    if args.components:
+        return _run_components(args.json)
 
     from bench._common import machine, write_json
 

@@ -43,6 +43,7 @@ def measure(args: argparse.Namespace) -> dict:
         "stereo.max_disp": args.max_disp,
         "stereo.cost": args.cost,
         "stereo.segment": not args.no_segment,
+        "stereo.window": not args.no_window,
         "camera.sim.realtime": args.realtime,
         "camera.fps": args.fps,
         "recorder.fsync": "off",  # the pipeline's speed, not the disk's (BENCHMARKS: fsync)
@@ -94,6 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--cost", choices=("cnn", "census"), default="cnn")
     ap.add_argument("--no-segment", action="store_true")
+    ap.add_argument("--no-window", action="store_true", help="stereo.window = false")
     ap.add_argument("--model", default=None, help="stereo.model (default: the config's)")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
@@ -111,7 +113,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     lat = res["latency_ms_median"]
     print(
         f"auv-edge run, {args.width}x{args.height}x{args.max_disp}, cost {args.cost}, "
-        f"segment {not args.no_segment}, {res['frames']} frames in {res['wall_s']} s"
+        f"segment {not args.no_segment}, window {not args.no_window}, "
+        f"{res['frames']} frames in {res['wall_s']} s, load before {res['load_before']}"
     )
     print(f"  steady rate      {res['fps_steady']:.2f} frames/s")
     print("  latency (median) " + ", ".join(f"{k} {v} ms" for k, v in lat.items()))

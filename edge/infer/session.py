@@ -27,10 +27,16 @@ _ARENA_REGISTERED = False
 
 @dataclass(frozen=True, slots=True)
 class SessionConfig:
-    """threads: intra-op threads (>= 1); spinning: let idle ORT threads spin."""
+    """threads: intra-op threads (>= 1); spinning: let idle ORT threads spin; arena: the
+    shared CPU arena (off: plain malloc/free per run); mem_pattern: ORT's per-shape memory
+    plan (one block per run sized from the first run of a shape). Off by default: at
+    640x480 it held 116 MB more for the feature net than the arena alone, at no measured
+    speed (BENCHMARKS.md "Issue 16: lean on-board path", bench/memory.py --components)."""
 
     threads: int = 2
     spinning: bool = False
+    arena: bool = True
+    mem_pattern: bool = False
 
     def __post_init__(self) -> None:
         if self.threads < 1:
@@ -111,7 +117,10 @@ def make_session(model: ModelFile, config: SessionConfig | None = None) -> ort.I
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     so.log_severity_level = 3
-    so.add_session_config_entry("session.use_env_allocators", "1")
+    so.enable_cpu_mem_arena = config.arena
+    so.enable_mem_pattern = config.mem_pattern
+    if config.arena:
+        so.add_session_config_entry("session.use_env_allocators", "1")
     spin = "1" if config.spinning else "0"
     so.add_session_config_entry("session.intra_op.allow_spinning", spin)
     so.add_session_config_entry("session.inter_op.allow_spinning", spin)
