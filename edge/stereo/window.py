@@ -8,8 +8,8 @@ context the features and the census need to equal the whole frame's) plus ``marg
 paths start on pixels outside the target), and to the left by the band's largest disparity
 (the right view's pixels the target's left pixels match must be inside the window too).
 It returns None, "run the whole frame at the full range", for an unsure mask: empty, under
-``min_area`` of the frame, over ``max_area`` of it, or a window that would cover more than
-``max_window`` of the frame (no gain). ``TargetBand`` is the per-frame feedback: the last
+``min_area`` of the frame, or over ``max_area`` of it. A mask spread over the frame (false
+positives far from the target) gives a window as large as the frame, still over the band. ``TargetBand`` is the per-frame feedback: the last
 trusted frame's target disparities (quantiles of the valid pixels in the mask) widened by
 ``margin``, or None (full range) until a frame with enough valid target pixels.
 
@@ -78,7 +78,6 @@ def plan_window(
     margin: int,
     min_area: float = 0.002,
     max_area: float = 0.6,
-    max_window: float = 0.85,
 ) -> Window | None:
     """The window of a trusted ``mask`` (uint8 (H, W), 1 = target) over ``band`` (absolute
     disparities, inclusive), or None for an unsure mask (module docstring)."""
@@ -95,9 +94,7 @@ def plan_window(
     win = Window(
         max(0, y0 - g), min(H, y1 + g), max(0, x0 - g - max(d_hi, 0)), min(W, x1 + g), d_lo, d_hi
     )
-    if win.rows * win.cols > max_window * H * W or win.cols < 2:
-        return None
-    return win
+    return win if win.cols >= 2 else None
 
 
 @njit(cache=True, boundscheck=False)
