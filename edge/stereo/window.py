@@ -9,7 +9,8 @@ paths start on pixels outside the target), and to the left by the band's largest
 (the right view's pixels the target's left pixels match must be inside the window too).
 It returns None, "run the whole frame at the full range", for an unsure mask: empty, under
 ``min_area`` of the frame, or over ``max_area`` of it. A mask spread over the frame (false
-positives far from the target) gives a window as large as the frame, still over the band. ``TargetBand`` is the per-frame feedback: the last
+positives far from the target) gives a window as large as the frame, still over the band.
+``TargetBand`` is the per-frame feedback: the last
 trusted frame's target disparities (quantiles of the valid pixels in the mask) widened by
 ``margin``, or None (full range) until a frame with enough valid target pixels.
 
