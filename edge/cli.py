@@ -31,6 +31,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "edge.commands.calibration",
     "edge.commands.log",
     "edge.commands.projector",
+    "edge.commands.batch",
 )
 SAMPLE_DIR = Path(__file__).resolve().parent / "data" / "middlebury2003_cones"
 

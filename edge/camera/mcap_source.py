@@ -5,6 +5,10 @@ frame in order, with its recorded seq and stamp. The recorded calibration is the
 recorded disparity of each frame is kept for the last frame read (``recorded_disparity``),
 so a replay can check that it reproduces it.
 
+A ``window=(first_ns, last_ns)`` reads only the frames stamped in that closed interval (one
+range of a fleet job, edge.fleet); size and calibration still come from the recording's
+first frame, as in a replay of the whole of it.
+
 A colour recording (its left image rgb8, or a colour PNG) gives the left grey by the same
 cv2.cvtColor the camera's grey came from (RGB2GRAY of the recorded RGB equals BGR2GRAY of
 the camera's BGR, bit for bit), so its replay matches on the same pixels; the recorded
@@ -37,17 +41,18 @@ class McapSource:
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | list[Path],
         size: tuple[int, int] | None = None,
         *,
         frames: int | None = None,
         stream: bool = False,
+        window: tuple[int, int] | None = None,
     ) -> None:
         from edge.log.reader import open_recording
         from edge.log.schemas import DISPARITY, LEFT_CALIBRATION, LEFT_IMAGE, RIGHT_IMAGE
 
-        self.path = Path(path)
-        self.recording = open_recording(self.path, stream=stream)  # FormatError if not ours
+        self.path = Path(path[0]) if isinstance(path, list) else Path(path)
+        self.recording = open_recording(path, stream=stream)  # FormatError if not ours
         self._topics = {LEFT_IMAGE, RIGHT_IMAGE, DISPARITY, LEFT_CALIBRATION}
         first = next(iter(self.recording.frames({LEFT_IMAGE, LEFT_CALIBRATION})), None)
         if first is None or first.left is None:
@@ -68,12 +73,13 @@ class McapSource:
         else:
             self.calibration = PinholeRig.default((h, w))
         self.frames = frames
+        self.window = window
         self._recorded: OrderedDict[int, np.ndarray | None] = OrderedDict()
         self._it: Iterator[Any] | None = None
         self._n = 0
 
     def open(self) -> None:
-        self._it = iter(self.recording.frames(self._topics))
+        self._it = iter(self.recording.frames(self._topics, self.window))
         self._n = 0
 
     def read(

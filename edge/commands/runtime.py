@@ -39,20 +39,12 @@ from typing import Any
 
 from edge.core.config import Config, load_config, to_dict, with_overrides
 from edge.core.errors import ConfigError
+from edge.runtime.replay import OFFLINE
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
-
-# what a replay sets before the user's --set: no vehicle link, no serial line, no image
-# index of the vehicle's (a replay's photos are not the vehicle's), recording on
-OFFLINE: dict[str, Any] = {
-    "mavlink.url": "",
-    "mavlink.index_file": "",
-    "projector.port": "",
-    "recorder.enabled": True,
-}
 
 
 def _value(text: str) -> Any:
@@ -299,60 +291,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _replay_config(src: Any, path: Path, output: Path, user: dict[str, Any]) -> Config:
-    """The recorded config made offline (:data:`OFFLINE`), then the user's ``--set``, then
-    the source: the recording's frames at their size. ConfigError when the recording needs
-    a file this machine does not have."""
-    from edge.core.config import from_dict
-    from edge.core.errors import FormatError
-
-    recorded = src.recording.config
-    if recorded is None:
-        raise FormatError(str(path), "no /run/config in the recording: cannot replay it")
-    # health's disk figures are the output's disk, not the vehicle's recordings folder
-    over = {**OFFLINE, "recorder.directory": str(output.parent), **user}
-    over["camera.source"] = "mcap"
-    over["camera.path"] = str(path)
-    over["camera.width"], over["camera.height"] = src.size[1], src.size[0]
-    cfg = with_overrides(from_dict(recorded), over)
-    cal = cfg.calibration.file
-    if cal and not Path(cal).is_file():
-        # the recording holds the raw frames and only each band's rectified pinhole: the
-        # rectification maps (distortion, rotation) come from the calibration set itself
-        how = "the recording's /run/config" if "calibration.file" not in user else "--set"
-        raise ConfigError(
-            "calibration.file",
-            f"{cal!r} (from {how}) is not on this machine, and the raw frames need it to be "
-            "rectified as they were: pass --set calibration.file=PATH (the same calibration set)",
-        )
-    return cfg
-
-
 def cmd_replay(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from edge.camera.mcap_source import McapSource
+    from edge.runtime.replay import DisparityCheck, replay_config
 
     user = _overrides(args.set)
     src = McapSource(args.input)
     try:
-        cfg = _replay_config(src, args.input, args.output, user)
+        cfg = replay_config(src, args.input, args.output, user)
     except BaseException:
         src.close()
         raise
     # compare each frame's new disparity with the recorded one (bit for bit)
-    counts = {"identical": 0, "different": 0, "no_recorded": 0}
-
-    def check(slot: Any) -> None:
-        ref = src.recorded_disparity(slot.info.index)
-        if ref is None:
-            counts["no_recorded"] += 1
-        elif ref.shape == slot.disparity.shape and np.array_equal(
-            ref.view(np.uint32), slot.disparity.view(np.uint32)
-        ):
-            counts["identical"] += 1
-        else:
-            counts["different"] += 1
+    check = DisparityCheck(src)
+    counts = check.counts
 
     _, summary = _build_and_run(
         cfg,

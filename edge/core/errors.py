@@ -12,6 +12,7 @@
     │   └── ModelError             a model file is missing, corrupt or not what its card says
     ├── ConfigError                an option or config value is out of range
     ├── LinkError                  a device link (MAVLink, serial) cannot be opened or broke
+    ├── FleetError                 a batch job's range failed for good (edge.fleet)
     └── DeviceError                a device answered but refused, timed out or mismatched
         └── ProjectorFault         the pattern projector: NACK, no answer, protocol version
 
@@ -102,6 +103,16 @@ class LinkError(EdgeError):
         self.url = url
         self.reason = reason
         super().__init__(f"{url}: {reason}")
+
+
+class FleetError(EdgeError):
+    """A range of a batch job (``where``: recording/range, or the cluster) failed for good:
+    its retries are spent, or its output is not what it should hold."""
+
+    def __init__(self, where: str, reason: str) -> None:
+        self.where = where
+        self.reason = reason
+        super().__init__(f"batch {where}: {reason}")
 
 
 class DeviceError(EdgeError):

@@ -9,6 +9,11 @@ decoded and raises from the project's error hierarchy:
   :class:`~edge.core.errors.TruncatedRecordingError`, unless ``stream=True``: then every
   complete record is read in file order and reading stops at the first broken one
   (``Recording.stopped`` says where and why).
+
+``frame_chunks(path)`` lists an indexed file's chunks with the stamps of the frames in each
+(from the chunk and message indexes, nothing decompressed): where a recording can be cut into
+independent ranges (edge.fleet). ``Recording.frames(..., window=(first_ns, last_ns))`` reads
+only the frames stamped in that closed interval, seeking to the chunks that hold them.
 """
 
 from __future__ import annotations
@@ -20,8 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mcap.data_stream import ReadDataStream
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Message, MessageIndex, Schema
 
 from edge.core.errors import FormatError, TruncatedRecordingError
 from edge.log import _scan, codec
@@ -125,14 +131,22 @@ class Recording:
         return self._config  # type: ignore[return-value]
 
     # --- messages --------------------------------------------------------------------------
-    def messages(self, topics: Collection[str] | None = None) -> Iterator[tuple[str, str, Message]]:
-        """(topic, schema name, raw mcap Message) in file order, files in order."""
+    def messages(
+        self, topics: Collection[str] | None = None, window: tuple[int, int] | None = None
+    ) -> Iterator[tuple[str, str, Message]]:
+        """(topic, schema name, raw mcap Message) in file order, files in order; ``window``
+        (first_ns, last_ns), both inclusive: only messages logged in it (indexed files only:
+        the chunk index skips the rest)."""
         wanted = None if topics is None else set(topics)
+        if window is not None and self.stream:
+            raise ValueError("a time window needs indexed files (not stream mode)")
         for info in self.infos:
-            yield from self._file_messages(info, wanted)
+            if window is not None and (info.end_ns < window[0] or info.start_ns > window[1]):
+                continue
+            yield from self._file_messages(info, wanted, window)
 
     def _file_messages(
-        self, info: FileInfo, wanted: set[str] | None
+        self, info: FileInfo, wanted: set[str] | None, window: tuple[int, int] | None = None
     ) -> Iterator[tuple[str, str, Message]]:
         path = info.path
         with open(path, "rb") as f:
@@ -142,8 +156,12 @@ class Recording:
                 if summary is None:  # pragma: no cover - checked at open
                     raise FormatError(str(path), "MCAP file without a summary")
                 names = _schema_map(summary.schemas, summary.channels)
+                lo, hi = (None, None) if window is None else (window[0], window[1] + 1)
                 it = reader.iter_messages(
-                    topics=None if wanted is None else sorted(wanted), log_time_order=False
+                    topics=None if wanted is None else sorted(wanted),
+                    log_time_order=False,
+                    starting_at=lo,
+                    ending_before=hi,
                 )
                 try:
                     for _, ch, msg in it:
@@ -179,19 +197,22 @@ class Recording:
             except ValueError as exc:
                 raise FormatError(str(self.paths[0]), f"{topic}: bad JSON: {exc}") from exc
 
-    def frames(self, topics: Collection[str] | None = None) -> Iterator[RecordedFrame]:
+    def frames(
+        self, topics: Collection[str] | None = None, window: tuple[int, int] | None = None
+    ) -> Iterator[RecordedFrame]:
         """Decoded frames in recording order.
 
         ``topics`` limits what is decoded (e.g. ``{DISPARITY}`` for thumbnails, ``()`` for
         seq and stamp only); the other fields are None. A frame is the group of frame-topic
-        messages sharing seq and stamp; every frame has a left image.
+        messages sharing seq and stamp; every frame has a left image. ``window``: only the
+        frames stamped in (first_ns, last_ns), both inclusive (see :meth:`messages`).
         """
         wanted = set(FRAME_TOPICS) if topics is None else set(topics) & set(FRAME_TOPICS)
         if LEFT_CALIBRATION in wanted or RIGHT_CALIBRATION in wanted:
             wanted |= {LEFT_CALIBRATION, RIGHT_CALIBRATION}
         group: list[tuple[str, str, Message]] = []
         key: tuple[int, int] | None = None
-        for item in self.messages(wanted | {LEFT_IMAGE}):
+        for item in self.messages(wanted | {LEFT_IMAGE}, window):
             k = (item[2].sequence, item[2].log_time)
             if key is not None and k != key:
                 yield self._decode(group, wanted)
@@ -313,6 +334,43 @@ def inspect_file(path: Path, *, stream: bool = False) -> FileInfo:
     return _info_indexed(path, size)
 
 
+@dataclass(frozen=True, slots=True)
+class ChunkFrames:
+    """One chunk of an indexed file: its byte span (the chunk record and its message
+    indexes) and the stamps (ns, file order) of the frames (left images) it holds."""
+
+    offset: int
+    length: int
+    stamps: tuple[int, ...]
+
+
+def frame_chunks(path: Path) -> list[ChunkFrames]:
+    """The chunks of one indexed file in file order, with their frames' stamps (read from
+    the message index of the left-image channel, so nothing is decompressed). Chunks without
+    a frame are left out. FormatError / TruncatedRecordingError as :func:`inspect_file`."""
+    inspect_file(path)
+    with open(path, "rb") as f:
+        summary = SeekingReader(f).get_summary()
+        assert summary is not None  # checked by inspect_file
+        left = [cid for cid, ch in summary.channels.items() if ch.topic == LEFT_IMAGE]
+        out: list[ChunkFrames] = []
+        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            stamps: list[int] = []
+            for cid in left:
+                at = ci.message_index_offsets.get(cid)
+                if at is None:
+                    continue
+                f.seek(at + 9)  # opcode (1) + record length (8)
+                try:
+                    stamps += [t for t, _ in MessageIndex.read(ReadDataStream(f)).records]
+                except _scan.CORRUPT as exc:
+                    raise FormatError(str(path), f"corrupt message index ({exc})") from exc
+            if stamps:
+                span = ci.chunk_length + ci.message_index_length
+                out.append(ChunkFrames(ci.chunk_start_offset, span, tuple(stamps)))
+    return out
+
+
 def recording_paths(path: Path) -> list[Path]:
     """The file, or the ``.mcap`` files of a folder: runs in natural name order, each run's
     rotated files in order (``run.mcap``, ``run-0001.mcap``, ...)."""
@@ -327,9 +385,25 @@ def recording_paths(path: Path) -> list[Path]:
     return [path]
 
 
-def open_recording(path: Path | str, *, stream: bool = False) -> Recording:
-    """Open and validate a recording (a file or a folder of rotated files); see module doc."""
-    paths = recording_paths(Path(path))
+def run_groups(path: Path) -> list[list[Path]]:
+    """The runs in a file or folder: each run's files in rotation order (``run.mcap``,
+    ``run-0001.mcap``, ...), runs in natural name order."""
+    groups: dict[str, list[Path]] = {}
+    for p in recording_paths(path):
+        m = _ROTATION.match(p.name)
+        groups.setdefault(m["stem"] if m else p.stem, []).append(p)
+    return list(groups.values())
+
+
+def open_recording(path: Path | str | list[Path], *, stream: bool = False) -> Recording:
+    """Open and validate a recording (a file, a folder of rotated files, or the list of one
+    run's files in order); see module doc."""
+    if isinstance(path, list):
+        if not path:
+            raise FormatError("[]", "no files given")
+        paths, path = list(path), path[0]
+    else:
+        paths = recording_paths(Path(path))
     infos = [inspect_file(p, stream=stream) for p in paths]
     merged: dict[str, tuple[str, int]] = {}
     for info in infos:

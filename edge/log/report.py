@@ -4,6 +4,10 @@ Plots over time (seconds from the first message): frame rate (from frame stamps,
 ``fps`` field of /health when present), latency per stage (``latency_ms`` of /health), target
 range (``target_range_m``) and valid disparity ratio (``valid_ratio``), then a strip of
 disparity thumbnails. A field absent from every /health message is shown as "no data".
+
+``batch_section(rows)`` is the fleet job's table (one row per recording: frames, reproduced
+bit for bit, valid ratio, target range statistics; edge.fleet.job), ``write_batch_report``
+the job's page holding it.
 """
 
 from __future__ import annotations
@@ -124,6 +128,43 @@ def _health_series(rec: Recording, t0: int) -> dict[str, Series]:
         "range": {"target range": s(rng)},
         "valid": {"valid ratio": s(val)},
     }
+
+
+def batch_section(rows: Sequence[dict[str, object]]) -> str:
+    """The fleet job's summary as an HTML section (``rows``: edge.fleet.job summary rows)."""
+    if not rows:
+        return "<h2>Fleet reprocessing</h2><p class='nodata'>no recordings</p>"
+    cols = list(rows[0])
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(r.get(c, '')))}</td>" for c in cols) + "</tr>"
+        for r in rows
+    )
+    frames = sum(int(str(r.get("frames", 0)) or 0) for r in rows)
+    return (
+        f"<h2>Fleet reprocessing</h2><p>{len(rows)} recordings, {frames} frames</p>"
+        f"<table><tr>{head}</tr>{body}</table>"
+    )
+
+
+def write_batch_report(rows: Sequence[dict[str, object]], out_dir: Path | str) -> Path:
+    """Write ``<out_dir>/report.html`` with :func:`batch_section`; returns its path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>auv-edge batch report</title>
+<style>
+body{{font-family:sans-serif;margin:1.5em;max-width:960px}}
+table{{border-collapse:collapse}} td,th{{border:1px solid #ccc;padding:2px 8px}}
+.nodata{{color:#888}}
+</style></head><body>
+<h1>auv-edge batch</h1>
+{batch_section(rows)}
+</body></html>
+"""
+    path = out / "report.html"
+    path.write_text(page, encoding="utf-8")
+    return path
 
 
 def write_report(recording: Recording, out_dir: Path | str, thumbnails: int = 8) -> Path:

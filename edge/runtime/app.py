@@ -66,6 +66,8 @@ from edge.runtime.pool import FrameSlot, SlotPool, SlotQueue
 from edge.stereo.postprocess import masked_median
 
 if TYPE_CHECKING:
+    from edge.core.config import StereoConfig
+    from edge.pipeline import StereoPipeline
     from edge.runtime.side import ProjectorLoop, VehicleLink
 
 log = logging.getLogger("edge.runtime")
@@ -159,6 +161,28 @@ def open_source(cfg: Config, frames: int | None = None) -> StereoSource:
     return McapSource(cam.path, size, frames=frames)
 
 
+def build_pipeline(st: StereoConfig, shape: tuple[int, int]) -> StereoPipeline:
+    """The stereo stages of ``[stereo]`` for frames of ``shape`` (H, W): models read and
+    checked, every buffer allocated (seconds with the CNN: build once, reuse)."""
+    from edge.pipeline import StereoPipeline
+
+    return StereoPipeline(
+        shape,
+        st.max_disp,
+        st.min_disp,
+        cost=st.cost,
+        penalties=st.penalties,
+        model=st.model,
+        paths=st.paths,
+        median=st.median,
+        threads=st.threads,
+        tile_rows=st.tile_rows,
+        workspace_mb=st.workspace_mb,
+        segment=st.segment,
+        seg_model=st.seg_model,
+    )
+
+
 # the recorder's stop states in a few words (STATUSTEXT); health keeps the full reason
 _STOPPED = {"stopped_low_disk": "disk full", "stopped_error": "write error",
             "closed": "recording closed"}  # fmt: skip
@@ -183,7 +207,11 @@ class Runtime:
         sink: FrameSink | None = None,
         frames: int | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
+        pipeline: StereoPipeline | None = None,
     ) -> None:
+        """``pipeline``: one built by :func:`build_pipeline` from this config's ``[stereo]``
+        for the source's size, kept across runs (a fleet worker's: its ONNX sessions and
+        matcher are built once); None builds it here."""
         from edge.runtime.memory import pin_malloc
 
         pin_malloc()  # large blocks from mmap: the heap does not creep (see edge.runtime.memory)
@@ -198,7 +226,7 @@ class Runtime:
         self.projector: ProjectorLoop | None = None
         self.vehicle: VehicleLink | None = None
         try:
-            self._build(cfg, sink, frames)
+            self._build(cfg, sink, frames, pipeline)
         except BaseException:
             # a bad model, calibration or port after the source started: end what was
             # started (the sim's process and shared memory), then say why
@@ -207,28 +235,23 @@ class Runtime:
                 self.source.close()
             raise
 
-    def _build(self, cfg: Config, sink: FrameSink | None, frames: int | None) -> None:
-        from edge.pipeline import StereoPipeline
+    def _build(
+        self,
+        cfg: Config,
+        sink: FrameSink | None,
+        frames: int | None,
+        pipeline: StereoPipeline | None,
+    ) -> None:
+        from edge.core.errors import ShapeMismatchError
         from edge.stereo.points import PointCloudBuilder
 
         self.frames = frames  # stop after this many processed frames (None: until stopped)
         H, W = self.source.size
-        st = cfg.stereo
-        self.pipeline = StereoPipeline(
-            (H, W),
-            st.max_disp,
-            st.min_disp,
-            cost=st.cost,
-            penalties=st.penalties,
-            model=st.model,
-            paths=st.paths,
-            median=st.median,
-            threads=st.threads,
-            tile_rows=st.tile_rows,
-            workspace_mb=st.workspace_mb,
-            segment=st.segment,
-            seg_model=st.seg_model,
-        )
+        if pipeline is None:
+            pipeline = build_pipeline(cfg.stereo, (H, W))
+        elif tuple(pipeline.shape) != (H, W):
+            raise ShapeMismatchError("the given pipeline vs the source", pipeline.shape, (H, W))
+        self.pipeline = pipeline
         self.last_health: dict[str, Any] = {}
         self.health_board = HealthBoard()
         self.notices = NoticeBoard()
@@ -760,4 +783,4 @@ class Runtime:
         return s
 
 
-__all__ = ["STAGES", "FrameSink", "RunSummary", "Runtime", "open_source"]
+__all__ = ["STAGES", "FrameSink", "RunSummary", "Runtime", "build_pipeline", "open_source"]

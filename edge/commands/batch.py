@@ -1,0 +1,104 @@
+"""``auv-edge batch``: many recordings through the replay path on Ray (edge.fleet).
+
+    auv-edge batch INPUTS... -o OUTDIR [--set KEY=VALUE ...] [--address auto|ray://host:port]
+                   [--workers N] [--range-frames N] [--quiet]
+
+INPUTS are recordings or folders of them. Each recording's frames are cut at MCAP chunk
+boundaries into ranges, replayed by Ray workers (one pipeline each, ``--set`` as in
+``auv-edge replay``) and merged into ``OUTDIR/<recording>.mcap``; ``OUTDIR/manifest.json``
+makes a re-run skip what is done, ``OUTDIR/summary.csv`` and ``OUTDIR/report.html`` hold the
+per-recording table. Without ``--address`` a local Ray instance is started with
+``--workers`` workers (default: the CPUs over ``stereo.threads``). Needs the ``fleet`` extra
+(``pip install 'auv-edge[fleet]'``). Exit 0 when every range is done, 2 on bad input or a
+range that failed for good (the manifest keeps what was done).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from edge.commands.runtime import _overrides
+from edge.core.errors import ConfigError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    b = sub.add_parser("batch", help="reprocess many recordings on Ray (resumable)")
+    b.add_argument("inputs", nargs="+", type=Path, help="recordings or folders of them")
+    b.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    b.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override")
+    b.add_argument("--address", help="a Ray cluster: auto | ray://host:10001 (default: local)")
+    b.add_argument("--workers", type=int, help="workers (default: CPUs / stereo.threads)")
+    b.add_argument(
+        "--range-frames", type=int, default=16,
+        help="frames per range at least (whole MCAP chunks; default 16)",
+    )  # fmt: skip
+    b.add_argument("--quiet", action="store_true", help="no progress line")
+    b.set_defaults(handler=cmd_batch)
+
+
+class _Progress:
+    """ranges and frames done, frames/s across the cluster, on stderr."""
+
+    def __init__(self, quiet: bool) -> None:
+        from edge.fleet.job import Rate
+
+        self.quiet, self.rate = quiet, Rate()
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, ranges_done: int, ranges: int, frames_done: int, frames: int) -> None:
+        fps = self.rate(frames_done)
+        if self.quiet:
+            return
+        frac = frames_done / frames if frames else 1.0
+        k = int(30 * frac)
+        line = (
+            f"[{'#' * k}{'.' * (30 - k)}] {100 * frac:3.0f}%  ranges {ranges_done}/{ranges}  "
+            f"frames {frames_done}/{frames}  {fps:.2f} frames/s"
+        )
+        sys.stderr.write(line + ("\r" if self.tty else "\n"))
+        sys.stderr.flush()
+
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    from edge.fleet.job import run_batch
+    from edge.fleet.ray_exec import RayExecutor
+    from edge.log.report import write_batch_report
+
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("--workers", f"must be >= 1, got {args.workers}")
+    if args.range_frames < 1:
+        raise ConfigError("--range-frames", f"must be >= 1, got {args.range_frames}")
+    overrides = _overrides(args.set)
+
+    def executor(plans: list[Any]) -> RayExecutor:
+        threads = max(p.threads for p in plans)
+        workers = args.workers or max(1, (os.cpu_count() or 1) // threads)
+        return RayExecutor(workers, threads, args.address)
+
+    t0 = time.monotonic()
+    progress = _Progress(args.quiet)
+    rows = run_batch(
+        args.inputs, args.output, overrides, executor,
+        min_frames=args.range_frames, progress=progress,
+    )  # fmt: skip
+    if progress.tty and not args.quiet:
+        sys.stderr.write("\n")
+    report = write_batch_report(rows, args.output)
+    frames = sum(int(r["frames"]) for r in rows)
+    for r in rows:
+        print(
+            f"{r['recording']:<24} {r['frames']:>6} frames  reproduced {r['reproduced'] or '-'}  "
+            f"valid {r['valid_ratio']}  target median {r['target_median_m'] or '-'} m"
+        )
+    print(f"{frames} frames in {len(rows)} recordings, {time.monotonic() - t0:.1f} s")
+    print(f"summary    {Path(args.output) / 'summary.csv'}")
+    print(f"report     {report}")
+    return 0
+
+
+__all__ = ["cmd_batch", "register"]
