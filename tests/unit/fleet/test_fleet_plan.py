@@ -77,3 +77,22 @@ def test_a_broken_manifest_is_a_clear_error(tmp_path: Path) -> None:
     p.write_text(json.dumps({"version": 99}))
     with pytest.raises(FormatError, match="version"):
         Manifest(p)
+
+
+def test_batch_refuses_bad_input_before_any_worker(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from edge.cli import main
+
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 64)  # a recording cut short (no footer)
+    assert main(["batch", str(cut), "-o", str(tmp_path / "out")]) == 2
+    assert "cut.mcap" in capsys.readouterr().err
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    for d in ("a", "b"):
+        (tmp_path / d / "dive.mcap").write_bytes(b"")
+    assert main(["batch", str(tmp_path / "a"), str(tmp_path / "b"), "-o", str(tmp_path / "o")]) == 2
+    assert "two recordings named 'dive'" in capsys.readouterr().err
+    assert main(["batch", str(cut), "-o", str(tmp_path / "o"), "--workers", "0"]) == 2
+    assert "--workers" in capsys.readouterr().err
