@@ -59,7 +59,10 @@ class RayExecutor:
             else:
                 kw["address"] = self.address
             kw.update(self.init_kwargs)
-            ray.init(**kw)
+            try:
+                ray.init(**kw)
+            except (ConnectionError, RuntimeError, ValueError) as exc:  # no cluster there
+                raise FleetError("cluster", f"{self.address or 'local'}: {exc}") from exc
             self._own = True
         actor = ray.remote(num_cpus=self.threads, max_restarts=RETRIES, max_task_retries=RETRIES)(
             RangeWorker

@@ -5,6 +5,7 @@ exactly their frames, a merge that copies bytes and renumbers frames."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 
 import pytest
@@ -37,7 +38,7 @@ def test_frame_chunks_from_the_index(tmp_path: Path) -> None:
     assert [len(c.stamps) for c in chunks] == [2, 2, 2, 1]
     stamps = [t for c in chunks for t in c.stamps]
     assert stamps == [1_000_000_000 + i * 100_000_000 for i in range(7)]
-    assert all(a.offset + a.length <= b.offset for a, b in zip(chunks, chunks[1:], strict=False))
+    assert all(a.offset + a.length <= b.offset for a, b in itertools.pairwise(chunks))
 
 
 def test_window_reads_exactly_its_frames(tmp_path: Path) -> None:
