@@ -41,7 +41,8 @@ NEW = {"stereo.cost": "cnn", "stereo.segment": "true"}
 
 
 def _cli(*args: str) -> str:
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    # one Numba thread, as a batch worker with stereo.threads = 1 has (edge.fleet.ray_exec)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "NUMBA_NUM_THREADS": "1"}
     return subprocess.run([sys.executable, "-m", "edge.cli", *args], check=True, env=env,
                           stdout=subprocess.PIPE, text=True).stdout  # fmt: skip
 

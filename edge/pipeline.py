@@ -122,6 +122,10 @@ class StereoPipeline:
     segment: bool = False
     seg_model: str | Path | ModelFile | None = None
     target_disp: tuple[int, int] | None = None  # the target's disparity band; None: all
+    # SGM strips (the matcher's n_workers; None: Numba's thread count). The disparity depends
+    # on it (strip seams), not on the threads that run them: a fleet worker with one thread
+    # keeps the strips of the machine it must reproduce (edge.fleet)
+    strips: int | None = None
     timings: StageTimes = field(default_factory=StageTimes)
 
     def __post_init__(self) -> None:
@@ -160,6 +164,7 @@ class StereoPipeline:
             paths=self.paths,
             params=params,
             workspace_mb=self.workspace_mb,
+            n_workers=self.strips,
             feature_dim=feature_dim,
             feature_scale=FEATURE_SCALE,
             fused=(self.fused or FUSED_COST) if self.cost == "fused" else None,

@@ -64,8 +64,14 @@ def find_runs(inputs: Sequence[Path]) -> list[tuple[str, list[Path]]]:
 
 
 def plan_job(
-    inputs: Sequence[Path], outdir: Path, overrides: dict[str, Any], min_frames: int
+    inputs: Sequence[Path],
+    outdir: Path,
+    overrides: dict[str, Any],
+    min_frames: int,
+    strips: int | None = None,
 ) -> list[RunPlan]:
+    """Every run's ranges and config digest (which covers ``strips``: the disparity depends
+    on the SGM strips)."""
     from edge import __version__
     from edge.camera.mcap_source import McapSource
     from edge.core.config import to_dict
@@ -81,7 +87,7 @@ def plan_job(
             src.close()
         # a calibration set's depth band follows the earlier frames: one range per run
         ranges = scan_run(name, files, min_frames, splittable=not cfg.calibration.file)
-        digest = config_digest(to_dict(cfg), __version__)
+        digest = config_digest(to_dict(cfg), f"{__version__} strips={strips}")
         plans.append(
             RunPlan(name, tuple(files), tuple(ranges), digest, cfg.stereo.threads, changed)
         )
@@ -115,12 +121,15 @@ def run_batch(
     """Run the job; returns the summary rows (also in ``OUTDIR/summary.csv``).
     ``executor(plans)`` makes the executor (called only when some range is not done yet);
     ``progress(ranges_done, ranges, frames_done, frames)`` after every range."""
+    import numba
+
     from edge.log.merge import merge_parts
 
+    strips = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]  # as a replay here
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     manifest = Manifest(outdir / "manifest.json")
-    plans = plan_job(inputs, outdir, overrides, min_frames)
+    plans = plan_job(inputs, outdir, overrides, min_frames, strips)
     by_key = {r.key: (p, r) for p in plans for r in p.ranges}
     tasks: list[RangeTask] = []
     for p in plans:
@@ -130,7 +139,7 @@ def run_batch(
             if manifest.done(r.key, r.input_digest, p.config_digest) is None:
                 manifest.ranges.pop(r.key, None)
                 shutil.rmtree(parts / f"{r.index:05d}", ignore_errors=True)  # stale output
-                tasks.append(RangeTask(r, dict(overrides), str(parts)))
+                tasks.append(RangeTask(r, dict(overrides), str(parts), strips))
     n_ranges = len(by_key)
     n_frames = sum(r.frames for _, r in by_key.values())
     done_ranges = n_ranges - len(tasks)

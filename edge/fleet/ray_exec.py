@@ -1,7 +1,8 @@
 """The executor adapter over Ray: the only module that imports ray (lazily, at start).
 
 One Ray actor per worker, each holding a :class:`~edge.fleet.work.RangeWorker` (so one
-pipeline per worker process), ``num_cpus`` = the config's ``stereo.threads``. Each actor is
+pipeline per worker process), ``num_cpus`` = the config's ``stereo.threads``, and as many
+Numba threads (``NUMBA_NUM_THREADS`` in the actor's environment). Each actor is
 given one range at a time; a finished range is handed to ``on_result`` in the driver as soon
 as it arrives. A worker process that dies (SIGKILL, OOM) is restarted by Ray
 (``max_restarts``) and its range is retried (``max_task_retries``), so the job finishes
@@ -64,9 +65,15 @@ class RayExecutor:
             except (ConnectionError, RuntimeError, ValueError) as exc:  # no cluster there
                 raise FleetError("cluster", f"{self.address or 'local'}: {exc}") from exc
             self._own = True
-        actor = ray.remote(num_cpus=self.threads, max_restarts=RETRIES, max_task_retries=RETRIES)(
-            RangeWorker
-        )
+        # the Numba kernels take every core by default (stereo.threads sizes only the ONNX
+        # sessions): a worker's process gets its own share, or the workers oversubscribe
+        env = {"NUMBA_NUM_THREADS": str(self.threads)}
+        actor = ray.remote(
+            num_cpus=self.threads,
+            max_restarts=RETRIES,
+            max_task_retries=RETRIES,
+            runtime_env={"env_vars": env},
+        )(RangeWorker)
         self.actors = [actor.remote() for _ in range(self.workers)]
         return self
 

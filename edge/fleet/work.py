@@ -32,6 +32,9 @@ class RangeTask:
     range: Range
     overrides: dict[str, Any]
     parts_dir: str  # this recording's parts folder
+    # SGM strips of the machine whose replay the output must equal (the driver's Numba
+    # thread count): the disparity depends on the strips, not on the worker's threads
+    strips: int | None = None
 
 
 @dataclass(slots=True)
@@ -59,13 +62,21 @@ class RangeWorker:
         """The worker's process id (the tests SIGKILL it)."""
         return os.getpid()
 
-    def _pipeline_for(self, cfg: Any, shape: tuple[int, int]) -> tuple[Any, bool]:
+    def numba_threads(self) -> int:
+        """The Numba kernels' thread count in this process."""
+        import numba
+
+        return int(numba.get_num_threads())
+
+    def _pipeline_for(
+        self, cfg: Any, shape: tuple[int, int], strips: int | None
+    ) -> tuple[Any, bool]:
         from edge.runtime.app import build_pipeline
 
-        key = (cfg.stereo, tuple(shape))
+        key = (cfg.stereo, tuple(shape), strips)
         if self._key != key:
             self._pipeline = None  # free the old buffers before the new ones are taken
-            self._pipeline = build_pipeline(cfg.stereo, shape)
+            self._pipeline = build_pipeline(cfg.stereo, shape, strips)
             self._key = key
             return self._pipeline, True
         return self._pipeline, False
@@ -88,7 +99,7 @@ class RangeWorker:
         src = McapSource(files, window=rng.window)
         try:
             cfg = replay_config(src, files[0], tmp / "part.mcap", task.overrides)
-            pipeline, built = self._pipeline_for(cfg, src.size)
+            pipeline, built = self._pipeline_for(cfg, src.size, task.strips)
             sink = open_sink(cfg, tmp / "part.mcap")
             try:
                 rt = Runtime(cfg, source=src, sink=sink, pipeline=pipeline)

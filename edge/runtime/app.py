@@ -161,9 +161,12 @@ def open_source(cfg: Config, frames: int | None = None) -> StereoSource:
     return McapSource(cam.path, size, frames=frames)
 
 
-def build_pipeline(st: StereoConfig, shape: tuple[int, int]) -> StereoPipeline:
+def build_pipeline(
+    st: StereoConfig, shape: tuple[int, int], strips: int | None = None
+) -> StereoPipeline:
     """The stereo stages of ``[stereo]`` for frames of ``shape`` (H, W): models read and
-    checked, every buffer allocated (seconds with the CNN: build once, reuse)."""
+    checked, every buffer allocated (seconds with the CNN: build once, reuse). ``strips``:
+    the SGM strips (None: Numba's thread count, as the runtime has it)."""
     from edge.pipeline import StereoPipeline
 
     return StereoPipeline(
@@ -180,6 +183,7 @@ def build_pipeline(st: StereoConfig, shape: tuple[int, int]) -> StereoPipeline:
         workspace_mb=st.workspace_mb,
         segment=st.segment,
         seg_model=st.seg_model,
+        strips=strips,
     )
 
 

@@ -139,6 +139,8 @@ class _Killing(RayExecutor):
         super().__enter__()
         pids = set(self.pids())  # the method the actors expose
         assert len(pids) == 2
+        # single-threaded workers: one core each, the Numba kernels included
+        assert ray.get([a.numba_threads.remote() for a in self.actors]) == [1, 1]
 
         def watch() -> None:
             while not self._stop.wait(0.01):
