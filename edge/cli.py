@@ -34,6 +34,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "edge.commands.projector",
     "edge.commands.live",
     "edge.commands.doctor",
+    "edge.commands.batch",
 )
 SAMPLE_DIR = Path(__file__).resolve().parent / "data" / "middlebury2003_cones"
 

@@ -128,6 +128,10 @@ class StereoPipeline:
     seg_model: str | Path | ModelFile | None = None
     target_disp: tuple[int, int] | None = None  # the target's disparity band; None: all
     window: bool = _RUN.window  # with segment: stereo only in the target's window
+    # SGM strips (the matcher's n_workers; None: Numba's thread count). The disparity depends
+    # on it (strip seams), not on the threads that run them: a fleet worker with one thread
+    # keeps the strips of the machine it must reproduce (edge.fleet)
+    strips: int | None = None
     timings: StageTimes = field(default_factory=StageTimes)
 
     def __post_init__(self) -> None:
@@ -173,6 +177,7 @@ class StereoPipeline:
             paths=self.paths,
             params=params,
             workspace_mb=self.workspace_mb,
+            n_workers=self.strips,
             feature_dim=feature_dim,
             feature_scale=FEATURE_SCALE,
             fused=(self.fused or FUSED_COST) if self.cost == "fused" else None,
