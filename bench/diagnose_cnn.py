@@ -5,10 +5,12 @@ The question this answers: is a net's cost worse than census locally (WTA), or d
 what the cost had (SGM)? And are the errors at depth edges (receptive field, fattening) or
 away from them? A pixel is "near an edge" when a GT disparity jump of more than 2 px lies
 within 4 px (9 x 9 dilation); "too near" counts the errors with disparity > GT + 2 (the
-foreground carried outward). Validation scenes only (never trained on), clean pairs, SGM
-with the evaluation's settings (fill on; CNN_PARAMS for the learned costs).
+foreground carried outward). Validation scenes only (never trained on), clean pairs and,
+with ``--bubbles N``, the first N of the evaluation's 8 bubble conditions (its seeds; scored
+against the clean GT), SGM with the evaluation's settings (fill on; CNN_PARAMS for the
+learned costs).
 
-    .venv/bin/python bench/diagnose_cnn.py [--models msnet1_trans msnet1w_trans]
+    .venv/bin/python bench/diagnose_cnn.py [--models msnet1_trans msnet1w_trans] [--bubbles 8]
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -28,9 +31,11 @@ import numpy as np  # noqa: E402
 
 from bench._common import DATA_DIR, md_table  # noqa: E402
 from edge.eval.datasets import load_scene  # noqa: E402
+from edge.eval.runner import condition_seed  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
 from edge.infer import FeatureExtractor, SessionConfig, load_model  # noqa: E402
 from edge.pipeline import CNN_PARAMS, DEFAULT_CNN, FEATURE_SCALE  # noqa: E402
+from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # noqa: E402
 from edge.stereo import SGMParams, StereoMatcher  # noqa: E402
 from edge.stereo.census import census_transform, hamming_cost_volume  # noqa: E402
 from edge.stereo.feature_cost import feature_cost_volume  # noqa: E402
@@ -49,9 +54,22 @@ def _regions(gt: np.ndarray) -> dict[str, np.ndarray]:
     return {"all": valid, "near edges": near, "away from edges": valid & ~near}
 
 
+def _pairs(paths: Sequence[Path], n_bubbles: int) -> Any:
+    """(kind, left grey, right grey, scene): each clean pair, then its bubble pairs
+    (the evaluation's conditions and seeds, as ``auv-edge eval --bubbles``)."""
+    for path in paths:
+        sc = load_scene(path)
+        yield "clean", to_grey(sc.left), to_grey(sc.right), sc
+        for j in range(n_bubbles):
+            s = condition_seed(0, sc.name, j)
+            lb, rb, _ = overlay_bubbles(sc.left, sc.right, PAPER_CONDITIONS[j], sc.gt_max, s)
+            yield "bubbles", to_grey(lb), to_grey(rb), sc
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="+", default=[DEFAULT_CNN])
+    ap.add_argument("--bubbles", type=int, default=0, help="also N bubble conditions (<= 8)")
     args = ap.parse_args(argv)
     _, val = split_scenes(DATA_DIR)
     if not val:
@@ -59,11 +77,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     models = {name: load_model(name) for name in args.models}
     methods = ["census", *models]
-    # counts[(method, stage, region)] = [bad, too near, pixels]
-    counts: dict[tuple[str, str, str], list[int]] = {}
-    for path in val:
-        sc = load_scene(path)
-        gl, gr = to_grey(sc.left), to_grey(sc.right)
+    # counts[(kind, method, stage, region)] = [bad, too near, pixels]
+    counts: dict[tuple[str, str, str, str], list[int]] = {}
+    kinds = ["clean"] + (["bubbles"] if args.bubbles else [])
+    for kind, gl, gr, sc in _pairs(val, min(args.bubbles, len(PAPER_CONDITIONS))):
         regions = _regions(sc.gt)
         g = np.nan_to_num(sc.gt)
         census = StereoMatcher(sc.shape, sc.max_disp, paths=8, params=SGMParams(fill=True))
@@ -83,23 +100,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         for (name, stage), d in results.items():
             err = np.where(np.isfinite(d), d - g, np.inf)
             for reg, mask in regions.items():
-                c = counts.setdefault((name, stage, reg), [0, 0, 0])
+                c = counts.setdefault((kind, name, stage, reg), [0, 0, 0])
                 e = err[mask]
                 c[0] += int((~(np.abs(e) <= 2)).sum())
                 c[1] += int((e > 2).sum())
                 c[2] += int(mask.sum())
-        print(f"{sc.name}: done", flush=True)
-    rows = []
-    for reg in REGIONS:
-        for stage in ("WTA", "SGM"):
-            row = [f"{reg}, {stage}"]
-            for name in methods:
-                bad, near, n = counts[(name, stage, reg)]
-                row.append(f"{100 * bad / n:.2f} ({100 * near / n:.2f})")
-            rows.append(row)
-    share = counts[(methods[0], "SGM", "near edges")][2] / counts[(methods[0], "SGM", "all")][2]
-    print()
-    print(md_table(["bad-2 % (too near %)", *methods], rows))
+        print(f"{sc.name} {kind}: done", flush=True)
+    for kind in kinds:
+        rows = []
+        for reg in REGIONS:
+            for stage in ("WTA", "SGM"):
+                row = [f"{reg}, {stage}"]
+                for name in methods:
+                    bad, near, n = counts[(kind, name, stage, reg)]
+                    row.append(f"{100 * bad / n:.2f} ({100 * near / n:.2f})")
+                rows.append(row)
+        print(f"\n{kind}:")
+        print(md_table(["bad-2 % (too near %)", *methods], rows))
+    c = counts
+    share = (
+        c[("clean", methods[0], "SGM", "near edges")][2] / c[("clean", methods[0], "SGM", "all")][2]
+    )
     print(f"\n{len(val)} validation scenes; {100 * share:.1f} % of GT pixels near edges")
     return 0
 

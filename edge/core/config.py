@@ -158,6 +158,10 @@ class StereoConfig:
     # with segment: features, cost, SGM and checks only in the target's window (its box,
     # halo and margin, over its disparity band); an unsure mask runs the whole frame
     window: bool = True
+    # SGM strips are planned for this many workers (0: this machine's Numba threads). The
+    # disparity depends on the strip seams, so a run records the number it used in
+    # /run/config and a replay of it on a machine with other cores reproduces it bit for bit
+    strips: int = 0
 
     def __post_init__(self) -> None:
         _range("stereo.max_disp", self.max_disp, 1, 1024)
@@ -170,6 +174,7 @@ class StereoConfig:
         _range("stereo.threads", self.threads, 1, 64)
         _range("stereo.tile_rows", self.tile_rows, 16, 4096)
         _range("stereo.workspace_mb", self.workspace_mb, 8.0, 65536.0)
+        _range("stereo.strips", self.strips, 0, 1024)
 
 
 @dataclass(frozen=True, slots=True)

@@ -76,7 +76,9 @@ class RangeWorker:
         key = (cfg.stereo, tuple(shape), strips)
         if self._key != key:
             self._pipeline = None  # free the old buffers before the new ones are taken
-            self._pipeline = build_pipeline(cfg.stereo, shape, strips)
+            # a recording's own strips (stereo.strips, recorded since it exists) win: the
+            # driver's count stands in only for older recordings, as a replay there does
+            self._pipeline = build_pipeline(cfg.stereo, shape, cfg.stereo.strips or strips)
             self._key = key
             return self._pipeline, True
         return self._pipeline, False

@@ -50,7 +50,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -172,7 +172,7 @@ def build_pipeline(
 ) -> StereoPipeline:
     """The stereo stages of ``[stereo]`` for frames of ``shape`` (H, W): models read and
     checked, every buffer allocated (seconds with the CNN: build once, reuse). ``strips``:
-    the SGM strips (None: Numba's thread count, as the runtime has it)."""
+    the SGM strips (None: ``stereo.strips``, whose 0 is Numba's thread count)."""
     from edge.pipeline import StereoPipeline
 
     return StereoPipeline(
@@ -190,7 +190,7 @@ def build_pipeline(
         segment=st.segment,
         seg_model=st.seg_model,
         window=st.window,
-        strips=strips,
+        strips=strips or st.strips or None,
     )
 
 
@@ -761,7 +761,9 @@ class Runtime:
         progress: Callable[[RunSummary, dict[str, Any]], None] | None = None,
     ) -> RunSummary:
         stop = stop or threading.Event()
-        self.publish("/run/config", to_dict(self.cfg))
+        # the strips this run used, not "0": a replay elsewhere must cut SGM the same way
+        stereo = replace(self.cfg.stereo, strips=self.pipeline.matcher.planned_workers)
+        self.publish("/run/config", to_dict(replace(self.cfg, stereo=stereo)))
         t0 = time.monotonic()
         threads = [
             threading.Thread(target=self._capture, args=(stop,), name="capture", daemon=True),

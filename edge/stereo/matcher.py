@@ -216,6 +216,9 @@ class StereoMatcher:
         self.paths = paths
         self.params = params or SGMParams()
         workers = n_workers or numba.get_num_threads()
+        # the worker count the strips are planned for: the strip seams, and so the
+        # disparities, depend on it (a replay elsewhere passes the recorded one)
+        self.planned_workers = int(workers)
         # the budget covers every buffer: what is not S (per image and per worker) first
         fw = W + D + abs(int(min_disp)) if feature_dim else 1
         per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4 + 8)  # grey, census, range, disp x2,

@@ -335,3 +335,26 @@ def test_unbindable_link_is_one_line_and_leaves_nothing_open(tmp_path: Path) -> 
     for path in tmp_path.glob("r*.mcap"):
         with open(path, "rb") as f:
             assert make_reader(f).get_summary() is not None, f"{path} left without its index"
+
+
+def _cli(tmp_path: Path, threads: int, *args: str) -> dict:
+    env = {**os.environ, "NUMBA_NUM_THREADS": str(threads)}
+    cmd = [sys.executable, "-m", "edge.cli", *args]
+    p = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout)
+
+
+def test_replay_on_a_machine_with_other_cores_is_bit_for_bit(tmp_path: Path) -> None:
+    # the vehicle has 2 cores, the laptop that replays 1: the recording's /run/config
+    # carries the SGM strips the run used (stereo.strips resolved), so the seams match
+    rec = str(tmp_path / "vehicle.mcap")
+    s = _cli(tmp_path, 2, "run", "--frames", "4", "-o", rec, *SMALL)
+    assert open_recording(rec).config["stereo"]["strips"] == 2
+    s2 = _cli(tmp_path, 1, "replay", rec, "-o", str(tmp_path / "laptop.mcap"), "--quiet", "--json")
+    assert s["frames_recorded"] == 4
+    assert s2["replay_counts"] == {"identical": 4, "different": 0, "no_recorded": 0}
+    # and the strips do matter: the same replay cut for one worker differs
+    s3 = _cli(tmp_path, 1, "replay", rec, "-o", str(tmp_path / "one.mcap"),
+              "--set", "stereo.strips=1", "--quiet", "--json")  # fmt: skip
+    assert s3["replay_counts"]["different"] >= 1
