@@ -1,9 +1,14 @@
 """Target segmentation with the 5-level U-Net, and the disparity range it implies.
 
-The U-Net runs at one fixed input size (the card's ``input_hw``, a multiple of 16): the
-frame is shrunk to it (area interpolation), standardised as in training (the card's
-``input_spec``), and the mask is scaled back (nearest) and dilated by ``dilate_px`` so the
-target's rim is still searched. ``range_from_mask`` turns a mask into the (lo, hi) maps of
+The U-Net runs at one fixed input size (the card's ``input_hw``, a multiple of 16, or
+``input_hw=`` to override it): the frame is shrunk to it (area interpolation), standardised
+as in training (the card's ``input_spec``), and the mask is scaled back (nearest) and dilated
+by ``dilate_px`` so the target's rim is still searched.
+
+After each call two figures say how far to trust the mask (for the target window's
+fall-back to the whole frame): ``confidence``, the mean over the target's pixels (at the net's
+size, before dilation) of the winning class's softmax probability, in [0.5, 1] (0.0 when no
+pixel is target); and ``area``, the target's share of the frame in [0, 1] (same pixels). ``range_from_mask`` turns a mask into the (lo, hi) maps of
 ``StereoMatcher.compute``: inside the mask the target's disparity band, outside an empty
 range (no disparity: the search, and its cost, stay on the target).
 """
@@ -27,9 +32,10 @@ class Segmenter:
         shape: tuple[int, int],
         config: SessionConfig | None = None,
         dilate_px: int = 8,
+        input_hw: tuple[int, int] | None = None,
     ) -> None:
         try:
-            ih, iw = (int(v) for v in model.card["input_hw"])
+            ih, iw = (int(v) for v in (input_hw or model.card["input_hw"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(str(model.path), "card lacks input_hw") from exc
         if ih % 16 or iw % 16:
@@ -41,7 +47,10 @@ class Segmenter:
         self._in = np.empty((1, 1, ih, iw), np.float32)
         self._out = np.empty((1, 2, ih, iw), np.float32)
         self._mask_small = np.empty((ih, iw), np.uint8)
+        self._margin = np.empty((ih, iw), np.float32)
         self.mask = np.zeros(self.shape, np.uint8)
+        self.confidence = 0.0  # of the last call's mask (module docstring)
+        self.area = 0.0
         self._kernel = (
             cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1, 2 * dilate_px + 1))
             if dilate_px > 0
@@ -70,11 +79,29 @@ class Segmenter:
         x *= 1.0 / max(s, 1.0)
         self.session.run_with_iobinding(self._io)
         np.greater(self._out[0, 1], self._out[0, 0], out=self._mask_small, casting="unsafe")
+        self._score(ih * iw)
         H, W = self.shape
         cv2.resize(self._mask_small, (W, H), dst=self.mask, interpolation=cv2.INTER_NEAREST)
         if self._kernel is not None:
             cv2.dilate(self.mask, self._kernel, dst=self.mask)
         return self.mask
+
+    def _score(self, pixels: int) -> None:
+        """confidence and area of the small mask: on target pixels the winner's probability
+        is sigmoid(logit1 - logit0); computed in the preallocated margin buffer."""
+        on = self._mask_small.view(bool)
+        n = int(np.count_nonzero(on))
+        self.area = n / pixels
+        if n == 0:
+            self.confidence = 0.0
+            return
+        m = self._margin
+        np.subtract(self._out[0, 0], self._out[0, 1], out=m)  # -(logit1 - logit0)
+        np.minimum(m, 60.0, out=m)  # off-target pixels: no overflow in exp (not summed)
+        np.exp(m, out=m)
+        m += 1.0
+        np.reciprocal(m, out=m)
+        self.confidence = float(m.sum(where=on)) / n
 
 
 def range_from_mask(

@@ -50,7 +50,14 @@ from edge.formats.images import IMAGE_SUFFIXES, read_image
 from edge.sim.bubbles import PAPER_CONDITIONS, Bubble, BubbleCondition, render_bubbles
 from edge.sim.bubbles import sample_bubbles as _sample_bubbles
 from edge.sim.pattern import make_pattern, project_pattern
-from edge.sim.targets import TARGET_KINDS, TargetKind, TargetLayer, sample_target
+from edge.sim.targets import (
+    TARGET_KINDS,
+    Cutout,
+    TargetKind,
+    TargetLayer,
+    cutout_target,
+    sample_target,
+)
 from edge.sim.water import attenuate, caustic_light, caustics, flicker_gain, random_water
 
 REPO = Path(__file__).resolve().parents[2]
@@ -314,6 +321,8 @@ def render_frame(
     t_s: float | None = None,
     noise_sigma: float = 1.0,
     projector: bool = True,
+    cutouts: Sequence[Cutout] = (),
+    cutout_p: float = 0.5,
 ) -> SimFrame:
     """Render one synthetic stereo frame of ``size`` = (H, W) pixels.
 
@@ -328,6 +337,9 @@ def render_frame(
     allowed target base depths (m). ``t_s``: time (s) of the caustics (None: random).
     ``noise_sigma``: sensor noise (grey levels, >= 0). ``projector``: False renders the
     scene unlit by the pattern (same seed: the same scene, draws and all, without it).
+    ``cutouts``: real targets (:class:`edge.sim.targets.Cutout`); each target is one of them
+    (of its kind where there is one) with probability ``cutout_p``, else a parametric body.
+    Without cutouts nothing more is drawn: frames equal those rendered before they existed.
     """
     h, w = _check_size(size)
     if isinstance(seed, np.random.Generator):
@@ -346,6 +358,8 @@ def render_frame(
         raise ValueError(f"kinds must be a non-empty sequence of {TARGET_KINDS}, got {kinds!r}")
     if not (bubbles is None or bubbles == "random" or isinstance(bubbles, BubbleCondition)):
         raise ValueError(f"bubbles must be a BubbleCondition, None or 'random', got {bubbles!r}")
+    if not 0.0 <= cutout_p <= 1.0 or any(not isinstance(c, Cutout) for c in cutouts):
+        raise ValueError(f"need Cutout cutouts and 0 <= cutout_p <= 1, got {cutout_p!r}")
     lo, hi = (_positive("depth_range_m", v) for v in depth_range_m)
     if not lo < hi:
         raise ValueError(f"depth_range_m must be (lo, hi) with lo < hi, got {depth_range_m!r}")
@@ -379,7 +393,13 @@ def render_frame(
     layers: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # seen colour, alpha, disp
     drawn: list[TargetLayer] = []
     for kind in _targets_choice(rng, n_targets, kinds):
-        drawn.append(sample_target(kind, (h, wc), w, rng, focal_px=f, depth_range_m=(lo, hi)))
+        if cutouts and rng.random() < cutout_p:  # no draw without cutouts: old frames stay
+            pool = [c for c in cutouts if c.kind == kind] or list(cutouts)
+            cut = pool[int(rng.integers(len(pool)))]
+            layer = cutout_target(cut, (h, wc), w, rng, focal_px=f, depth_range_m=(lo, hi))
+        else:
+            layer = sample_target(kind, (h, wc), w, rng, focal_px=f, depth_range_m=(lo, hi))
+        drawn.append(layer)
     drawn.sort(key=lambda t_: -t_.depth0_m)
     for layer in drawn:
         net = caustics((h, wc), rng, t_s=t, scale_px=0.5 * f / layer.depth0_m + 8.0)

@@ -296,3 +296,70 @@ def sample_target(
     plane = slope * (math.cos(ang) * (xx - cx) + math.sin(ang) * (yy - cy))
     depth = np.maximum(z0 + plane - thickness_m * bulge, _MIN_DEPTH_M).astype(np.float32)
     return TargetLayer(kind, colour, alpha, depth, z0)
+
+
+@dataclass(frozen=True, slots=True)
+class Cutout:
+    """A real target cut out of a photo by its mask (e.g. a SUIM fish or diver).
+
+    rgb: float32 (h, w, 3) linear RGB in [0, 1], the photo's colours as seen (meaningful where
+    alpha > 0); alpha: float32 (h, w) coverage in [0, 1]; kind: what it shows; source_hw: the
+    (H, W) of the photo it was cut from (its scale is relative to that frame); name: its origin.
+    """
+
+    kind: TargetKind
+    rgb: np.ndarray
+    alpha: np.ndarray
+    source_hw: tuple[int, int]
+    name: str = ""
+
+
+def cutout_target(
+    cut: Cutout,
+    canvas_shape: tuple[int, int],
+    image_width: int,
+    rng: np.random.Generator,
+    *,
+    focal_px: float,
+    depth_range_m: tuple[float, float] = (0.6, 6.0),
+) -> TargetLayer:
+    """Paste a real cut-out on a canvas of ``canvas_shape`` = (H, Wc) as a target layer.
+
+    Its size keeps the photo's scale (the cut-out's share of the source frame) times 0.6-1.4,
+    at +-30 deg and mirrored at random, centred over the left image like
+    :func:`sample_target`; the depth follows from a physical size of its kind (fish
+    0.15-0.8 m, divers 1.6-2.0 m), with the same bulge and tilted plane.
+    Deterministic for an ``rng`` state.
+    """
+    h, wc = canvas_shape
+    if not (0 < image_width <= wc and h > 0):
+        raise ValueError(f"need 0 < image_width <= canvas width, got {image_width}, {canvas_shape}")
+    lo, hi = depth_range_m
+    if not (0 < lo < hi):
+        raise ValueError(f"depth_range_m must be (lo, hi) with 0 < lo < hi, got {depth_range_m}")
+    ch, cw = cut.alpha.shape
+    scale = min(h, image_width) / min(cut.source_hw) * rng.uniform(0.6, 1.4)
+    ang = rng.uniform(-30.0, 30.0)
+    flip = rng.random() < 0.5
+    cx, cy = rng.uniform(0.1, 0.9) * image_width, rng.uniform(0.15, 0.85) * h
+    m = np.asarray(cv2.getRotationMatrix2D((cw / 2, ch / 2), ang, scale), np.float64)
+    if flip:  # mirror the source about its centre column first
+        m = m @ np.array([[-1.0, 0.0, cw - 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    m[:, 2] += (cx, cy) - m @ np.array([cw / 2, ch / 2, 1.0])
+    rgba = np.concatenate([cut.rgb, cut.alpha[..., None]], axis=2)
+    warped = cv2.warpAffine(rgba, m, (wc, h), flags=cv2.INTER_LINEAR, borderValue=0.0)
+    colour = np.ascontiguousarray(warped[..., :3])
+    alpha = np.clip(warped[..., 3], 0.0, 1.0)
+    size_px = max(ch, cw) * scale
+    size_m = rng.uniform(*_SIZE_M[cut.kind])
+    z0 = float(np.clip(focal_px * size_m / max(size_px, 1.0), lo, hi))
+    binary = (alpha >= 0.5).astype(np.uint8)
+    radius = 0.5 * float(cv2.distanceTransform(binary, cv2.DIST_L2, 3).max()) + 1.0
+    bulge, _ = _height_shading(binary, radius)
+    thickness_m = 0.8 * radius * z0 / focal_px
+    slope = np.tan(rng.uniform(0.0, 0.5)) * z0 / focal_px
+    tilt = rng.uniform(0, 2 * np.pi)
+    yy, xx = np.mgrid[0:h, 0:wc].astype(np.float32)
+    plane = slope * (math.cos(tilt) * (xx - cx) + math.sin(tilt) * (yy - cy))
+    depth = np.maximum(z0 + plane - thickness_m * bulge, _MIN_DEPTH_M).astype(np.float32)
+    return TargetLayer(cut.kind, colour, alpha, depth, z0)

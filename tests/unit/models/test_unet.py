@@ -109,4 +109,8 @@ def test_shipped_unet_matches_its_card() -> None:
     assert card["sha256"] == sha256_file(MODELS / "unet.onnx")
     assert card["bytes"] == (MODELS / "unet.onnx").stat().st_size <= MAX_BYTES
     assert card["opset"] == 17 and "reproduce" in card and "training_data" in card
-    assert card["validation"]["synthetic_held_out"]["iou_pooled"] > 0
+    hw = "x".join(str(v) for v in card["input_hw"])
+    assert card["validation"]["synthetic_held_out"][hw]["iou_pooled"] > 0
+    cuts = card["training_data"]["real_cutouts"]  # SUIM figures only from images not trained on
+    assert not set(cuts["suim_images"]) & set(cuts["held_out_suim_images"])
+    assert "suim_held_out" in card["validation"] or not cuts["held_out_suim_images"]

@@ -13,6 +13,7 @@ from edge.formats.images import write_image
 from edge.sim.bubbles import PAPER_CONDITIONS
 from edge.sim.frames import DEFAULT_BACKGROUNDS, BackgroundLibrary, SimFrame, render_frame
 from edge.sim.pattern import make_pattern, project_pattern
+from edge.sim.targets import Cutout
 
 cv2.setNumThreads(1)
 H, W = 96, 128
@@ -199,3 +200,43 @@ def test_projector_off_is_the_same_scene_without_the_pattern(
         return float(np.abs(g - cv2.GaussianBlur(g, (0, 0), 2.0))[inner].mean())
 
     assert detail(on.left) > 1.2 * detail(off.left)
+
+
+def _disc_cutout(kind: str = "fish", r: int = 20) -> Cutout:
+    """A textured disc of radius ``r`` as a real cut-out would come (photo 96x128)."""
+    yy, xx = np.mgrid[0 : 2 * r + 1, 0 : 2 * r + 1]
+    alpha = (((yy - r) ** 2 + (xx - r) ** 2) <= r * r).astype(np.float32)
+    tex = 0.5 + 0.3 * np.sin(xx / 3.0) * np.cos(yy / 4.0)  # smooth: sub-pixel shifts fit
+    rgb = np.stack([tex] * 3, axis=2).astype(np.float32)
+    return Cutout(kind, rgb, alpha, (H, W), "disc")  # type: ignore[arg-type]
+
+
+def test_cutouts_off_renders_the_frames_of_before(backgrounds: BackgroundLibrary) -> None:
+    a = _render(backgrounds, 7, n_targets=2)
+    b = _render(backgrounds, 7, n_targets=2, cutouts=(), cutout_p=1.0)
+    for field in ("left", "right", "mask", "disparity"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+
+
+def test_a_real_cutout_is_pasted_as_a_stereo_consistent_target(
+    backgrounds: BackgroundLibrary,
+) -> None:
+    cut = _disc_cutout()
+    fr = _render(
+        backgrounds, 8, n_targets=1, kinds=("fish",), cutouts=[cut], cutout_p=1.0, projector=False
+    )
+    parametric = _render(backgrounds, 8, n_targets=1, kinds=("fish",), projector=False)
+    assert fr.kinds == ("fish",) and not np.array_equal(fr.mask, parametric.mask)
+    # the disc keeps the photo's scale (x 0.6-1.4); part of it may leave the image
+    area = int(fr.mask.sum())
+    assert 0 < area <= np.pi * (1.4 * 20 + 1) ** 2
+    ys, xs = np.nonzero(fr.mask)
+    if xs.min() > 0 and ys.min() > 0 and xs.max() < W - 1 and ys.max() < H - 1:
+        assert area >= np.pi * (0.6 * 20 - 1) ** 2
+    assert (fr.disparity[fr.mask == 1] > fr.background_disp).all()
+    inner = cv2.erode(fr.mask, np.ones((5, 5), np.uint8)).astype(bool)
+    inner &= np.broadcast_to(np.arange(W)[None, :], (H, W)) - fr.disparity >= 1
+    err = np.abs(_sample_right(fr.right, fr.disparity) - fr.left.astype(np.float32))[inner]
+    assert inner.sum() > 30 and np.median(err) < 1.0
+    with pytest.raises(ValueError, match="cutout_p"):
+        _render(backgrounds, 8, cutouts=[cut], cutout_p=1.5)
