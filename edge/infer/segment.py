@@ -8,9 +8,11 @@ by ``dilate_px`` so the target's rim is still searched.
 After each call two figures say how far to trust the mask (for the target window's
 fall-back to the whole frame): ``confidence``, the mean over the target's pixels (at the net's
 size, before dilation) of the winning class's softmax probability, in [0.5, 1] (0.0 when no
-pixel is target); and ``area``, the target's share of the frame in [0, 1] (same pixels). ``range_from_mask`` turns a mask into the (lo, hi) maps of
-``StereoMatcher.compute``: inside the mask the target's disparity band, outside an empty
-range (no disparity: the search, and its cost, stay on the target).
+pixel is target); and ``area``, the target's share of the frame in [0, 1] (same pixels).
+
+``range_from_mask`` turns a mask into the (lo, hi) maps of ``StereoMatcher.compute``:
+inside the mask the target's disparity band, outside an empty range (no disparity: the
+search, and its cost, stay on the target).
 """
 
 from __future__ import annotations
