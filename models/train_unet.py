@@ -3,7 +3,7 @@
 ::
 
     .venv/bin/python -m models.train_unet --out models/unet.onnx [--minutes 30] [--frames 200]
-        [--seed 0] [--fold 0|1|all|none]
+        [--seed 0] [--fold 0|1|all|none ...]
 
 Data (models.seg_data): ``--frames`` frames rendered by edge.sim over the training background
 photos (``--clean``, the default: without the photos that show unlabelled divers or fish),
@@ -200,7 +200,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--width", type=int, default=256)
     ap.add_argument("--scales", type=_hw, nargs="+", default=None, help="training sizes HxW")
     ap.add_argument("--input-hw", type=_hw, default=None, help="runtime size (card input_hw)")
-    ap.add_argument("--fold", choices=("0", "1", "all", "none"), default="none")
+    ap.add_argument(
+        "--fold",
+        choices=("0", "1", "all", "none"),
+        nargs="+",
+        default=["none"],
+        help="several: one model each, in turn, in this process (the first to --out, the "
+        "others to <out>_fold<k>.onnx), each with --minutes",
+    )
+    ap.add_argument("--eval-scales", type=_hw, nargs="+", default=None, help="default --scales")
     ap.add_argument("--cutout-p", type=float, default=0.6, help="P(target is a real cut-out)")
     ap.add_argument("--suim-copies", type=int, default=40, help="copies of each SUIM photo")
     ap.add_argument("--projector-p", type=float, default=1.0, help="share of lit frames")
@@ -213,20 +221,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
     ap.add_argument("--backgrounds", type=Path, default=None, help="folder of underwater photos")
     args = ap.parse_args(argv)
+    for i, fold in enumerate(args.fold):
+        out = args.out if i == 0 else args.out.with_name(f"{args.out.stem}_fold{fold}.onnx")
+        run(args, fold, out, argv)
+    return 0
+
+
+def run(args: argparse.Namespace, fold: str, out: Path, argv: Sequence[str] | None) -> None:
+    """Train, validate and export one model for ``fold`` (see the module docstring)."""
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
     torch.manual_seed(args.seed)
     size = fit_size((args.height, args.width), 16)
     scales = sorted(set(args.scales or [size]))
+    eval_scales = sorted(set(args.eval_scales or scales))
     input_hw = args.input_hw or size
     trained: tuple[str, ...]
     held: tuple[str, ...]
-    if args.fold == "none":
+    if fold == "none":
         trained, held = (), SUIM_NAMES
-    elif args.fold == "all":
+    elif fold == "all":
         trained, held = SUIM_NAMES, ()
     else:
-        trained, held = SUIM_FOLDS[int(args.fold)], SUIM_FOLDS[1 - int(args.fold)]
+        trained, held = SUIM_FOLDS[int(fold)], SUIM_FOLDS[1 - int(fold)]
 
     t0 = time.monotonic()
     train_lib, val_lib = background_split(args.backgrounds, clean=args.clean)
@@ -285,25 +302,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     train_s = time.monotonic() - t1
     print(f"trained {len(losses)} steps in {train_s / 60:.1f} min", flush=True)
 
-    synthetic = _iou_at(model, val, scales)
-    fit = SegSet(data.images[::10], data.masks[::10], data.names[::10])
+    synthetic = _iou_at(model, val, eval_scales)
+    fit = SegSet(data.images[::20], data.masks[::20], data.names[::20])
     validation: dict[str, Any] = {
         "synthetic_held_out": synthetic,
         "synthetic_train_subset": {
             k: {m: v[m] for m in ("iou_pooled", "iou_mean", "images")}
-            for k, v in _iou_at(model, fit, scales).items()
+            for k, v in _iou_at(model, fit, eval_scales).items()
         },
     }
     if val_cut is not None:
-        validation["synthetic_held_out_cutouts"] = _iou_at(model, val_cut, scales)
+        validation["synthetic_held_out_cutouts"] = _iou_at(model, val_cut, eval_scales)
     try:
         if held:
             validation["suim_held_out"] = _iou_at(
-                model, load_suim(args.backgrounds, (480, 640), held), scales
+                model, load_suim(args.backgrounds, (480, 640), held), eval_scales
             )
         if trained:
             validation["suim_trained_on"] = _iou_at(
-                model, load_suim(args.backgrounds, (480, 640), trained), scales
+                model, load_suim(args.backgrounds, (480, 640), trained), eval_scales
             )
     except FileNotFoundError as exc:
         validation["suim_held_out"] = f"not run: {exc}"
@@ -346,6 +363,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "over real underwater photos; grey left views and target masks",
             "frames": args.frames,
             "real_cutouts": {
+                "fold": fold,
                 "suim_images": list(trained),
                 "cutouts": len(cuts),
                 "p_per_target": args.cutout_p if cuts else 0.0,
@@ -378,13 +396,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "reproduce": command,
     }
     example = to_tensor(val.images[:1]) if len(val.images) else torch.zeros(1, 1, *size)
-    written = export_onnx(model, example, args.out, card, output_names=("logits",))
+    written = export_onnx(model, example, out, card, output_names=("logits",))
     print(
-        f"wrote {args.out} ({written['bytes']} bytes, {written['parameters']} parameters, "
+        f"wrote {out} ({written['bytes']} bytes, {written['parameters']} parameters, "
         f"sha256 {written['sha256']})",
         flush=True,
     )
-    return 0
 
 
 if __name__ == "__main__":
