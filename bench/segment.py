@@ -59,8 +59,11 @@ def score(seg: Segmenter, data: SegSet) -> dict[str, Any]:
     """Pooled and per-image IoU of ``seg``'s masks on ``data`` (480x640)."""
     pred = np.stack([seg(g).copy() for g in data.images])
     per = {n: iou(p, t) for n, p, t in zip(data.names, pred, data.masks, strict=True)}
+    p, t = pred.astype(bool), data.masks.astype(bool)
     return {
         "iou_pooled": round(iou(pred, data.masks), 4),
+        "intersection_px": int(np.count_nonzero(p & t)),  # to pool over folds
+        "union_px": int(np.count_nonzero(p | t)),
         "per_image": {n: (None if np.isnan(v) else round(v, 4)) for n, v in per.items()},
     }
 

@@ -114,3 +114,20 @@ def test_shipped_unet_matches_its_card() -> None:
     cuts = card["training_data"]["real_cutouts"]  # SUIM figures only from images not trained on
     assert not set(cuts["suim_images"]) & set(cuts["held_out_suim_images"])
     assert "suim_held_out" in card["validation"] or not cuts["held_out_suim_images"]
+
+
+@pytest.mark.skipif(not SHARED_UNDERWATER.is_dir(), reason="../shared/data/underwater absent")
+@pytest.mark.skipif(not (MODELS / "unet.onnx").is_file(), reason="models/unet.onnx not trained")
+def test_shipped_unet_holds_on_the_suim_images_it_was_not_trained_on() -> None:
+    """Through the runtime's Segmenter at the card's input size, on 640x480 frames. A floor
+    against regressions (main's first model: 0.27 on these), not issue 16's goal of 0.5."""
+    from edge.infer.segment import Segmenter
+    from edge.infer.session import SessionConfig, load_model
+
+    model = load_model(MODELS / "unet.onnx")
+    held = model.card["training_data"]["real_cutouts"]["held_out_suim_images"]
+    assert len(held) == 4
+    suim = load_suim(SHARED_UNDERWATER, (480, 640), held)
+    seg = Segmenter(model, (480, 640), SessionConfig(threads=1), dilate_px=0)
+    pred = np.stack([seg(g).copy() for g in suim.images])
+    assert iou(pred, suim.masks) >= 0.35
