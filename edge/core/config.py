@@ -128,9 +128,10 @@ class CameraConfig:
 
 # The shipped networks used when nothing names one (models/NAME.onnx with its card); the
 # one place these names live: edge.pipeline, the CLI, the evaluation and the benches take
-# them from here. msnet1w_trans: the best measured clean and with bubbles; msnet1_trans is
-# 1.4x faster and a little less accurate (BENCHMARKS.md).
-DEFAULT_CNN = "msnet1w_trans"
+# them from here. mcnet11_trans2 (MC-CNN-fast style, 11 x 11 patch, 800 steps of bubble
+# stage): the best measured net with bubbles, alone and fused (BENCHMARKS.md "Issue 15: the
+# post-filter, a small net's bubble stage, and the default"); msnet1w_trans before it.
+DEFAULT_CNN = "mcnet11_trans2"
 DEFAULT_SEG = "unet"
 
 
@@ -139,14 +140,16 @@ class StereoConfig:
     max_disp: int = 128
     min_disp: int = 0
     # The default cost and penalty rule are the best measured with bubbles (issue 15,
-    # BENCHMARKS.md "Issue 15: the default"): on the 6 validation scenes x (clean + 8 bubble
-    # conditions), dense bad-2 after the fill and its median, census + guided 4.62 / 10.74 %
-    # against fused + guided 5.36 / 11.04 %, census + uniform 4.45 / 11.08 % and the CNN
-    # (msnet1w_trans) 6.75 / 12.81 %, the default before; and 3x faster than the CNN path.
-    cost: str = "census"  # census | cnn | fused (census + the CNN, edge.stereo.fused)
+    # BENCHMARKS.md "Issue 15: the post-filter, a small net's bubble stage, and the
+    # default"): on the 6 validation scenes x (clean + 8 bubble conditions), dense bad-2
+    # after the fill and its median, clean / bubbles, fused + uniform with mcnet11_trans2
+    # 5.52 / 10.40 %, census + guided 4.62 / 10.74 %, census + uniform 4.46 / 11.08 %, the
+    # CNN cost (msnet1w_trans, the default before) 6.71 / 12.78 %. Census is best clean and
+    # 3x faster (`--set stereo.cost=census` on a CPU that cannot keep up).
+    cost: str = "fused"  # census | cnn | fused (census + the CNN, edge.stereo.fused)
     # SGM penalties: "uniform" (one P1, P2 per cost) or "guided" (MC-CNN's image-guided
     # rule, ~1.3x the kernel's time); per-cost settings in edge.pipeline.default_params
-    penalties: str = "guided"
+    penalties: str = "uniform"
     model: str = DEFAULT_CNN  # a name in models/ or a path to an .onnx with its card
     segment: bool = True
     seg_model: str = DEFAULT_SEG

@@ -46,7 +46,7 @@ def test_split_keeps_a_run_whole_when_stamps_repeat_or_frames_depend() -> None:
 def test_config_digest_ignores_where_and_sees_how() -> None:
     a = to_dict(Config())
     b = to_dict(with_overrides(Config(), {"camera.path": "/x.mcap", "recorder.directory": "/o"}))
-    c = to_dict(with_overrides(Config(), {"stereo.cost": "fused"}))  # not the default
+    c = to_dict(with_overrides(Config(), {"stereo.cost": "cnn"}))  # not the default
     assert config_digest(a, "1") == config_digest(b, "1")
     assert config_digest(a, "1") != config_digest(c, "1")
     assert config_digest(a, "1") != config_digest(a, "2")
