@@ -30,7 +30,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench._common import RESULTS, load_average, machine  # noqa: E402
-from edge.core.config import Config, with_overrides  # noqa: E402
+from edge.core.config import Config, StereoConfig, with_overrides  # noqa: E402
 from edge.runtime.app import Runtime  # noqa: E402
 from edge.runtime.health import rss_mb  # noqa: E402
 from edge.runtime.sink import open_sink  # noqa: E402
@@ -93,7 +93,8 @@ def measure(args: argparse.Namespace) -> dict:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--cost", choices=("cnn", "census"), default="cnn")
+    ap.add_argument("--cost", choices=("census", "cnn", "fused"), default=StereoConfig.cost,
+                    help="stereo.cost (default: the config's)")  # fmt: skip
     ap.add_argument("--no-segment", action="store_true")
     ap.add_argument("--no-window", action="store_true", help="stereo.window = false")
     ap.add_argument("--model", default=None, help="stereo.model (default: the config's)")
