@@ -93,7 +93,7 @@ def measure(args: argparse.Namespace) -> dict:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--cost", choices=("census", "cnn", "fused"), default=StereoConfig.cost,
+    ap.add_argument("--cost", choices=("census", "cnn", "fused"), default=StereoConfig().cost,
                     help="stereo.cost (default: the config's)")  # fmt: skip
     ap.add_argument("--no-segment", action="store_true")
     ap.add_argument("--no-window", action="store_true", help="stereo.window = false")
