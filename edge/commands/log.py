@@ -2,6 +2,8 @@
 
     auv-edge recover IN.mcap -o OUT.mcap     rewrite a truncated recording with its index
     auv-edge export IN --ply DIR             one binary PLY per frame with a point cloud
+    auv-edge export IN --mesh DIR [--fuse N] one coloured Poisson mesh (PLY) per frame, from
+                                             it and the N - 1 frames before it ([mesh] extra)
     auv-edge report IN -o DIR                DIR/report.html, self-contained
     auv-edge info IN [--stream]              files, topics, message counts, duration
 
@@ -23,9 +25,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("-o", "--output", type=Path, required=True, help="new indexed .mcap")
     r.set_defaults(handler=_cmd_recover)
 
-    e = sub.add_parser("export", help="write the point clouds of a recording as PLY files")
+    e = sub.add_parser("export", help="write the point clouds (or meshes) of a recording as PLY")
     e.add_argument("input", type=Path, help=".mcap file or folder of rotated files")
-    e.add_argument("--ply", type=Path, required=True, help="output folder")
+    e.add_argument("--ply", type=Path, help="output folder for the point clouds")
+    e.add_argument("--mesh", type=Path, help="output folder for Poisson meshes (needs [mesh])")
+    e.add_argument(
+        "--fuse", type=int, default=1, metavar="N",
+        help="mesh each frame with the N - 1 before it, merged through /tf (default 1)",
+    )  # fmt: skip
+    e.add_argument(
+        "--voxel-mm", type=float, default=1.5,
+        help="finest Poisson cell (mm): sets the octree depth from the cloud's size",
+    )  # fmt: skip
     e.add_argument("--stream", action="store_true", help="read a truncated file as it is")
     e.set_defaults(handler=_cmd_export)
 
@@ -49,11 +60,27 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from edge.core.errors import ConfigError
     from edge.log.export import export_ply
     from edge.log.reader import open_recording
 
-    paths = export_ply(open_recording(args.input, stream=args.stream), args.ply)
-    print(f"wrote {len(paths)} PLY files to {args.ply}")
+    if args.ply is None and args.mesh is None:
+        raise ConfigError("export", "give --ply DIR, --mesh DIR or both")
+    if args.fuse < 1:
+        raise ConfigError("export --fuse", f"must be >= 1, got {args.fuse}")
+    if not args.voxel_mm > 0:
+        raise ConfigError("export --voxel-mm", f"must be > 0, got {args.voxel_mm}")
+    recording = open_recording(args.input, stream=args.stream)
+    if args.ply is not None:
+        paths = export_ply(recording, args.ply)
+        print(f"wrote {len(paths)} PLY files to {args.ply}")
+    if args.mesh is not None:
+        from edge.mesh.export import export_meshes
+        from edge.mesh.poisson import MeshParams
+
+        params = MeshParams(voxel_m=args.voxel_mm / 1000.0)
+        paths = export_meshes(recording, args.mesh, fuse=args.fuse, params=params)
+        print(f"wrote {len(paths)} mesh PLY files to {args.mesh} (fuse {args.fuse})")
     return 0
 
 
