@@ -2,7 +2,7 @@
 
     auv-edge run [--config FILE] [--source sim|opencv|files|mcap] [--frames N | --duration S]
                  [-o FILE] [--set KEY=VALUE ...]
-    auv-edge replay IN.mcap -o OUT.mcap [--set KEY=VALUE ...]
+    auv-edge replay IN.mcap -o OUT.mcap [--texture] [--set KEY=VALUE ...]
     auv-edge config check FILE [--vehicle] [--strict] | show [FILE]
 
 ``--set stereo.cost=census`` overrides one config key (the value is TOML: ``true``, ``2.5``,
@@ -95,6 +95,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="re-run the pipeline on a recording's raw frames")
     p.add_argument("input", type=Path, help="recording (.mcap, or a folder of rotated files)")
     p.add_argument("-o", "--output", type=Path, required=True, help="new recording")
+    p.add_argument(
+        "--texture", action="store_true",
+        help="also record /stereo/left/image_restored and colour the points from it",
+    )  # fmt: skip
     _add_common(p)
     p.set_defaults(handler=cmd_replay)
 
@@ -347,6 +351,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from edge.camera.mcap_source import McapSource
 
     user = _overrides(args.set)
+    if args.texture:
+        user["texture.enabled"] = True
     src = McapSource(args.input)
     try:
         cfg = _replay_config(src, args.input, args.output, user)

@@ -187,6 +187,28 @@ class PointsConfig:
         _range("points.neighbour_tol_px", self.neighbour_tol_px, 0.01, 100.0)
 
 
+DEFAULT_TEXTURE = "texture"
+
+
+@dataclass(frozen=True, slots=True)
+class TextureConfig:
+    """Texture recovery (edge.infer.texture), off by default: the 3-resolution net removes the
+    projected pattern and the bubbles from the left image, recorded as
+    /stereo/left/image_restored, and the points take their colours from it. It runs where
+    the frame is recorded (the record thread), ``threads`` ORT threads, about 0.3 s a
+    640x480 grey frame on one core (BENCHMARKS.md): on board only at a low frame rate (a
+    slower recorder drops frames from its queue, counted in health); offline in ``auv-edge
+    replay --texture``. ``model``: a name in models/ or a path to an .onnx with its card."""
+
+    enabled: bool = False
+    model: str = DEFAULT_TEXTURE
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        _check("texture.model", bool(self.model), "must name a model (texture) or a path")
+        _range("texture.threads", self.threads, 1, 64)
+
+
 @dataclass(frozen=True, slots=True)
 class CalibrationConfig:
     file: str = ""  # calibration set (auv-edge calibrate); "" = the sim rig's ideal pinhole
@@ -386,6 +408,7 @@ class Config:
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
     projector: ProjectorConfig = field(default_factory=ProjectorConfig)
     live: LiveConfig = field(default_factory=LiveConfig)
+    texture: TextureConfig = field(default_factory=TextureConfig)
 
     def __post_init__(self) -> None:
         _check(
@@ -490,6 +513,7 @@ def with_overrides(cfg: Config, overrides: dict[str, Any]) -> Config:
 __all__ = [
     "DEFAULT_CNN",
     "DEFAULT_SEG",
+    "DEFAULT_TEXTURE",
     "SCHEMA_VERSION",
     "CalibrationConfig",
     "CameraConfig",
@@ -504,6 +528,7 @@ __all__ = [
     "RuntimeConfig",
     "SimConfig",
     "StereoConfig",
+    "TextureConfig",
     "from_dict",
     "load_config",
     "to_dict",

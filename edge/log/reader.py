@@ -33,13 +33,14 @@ from edge.log.schemas import (
     JSON_TOPICS,
     LEFT_CALIBRATION,
     LEFT_IMAGE,
+    LEFT_RESTORED,
     POINTS,
     RIGHT_CALIBRATION,
     RIGHT_IMAGE,
     RUN_CONFIG,
 )
 
-_IMAGE_TOPICS = frozenset({LEFT_IMAGE, RIGHT_IMAGE, DISPARITY})
+_IMAGE_TOPICS = frozenset({LEFT_IMAGE, RIGHT_IMAGE, DISPARITY, LEFT_RESTORED})
 
 
 @dataclass(slots=True)
@@ -230,6 +231,7 @@ class Recording:
             seq=msg0.sequence, stamp_ns=msg0.log_time, left=parts.get(LEFT_IMAGE),
             right=parts.get(RIGHT_IMAGE), disparity=parts.get(DISPARITY),
             calibration=calibration, points=parts.get("points"), colours=parts.get("colours"),
+            restored=parts.get(LEFT_RESTORED),
         )  # fmt: skip
 
 

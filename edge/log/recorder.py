@@ -55,6 +55,7 @@ from edge.log.schemas import (
     LEFT_CALIBRATION,
     LEFT_FRAME_ID,
     LEFT_IMAGE,
+    LEFT_RESTORED,
     LIBRARY,
     POINTS,
     PROFILE,
@@ -288,6 +289,11 @@ class Recorder:
                     f"disparity must be float32 {f.left.shape[:2]}, got {d.dtype} {d.shape}"
                 )
             out.append((DISPARITY, t, codec.encode_raw_image(d, t, lid)))
+        if f.restored is not None:
+            r = f.restored
+            if r.dtype != np.uint8 or r.shape != f.left.shape:
+                raise ValueError(f"restored must be uint8 {f.left.shape}, got {r.dtype} {r.shape}")
+            out.append((LEFT_RESTORED, t, codec.encode_raw_image(r, t, lid)))
         if f.points is not None:
             if f.points.dtype != np.float32:
                 raise ValueError(f"points must be float32, got {f.points.dtype}")

@@ -55,6 +55,8 @@ class FrameRecord:
     from the left image) or None;
     ``calibration``: written to /stereo/left/calibration and /stereo/right/calibration;
     ``tf``: transforms written to /tf with this frame's stamp. ``stamp_ns`` is the capture time.
+    ``restored``: the left image with the pattern and bubbles removed (edge.infer.texture),
+    uint8 of the left image's shape, or None.
     """
 
     seq: int
@@ -66,6 +68,7 @@ class FrameRecord:
     colours: NDArray[np.uint8] | None = None
     calibration: CalibrationRecord | None = None
     tf: tuple[TransformRecord, ...] = field(default_factory=tuple)
+    restored: NDArray[np.uint8] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,3 +87,4 @@ class RecordedFrame:
     calibration: CalibrationRecord | None = None
     points: NDArray[np.float32] | None = None
     colours: NDArray[np.uint8] | None = None
+    restored: NDArray[np.uint8] | None = None

@@ -31,6 +31,8 @@ LEFT_CALIBRATION = "/stereo/left/calibration"
 # the right camera's calibration carries the baseline (P[3] = -fx * baseline_m, ROS convention)
 RIGHT_CALIBRATION = "/stereo/right/calibration"
 DISPARITY = "/stereo/disparity"
+# the left image with the projected pattern and the bubbles removed ([texture] enabled)
+LEFT_RESTORED = "/stereo/left/image_restored"
 POINTS = "/stereo/points"
 TF = "/tf"
 VEHICLE_STATE = "/vehicle/state"
@@ -40,7 +42,9 @@ STEREO_BAND = "/stereo/band"
 CAMERA_CAPTURE = "/camera/capture"
 RUN_CONFIG = "/run/config"
 
-FRAME_TOPICS = (LEFT_IMAGE, RIGHT_IMAGE, LEFT_CALIBRATION, RIGHT_CALIBRATION, DISPARITY, POINTS)
+FRAME_TOPICS = (
+    LEFT_IMAGE, RIGHT_IMAGE, LEFT_CALIBRATION, RIGHT_CALIBRATION, DISPARITY, POINTS, LEFT_RESTORED,
+)  # fmt: skip
 JSON_TOPICS = (VEHICLE_STATE, HEALTH, PROJECTOR_STATUS, STEREO_BAND, CAMERA_CAPTURE, RUN_CONFIG)
 
 # frame ids (foxglove frame_id fields and /tf)
@@ -122,6 +126,7 @@ TOPICS: dict[str, TopicSpec] = {
         _proto(LEFT_CALIBRATION, CameraCalibration),
         _proto(RIGHT_CALIBRATION, CameraCalibration),
         _proto(DISPARITY, RawImage),
+        _proto(LEFT_RESTORED, RawImage),
         _proto(POINTS, PointCloud),
         _proto(TF, FrameTransform),
         _json(VEHICLE_STATE, "auv_edge.VehicleState", _OPEN_OBJECT),

@@ -269,6 +269,11 @@ class Runtime:
             )
             self.vehicle = VehicleLink(cfg.mavlink, (H, W), backend)
         self._setup_calibration(cfg, (H, W))
+        self.texture: Any = None  # [texture] (issue 17): edge.infer.texture.TextureStage
+        if cfg.texture.enabled:
+            from edge.infer.texture import open_texture
+
+            self.texture = open_texture(cfg.texture.model, cfg.texture.threads)
         p = cfg.points
         self.points = PointCloudBuilder(
             (H, W),
@@ -455,6 +460,17 @@ class Runtime:
             self.capture_q.close()
             self._capture_done.set()
 
+    def _restore(self, slot: FrameSlot, colour: np.ndarray, grey: np.ndarray) -> np.ndarray:
+        """[texture]: restore the left image as stereo saw it (``colour`` for a colour
+        camera, else ``grey``) into ``slot.restored``; returns it."""
+        assert slot.info is not None
+        out = self.texture(colour if slot.info.colour else grey)
+        if slot.restored is None or slot.restored.shape != out.shape:
+            slot.restored = np.empty_like(out)
+        np.copyto(slot.restored, out)
+        slot.has_restored = True
+        return slot.restored
+
     def compute(self, slot: FrameSlot) -> None:
         """Run the stereo stages on one captured slot (in place). Pure given the slot."""
         t0 = time.perf_counter()
@@ -470,11 +486,14 @@ class Runtime:
         t1 = time.perf_counter()
         np.copyto(slot.disparity, disp)
         cal = self.rig()
+        slot.has_restored = False
         if self.calibrated:  # metric points only from a real calibration
             image = slot.colour
             if band is not None and self.rectifier is not None:  # the colour, rectified alike
                 image = self._rect_colour
                 self.rectifier.rectify_left(slot.colour, band, image)
+            if self.texture is not None:  # [texture]: the points take the restored colours
+                image = self._restore(slot, image, left)
             slot.n_points = self.points.build(
                 slot.disparity, image, cal.focal_px, cal.cx, cal.cy, cal.baseline_m
             )
@@ -483,6 +502,8 @@ class Runtime:
             slot.rgb[:n] = self.points.rgb[:n]
         else:
             slot.n_points = 0
+            if self.texture is not None:
+                self._restore(slot, slot.colour, left)
         t2 = time.perf_counter()
         tm = pipe.timings
         timings = {

@@ -27,7 +27,7 @@ class FrameSlot:
     """``left``/``right``: uint8 (H, W) grey; ``colour``: uint8 (H, W, 3) RGB left image (the
     grey in each channel from a mono source: ``info.colour`` says which); ``disparity``:
     float32 (H, W) NaN invalid; ``xyz`` float32 (N, 3) m and ``rgb`` uint8 (N, 3) of which
-    the first ``n_points`` are this frame's points."""
+    the first ``n_points`` are this frame's points; ``restored``: see the field."""
 
     left: np.ndarray
     right: np.ndarray
@@ -40,6 +40,10 @@ class FrameSlot:
     captured_ns: int = 0  # when capture took it (the runtime's clock, Unix ns)
     info: FrameInfo | None = None
     stats: dict[str, Any] = field(default_factory=dict)  # timings, valid ratio, band, ...
+    # [texture]: the restored left image (the recorded left's shape), allocated at the
+    # slot's first restored frame and reused; valid for this frame only if has_restored
+    restored: np.ndarray | None = None
+    has_restored: bool = False
 
     @property
     def nbytes(self) -> int:

@@ -122,6 +122,7 @@ class McapSink:
                 colours=slot.rgb[:n],
                 calibration=rig,
                 tf=tf,
+                restored=slot.restored if slot.has_restored else None,
             ),
             durable=durable,
         )

@@ -126,3 +126,16 @@ def test_config_check_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     err = capsys.readouterr().err
     assert "stereo.max_dips" in err and "max_disp" in err
     assert err.count("\n") == 1
+
+
+def test_texture_section_off_by_default_and_checked() -> None:
+    from edge.core.config import TextureConfig
+
+    cfg = Config()
+    assert cfg.texture == TextureConfig() and cfg.texture.enabled is False
+    on = from_dict({"texture": {"enabled": True, "threads": 2}})
+    assert on.texture.enabled and on.texture.threads == 2 and on.texture.model == "texture"
+    with pytest.raises(ConfigError, match=r"texture\.threads"):
+        from_dict({"texture": {"threads": 0}})
+    with pytest.raises(ConfigError, match=r"texture\.model"):
+        from_dict({"texture": {"model": ""}})

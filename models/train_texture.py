@@ -1,0 +1,288 @@
+"""Train the texture-recovery net (models.texture_net), validate, export ONNX with a card.
+
+::
+
+    .venv/bin/python -m models.train_texture --mode supervised --out models/texture.onnx
+        [--minutes 12] [--frames 120] [--threads 1] [--seed 0]
+    .venv/bin/python -m models.train_texture --mode unsupervised --out models/texture_unsup.onnx
+
+Data (models.texture_data), grey 240 x 320, random 64 x 64 crops with flips:
+
+* supervised: pattern-on / pattern-off pairs rendered by edge.sim (``--frames``) and
+  bubble / no-bubble pairs over the training photos and the training stereo scenes; one
+  remover R for both, loss MSE(R(in), clean).
+* unsupervised (the paper's variant for when no clean pairs exist): first a pattern detector
+  D (the same architecture, no residual) trained on the pairs to output in - clean, for
+  ``--detector-share`` of the time; then D is frozen and R is trained on OTHER rendered
+  frames, inputs only, with MSE(in, R(in)) + lambda * MSE(D(R(in)), 0) (gradients into R
+  only; ``--lam``).
+
+Validation (never trained on): ``--val-frames`` pattern pairs with seeds
+``[seed, 1000000 + i]`` over the held-out photos; bubbles over the held-out photos and over
+the SUIM test photos. PSNR / SSIM of the input, of the classical baseline
+(models.texture_eval.classical_restore) and of the net against the clean image.
+Runs on ``--threads`` torch threads; prints progress; writes ``<out>`` and its ``.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from models.export import export_onnx
+from models.seg_data import background_split
+from models.stereo_data import split_scenes
+from models.texture_data import (
+    DEPTH_RANGE_M,
+    VAL_OFFSET,
+    PairSet,
+    concat,
+    pattern_set,
+    photo_bubble_set,
+    stereo_bubble_set,
+    suim_bubble_set,
+)
+from models.texture_eval import classical_restore, psnr, ssim
+from models.texture_net import TextureNet
+
+SIZE = (240, 320)
+STEREO = Path(__file__).resolve().parents[2] / "shared" / "data" / "stereo"
+UNSUP_OFFSET = 500_000  # the remover's own frames in the unsupervised variant
+
+
+def to_tensor(images: np.ndarray) -> torch.Tensor:
+    """uint8 (N, H, W) -> float32 (N, 1, H, W) / 255."""
+    return torch.from_numpy(images.astype(np.float32)[:, None] / 255.0)
+
+
+def restore(model: TextureNet, images: np.ndarray, batch: int = 4) -> np.ndarray:
+    """uint8 (N, H, W) (H, W multiples of 4) -> uint8 (N, H, W) restored."""
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(images), batch):
+            y = model(to_tensor(images[i : i + batch]))[:, 0].numpy()
+            out.append(np.clip(np.rint(y * 255.0), 0, 255).astype(np.uint8))
+    return np.concatenate(out)
+
+
+def scores(data: PairSet, model: TextureNet | None) -> dict[str, Any]:
+    """Mean PSNR (dB) and SSIM of input, classical baseline and net against the targets."""
+    rows: dict[str, list[tuple[float, float]]] = {"input": [], "classical": [], "net": []}
+    net = restore(model, data.inputs) if model is not None else None
+    for i, (x, y) in enumerate(zip(data.inputs, data.targets, strict=True)):
+        rows["input"].append((psnr(x, y), ssim(x, y)))
+        c = classical_restore(x)
+        rows["classical"].append((psnr(c, y), ssim(c, y)))
+        if net is not None:
+            rows["net"].append((psnr(net[i], y), ssim(net[i], y)))
+    out: dict[str, Any] = {"images": len(data)}
+    for k, v in rows.items():
+        if v:
+            a = np.asarray(v)
+            out[k] = {
+                "psnr_db": round(float(a[:, 0].mean()), 2),
+                "ssim": round(float(a[:, 1].mean()), 4),
+            }
+    return out
+
+
+def crops(data: PairSet, n: int, crop: int, gen: np.random.Generator) -> tuple[torch.Tensor, ...]:
+    """``n`` random crop x crop pairs with random flips -> (inputs, targets) tensors."""
+    idx = gen.integers(0, len(data), n)
+    h, w = data.inputs.shape[1:]
+    ys, xs = gen.integers(0, h - crop + 1, n), gen.integers(0, w - crop + 1, n)
+    a = np.stack(
+        [data.inputs[i, y : y + crop, x : x + crop] for i, y, x in zip(idx, ys, xs, strict=True)]
+    )
+    b = np.stack(
+        [data.targets[i, y : y + crop, x : x + crop] for i, y, x in zip(idx, ys, xs, strict=True)]
+    )
+    if gen.random() < 0.5:
+        a, b = a[:, :, ::-1], b[:, :, ::-1]
+    return to_tensor(np.ascontiguousarray(a)), to_tensor(np.ascontiguousarray(b))
+
+
+def fit(
+    model: torch.nn.Module,
+    loss_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    data: PairSet,
+    *,
+    seconds: float,
+    max_steps: int | None,
+    batch: int,
+    crop: int,
+    lr: float,
+    gen: np.random.Generator,
+    tag: str,
+    log_every: int = 50,
+) -> list[float]:
+    """Adam with cosine decay over the time (or steps) budget -> the loss of each step."""
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=lr)
+    losses: list[float] = []
+    start = time.monotonic()
+    step = 0
+    while True:
+        elapsed = time.monotonic() - start
+        if elapsed >= seconds or (max_steps is not None and step >= max_steps):
+            return losses
+        done = step / max_steps if max_steps else elapsed / seconds
+        for g in opt.param_groups:
+            g["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * min(done, 1.0)))
+        x, y = crops(data, batch, crop, gen)
+        model.train()
+        loss = loss_fn(x, y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+        step += 1
+        if log_every and step % log_every == 0:
+            recent = float(np.mean(losses[-log_every:]))
+            print(f"{tag} step {step} loss {recent:.3e} t {elapsed / 60:.1f} min", flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m models.train_texture", description=__doc__.split("\n")[0]
+    )
+    ap.add_argument("--mode", choices=("supervised", "unsupervised"), required=True)
+    ap.add_argument("--out", type=Path, required=True, help="output .onnx path")
+    ap.add_argument("--minutes", type=float, default=12.0, help="training time budget")
+    ap.add_argument("--max-steps", type=int, default=None, help="step budget (deterministic)")
+    ap.add_argument("--frames", type=int, default=120, help="rendered pattern pairs")
+    ap.add_argument("--val-frames", type=int, default=24, help="held-out rendered pairs")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--crop", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--lam", type=float, default=4.0, help="unsupervised: weight of D(R(in))")
+    ap.add_argument("--detector-share", type=float, default=0.35, help="unsupervised: D's time")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    gen = np.random.default_rng(args.seed)
+
+    t0 = time.monotonic()
+    train_lib, val_lib = background_split()
+    pattern = pattern_set(train_lib, args.frames, args.seed, SIZE)
+    train_scenes, _ = split_scenes(STEREO) if STEREO.is_dir() else ([], [])
+    bubbles = concat([photo_bubble_set(train_lib, SIZE, args.seed),
+                      stereo_bubble_set(train_scenes, SIZE, args.seed)])  # fmt: skip
+    val_pattern = pattern_set(val_lib, args.val_frames, args.seed, SIZE, offset=VAL_OFFSET)
+    val_bubbles = photo_bubble_set(val_lib, SIZE, args.seed + 1)
+    suim = suim_bubble_set(SIZE, args.seed + 2)
+    print(f"data: {len(pattern)} pattern pairs, {len(bubbles)} bubble pairs, "
+          f"{time.monotonic() - t0:.0f} s", flush=True)  # fmt: skip
+
+    seconds = args.minutes * 60.0
+    common = dict(max_steps=args.max_steps, batch=args.batch, crop=args.crop, lr=args.lr, gen=gen)
+    model = TextureNet()
+    losses: dict[str, list[float]] = {}
+    t1 = time.monotonic()
+    if args.mode == "supervised":
+        data = concat([pattern, bubbles])
+        losses["R"] = fit(model, lambda x, y: F.mse_loss(model(x), y), data, seconds=seconds,
+                          tag="R", **common)  # fmt: skip
+        unsup_data: dict[str, Any] = {}
+    else:
+        det = TextureNet(residual=False)
+        losses["D"] = fit(det, lambda x, y: F.mse_loss(det(x), x - y), pattern,
+                          seconds=seconds * args.detector_share, tag="D", **common)  # fmt: skip
+        for p in det.parameters():
+            p.requires_grad_(False)
+        det.eval()
+        own = pattern_set(train_lib, args.frames, args.seed, SIZE, offset=UNSUP_OFFSET)
+        own = PairSet(own.inputs, own.inputs, own.names, own.kinds)  # inputs only: no clean
+
+        def unsup_loss(x: torch.Tensor, _: torch.Tensor) -> torch.Tensor:
+            r = model(x)
+            return F.mse_loss(r, x) + args.lam * F.mse_loss(det(r), torch.zeros_like(r))
+
+        losses["R"] = fit(model, unsup_loss, own, seconds=seconds * (1 - args.detector_share),
+                          tag="R", **common)  # fmt: skip
+        unsup_data = {
+            "remover_frames": len(own),
+            "remover_seeds": f"[{args.seed}, {UNSUP_OFFSET} + i], inputs only",
+        }
+    train_s = time.monotonic() - t1
+
+    validation = {
+        "pattern_held_out": scores(val_pattern, model),
+        "bubbles_held_out_photos": scores(val_bubbles, model),
+        "bubbles_suim_photos": scores(suim, model),
+    }
+    print(f"validation {validation}", flush=True)
+    command = (
+        f"OMP_NUM_THREADS={args.threads} .venv/bin/python -m models.train_texture "
+        + shlex.join(sys.argv[1:] if argv is None else list(argv))
+    )
+    steps = {k: len(v) for k, v in losses.items()}
+    card = {
+        "name": f"texture-{args.mode}",
+        "architecture": (
+            "3-resolution texture net (full, 1/2, 1/4 by 2x2 average pooling), an independent "
+            "CNN per resolution ((3x3 conv + ReLU) x (3, 3, 4), widths (12, 16, 24)), each "
+            "output (8 ch) bilinearly up-sampled x2 and concatenated to the next finer image, "
+            "residual 1-channel output"
+        ),
+        "input_spec": "(N, 1, H, W) float32 grey / 255; H, W multiples of 4; grey = ITU-R 601 luma",
+        "output_convention": "(N, 1, H, W) float32 restored grey / 255 (clip to [0, 1])",
+        "loss": (
+            "MSE(R(in), clean)"
+            if args.mode == "supervised"
+            else f"D: MSE(D(in), in - clean); R: MSE(in, R(in)) + {args.lam} MSE(D(R(in)), 0) "
+            "with D frozen"
+        ),
+        "removes": ["pattern", "bubbles"] if args.mode == "supervised" else ["pattern"],
+        "training": {
+            "optimizer": f"Adam lr {args.lr}, cosine decay over the time budget",
+            "batch": args.batch,
+            "crop": args.crop,
+            "steps": steps,
+            "minutes": round(train_s / 60, 1),
+            "threads": args.threads,
+            "seed": args.seed,
+            "final_loss_mean_last_50": {k: float(np.mean(v[-50:])) for k, v in losses.items() if v},
+        },
+        "training_data": {
+            "pattern_pairs": len(pattern),
+            "pattern_source": "edge.sim.frames.render_frame twice per seed, projector on "
+            "(sensor noise 1 grey level) and off (noise 0, brightness/contrast matched by "
+            f"models.texture_data.match_brightness); bubbles off; targets at {DEPTH_RANGE_M} m",
+            "pattern_seeds": f"[{args.seed}, i], i < {args.frames}",
+            "bubble_pairs": len(bubbles) if args.mode == "supervised" else 0,
+            "bubble_source": "edge.sim.bubbles.overlay_bubbles (the 8 paper conditions by seed) "
+            "over the training photos of models.seg_data.background_split and the left views "
+            "of the training stereo scenes (models.stereo_data.split_scenes)",
+            "size_hw": list(SIZE),
+            **unsup_data,
+        },
+        "validation": {
+            **validation,
+            "pattern_seeds": f"[{args.seed}, {VAL_OFFSET} + i] over the held-out photos",
+            "metrics": "mean over images of PSNR (dB, whole image) and SSIM (Gaussian 11x11, "
+            "sigma 1.5) against the clean image; classical = Telea inpainting over a "
+            "white-top-hat mask (models.texture_eval)",
+        },
+        "reproduce": command,
+    }
+    example = to_tensor(val_pattern.inputs[:1])
+    written = export_onnx(model, example, args.out, card, output_names=("restored",))
+    print(f"wrote {args.out} ({written['bytes']} bytes, sha256 {written['sha256']})", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,141 @@
+"""The texture-recovery net, its data and scores: shapes, pairs, the baseline, ONNX parity,
+the shipped cards."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+import torch.nn.functional as F
+
+from models.export import export_onnx, sha256_file
+from models.texture_data import bubble_pair, fit_grey, match_brightness, pattern_pair
+from models.texture_eval import classical_restore, detect_bright_mask, psnr, ssim
+from models.texture_net import TextureNet
+
+torch.set_num_threads(1)
+cv2.setNumThreads(1)
+MODELS = Path(__file__).resolve().parents[3] / "models"
+SHARED_UNDERWATER = MODELS.parents[1] / "shared" / "data" / "underwater"
+
+
+def test_three_resolutions_residual_starts_at_identity() -> None:
+    net = TextureNet()
+    x = torch.rand(2, 1, 24, 36)
+    with torch.no_grad():
+        assert torch.equal(net(x), x)  # the residual head starts at zero
+        d = TextureNet(residual=False)(x)
+    assert d.shape == x.shape and not torch.equal(d, torch.zeros_like(d))
+    assert sum(p.numel() for p in net.parameters()) < 50_000
+    # each resolution's CNN is its own module; the finer two see the image + 8 features
+    assert net.coarse[0].in_channels == 1
+    assert net.middle[0].in_channels == net.fine[0].in_channels == 1 + 8
+
+
+def test_a_few_steps_learn_to_remove_dots() -> None:
+    """Bright dots on smooth ramps: 150 steps of MSE take most of them away."""
+    rng = np.random.default_rng(0)
+    ramp = np.linspace(60, 160, 32, dtype=np.float32)
+    clean = np.stack([ramp[None, :] + rng.uniform(-20, 20) for _ in range(16)])
+    clean = np.repeat(clean, 32, axis=1).reshape(16, 32, 32)
+    dots = (rng.random((16, 32, 32)) < 0.1) * 60.0
+    x = torch.from_numpy(np.clip(clean + dots, 0, 255)[:, None] / 255.0).float()
+    y = torch.from_numpy(clean[:, None] / 255.0).float()
+    net = TextureNet()
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    before = F.mse_loss(x, y).item()
+    for _ in range(150):
+        loss = F.mse_loss(net(x), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.3 * before
+
+
+def test_onnx_matches_torch_at_another_size(tmp_path: Path) -> None:
+    net = TextureNet(residual=False).eval()  # non-zero output, so the parity means something
+    card = export_onnx(net, torch.rand(1, 1, 32, 48), tmp_path / "t.onnx", {"name": "t"},
+                       output_names=("restored",))  # fmt: skip
+    assert card["sha256"] == sha256_file(tmp_path / "t.onnx")
+    x = torch.rand(3, 1, 60, 80)
+    sess = ort.InferenceSession(str(tmp_path / "t.onnx"), providers=["CPUExecutionProvider"])
+    (got,) = sess.run(None, {"image": x.numpy()})
+    with torch.no_grad():
+        np.testing.assert_allclose(got, net(x).numpy(), atol=1e-5)
+
+
+def test_psnr_ssim_by_hand() -> None:
+    a = np.full((16, 16), 100, np.uint8)
+    b = a.copy()
+    b[0, 0] = 116  # MSE = 256 / 256 = 1
+    assert psnr(b, a) == pytest.approx(10 * np.log10(255**2))
+    assert psnr(a, a) == float("inf")
+    assert ssim(a, a) == pytest.approx(1.0)
+    assert ssim(b, a) < 1.0
+    with pytest.raises(ValueError, match="shapes differ"):
+        psnr(a, a[:8])
+
+
+def test_classical_baseline_inpaints_dots() -> None:
+    rng = np.random.default_rng(1)
+    clean = cv2.GaussianBlur(rng.integers(60, 200, (64, 64)).astype(np.uint8), (0, 0), 4)
+    lit = clean.copy()
+    ys, xs = rng.integers(2, 62, 40), rng.integers(2, 62, 40)
+    lit[ys, xs] = 255
+    assert detect_bright_mask(lit)[ys, xs].mean() > 200  # the dots are found
+    assert psnr(classical_restore(lit), clean) > psnr(lit, clean) + 5
+
+
+def test_match_brightness_undoes_gain_and_offset() -> None:
+    rng = np.random.default_rng(2)
+    clean = cv2.GaussianBlur(rng.integers(40, 200, (48, 64)).astype(np.uint8), (0, 0), 6)
+    lit = np.clip(1.3 * clean.astype(np.float32) + 12, 0, 255).astype(np.uint8)
+    assert np.abs(match_brightness(clean, lit).astype(int) - lit).max() <= 2
+
+
+@pytest.fixture
+def backgrounds():  # type: ignore[no-untyped-def]
+    if not SHARED_UNDERWATER.is_dir():
+        pytest.skip("../shared/data/underwater not present (CI always has it)")
+    from edge.sim.frames import BackgroundLibrary
+
+    return BackgroundLibrary(SHARED_UNDERWATER)
+
+
+def test_pattern_pair_differs_by_the_pattern_only(backgrounds) -> None:  # type: ignore[no-untyped-def]
+    lit, clean = pattern_pair(backgrounds, (0, 3), (96, 128))
+    assert lit.shape == clean.shape == (96, 128) and lit.dtype == clean.dtype == np.uint8
+    assert 25.0 < psnr(lit, clean) < 60.0  # not the same image, the same scene
+    # matched: the blurred brightness agrees (the pattern's light is not counted as texture)
+    blur = [cv2.GaussianBlur(v.astype(np.float32), (0, 0), 4) for v in (lit, clean)]
+    assert abs(float(blur[0].mean() - blur[1].mean())) < 1.0
+    again = pattern_pair(backgrounds, (0, 3), (96, 128))
+    assert np.array_equal(again[0], lit) and np.array_equal(again[1], clean)
+
+
+def test_bubble_pair_over_a_photo(backgrounds) -> None:  # type: ignore[no-untyped-def]
+    clean = fit_grey(backgrounds.image(0), (96, 128))
+    assert clean.shape == (96, 128)
+    noisy = bubble_pair(clean, 5)
+    assert noisy.shape == clean.shape and psnr(noisy, clean) < 45.0
+    assert np.array_equal(bubble_pair(clean, 5), noisy)
+
+
+@pytest.mark.parametrize("name", ["texture", "texture_unsup"])
+def test_shipped_cards(name: str) -> None:
+    onnx_path = MODELS / f"{name}.onnx"
+    card = json.loads(onnx_path.with_suffix(".json").read_text())
+    assert card["sha256"] == sha256_file(onnx_path)
+    assert card["reproduce"].startswith(
+        "OMP_NUM_THREADS=1 .venv/bin/python -m models.train_texture"
+    )
+    val = card["validation"]["pattern_held_out"]
+    for k in ("input", "classical", "net"):
+        assert {"psnr_db", "ssim"} <= set(val[k])
+    if name == "texture":
+        assert {"bubbles_held_out_photos", "bubbles_suim_photos"} <= set(card["validation"])
