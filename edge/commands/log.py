@@ -4,7 +4,8 @@
     auv-edge export IN --ply DIR             one binary PLY per frame with a point cloud
     auv-edge export IN --mesh DIR [--fuse N] one coloured Poisson mesh (PLY) per frame, from
                                              it and the N - 1 frames before it ([mesh] extra)
-    auv-edge report IN -o DIR                DIR/report.html, self-contained
+    auv-edge report IN -o DIR [--mesh]       DIR/report.html, self-contained (--mesh: a mesh
+                                             thumbnail per sampled frame, [mesh] extra)
     auv-edge info IN [--stream]              files, topics, message counts, duration
 
 ``IN`` is a file or a folder of rotated files (export, report, info). A truncated file is an
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from edge.core.errors import TruncatedRecordingError
 
@@ -44,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", type=Path, help=".mcap file or folder of rotated files")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     p.add_argument("--stream", action="store_true", help="read a truncated file as it is")
+    p.add_argument(
+        "--mesh", action="store_true", help="a mesh thumbnail per sampled frame (needs [mesh])"
+    )
     p.set_defaults(handler=_cmd_report)
 
     i = sub.add_parser("info", help="summarize a recording: files, topics, counts, duration")
@@ -88,7 +93,21 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from edge.log.reader import open_recording
     from edge.log.report import write_report
 
-    print(f"wrote {write_report(open_recording(args.input, stream=args.stream), args.output)}")
+    thumb = None
+    if args.mesh:
+        from edge.mesh.poisson import check_available, mesh_points
+        from edge.mesh.thumbnail import render_thumbnail
+
+        check_available()
+
+        def thumb(frame: Any) -> Any:
+            if frame.points is None:
+                return None
+            mesh = mesh_points(frame.points, frame.colours)
+            return None if mesh is None else render_thumbnail(mesh)
+
+    rec = open_recording(args.input, stream=args.stream)
+    print(f"wrote {write_report(rec, args.output, mesh_thumbnail=thumb)}")
     return 0
 
 

@@ -4,6 +4,10 @@ Plots over time (seconds from the first message): frame rate (from frame stamps,
 ``fps`` field of /health when present), latency per stage (``latency_ms`` of /health), target
 range (``target_range_m``) and valid disparity ratio (``valid_ratio``), then a strip of
 disparity thumbnails. A field absent from every /health message is shown as "no data".
+Texture recovery (issue 17): for sampled frames, the left image before and after restoration
+(when the recording has /stereo/left/image_restored) and a thumbnail of the frame's mesh
+(when the caller passes ``mesh_thumbnail``, a function of the frame: the report itself knows
+nothing of meshing).
 """
 
 from __future__ import annotations
@@ -12,13 +16,16 @@ import base64
 import html
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from edge.log.reader import Recording
-from edge.log.schemas import DISPARITY, HEALTH, LEFT_IMAGE
+from edge.log.records import RecordedFrame
+from edge.log.schemas import DISPARITY, HEALTH, LEFT_IMAGE, LEFT_RESTORED, POINTS
+
+MeshThumbnail = Callable[[RecordedFrame], "np.ndarray | None"]
 
 _COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2")
 Series = dict[str, tuple[Sequence[float], Sequence[float]]]
@@ -94,6 +101,51 @@ def _thumbnail(disp: np.ndarray, width: int = 200) -> str:
     return base64.b64encode(png.tobytes()).decode("ascii")
 
 
+def _png_b64(image: np.ndarray, width: int = 200) -> str:
+    """uint8 grey or RGB image -> base64 PNG ``width`` px wide."""
+    import cv2
+
+    bgr = image[:, :, ::-1] if image.ndim == 3 else image
+    h = max(1, round(image.shape[0] * width / image.shape[1]))
+    small = cv2.resize(np.ascontiguousarray(bgr), (width, h), interpolation=cv2.INTER_AREA)
+    ok, png = cv2.imencode(".png", small)
+    return base64.b64encode(png.tobytes()).decode("ascii") if ok else ""
+
+
+def _figure(what: str, caption: str, b64: str) -> str:
+    alt = html.escape(f"{what} {caption}")
+    return (f"<figure><img alt='{alt}' src='data:image/png;base64,{b64}'/>"
+            f"<figcaption>{html.escape(what)}</figcaption></figure>")  # fmt: skip
+
+
+def _texture_section(
+    recording: Recording, t0: int, n: int, mesh_thumbnail: MeshThumbnail | None
+) -> str:
+    counts = recording.message_counts()
+    n_restored = counts.get(LEFT_RESTORED, 0)
+    if not n_restored and mesh_thumbnail is None:
+        return ""
+    topics = {LEFT_IMAGE, LEFT_RESTORED} | ({POINTS} if mesh_thumbnail is not None else set())
+    frames = counts.get(LEFT_IMAGE, 0)
+    pick = set(np.linspace(0, frames - 1, min(n, frames)).round().astype(int).tolist())
+    rows: list[str] = []
+    for i, fr in enumerate(recording.frames(topics=topics)):
+        if i not in pick:
+            continue
+        cap = f"seq {fr.seq}, t = {(fr.stamp_ns - t0) / 1e9:.2f} s"
+        figs = []
+        if fr.restored is not None and fr.left is not None:
+            figs.append(_figure("before", cap, _png_b64(fr.left)))
+            figs.append(_figure("after (restored)", cap, _png_b64(fr.restored)))
+        thumb = mesh_thumbnail(fr) if mesh_thumbnail is not None else None
+        if thumb is not None:
+            figs.append(_figure("mesh", cap, _png_b64(thumb)))
+        if figs:
+            rows.append(f"<div><p>{html.escape(cap)}</p>{''.join(figs)}</div>")
+    body = "".join(rows) or "<p class='nodata'>no restored images or meshes</p>"
+    return f"<h3>Texture recovery and meshes</h3>{body}"
+
+
 def _health_series(rec: Recording, t0: int) -> dict[str, Series]:
     fps: list[tuple[float, float]] = []
     rng: list[tuple[float, float]] = []
@@ -126,8 +178,16 @@ def _health_series(rec: Recording, t0: int) -> dict[str, Series]:
     }
 
 
-def write_report(recording: Recording, out_dir: Path | str, thumbnails: int = 8) -> Path:
-    """Write ``<out_dir>/report.html`` (one file, no external resources) and return its path."""
+def write_report(
+    recording: Recording,
+    out_dir: Path | str,
+    thumbnails: int = 8,
+    *,
+    mesh_thumbnail: MeshThumbnail | None = None,
+) -> Path:
+    """Write ``<out_dir>/report.html`` (one file, no external resources) and return its path.
+    ``mesh_thumbnail(frame)``: an RGB picture of the frame's mesh, or None (frames sampled as
+    the disparity thumbnails are, decoded with their left, restored and points)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = recording.start_ns
@@ -191,6 +251,7 @@ figure{{display:inline-block;margin:4px}} figcaption{{font-size:11px}}
 {svg_plot("Valid disparity ratio", "ratio", hs["valid"])}
 <h3>Disparity</h3>
 {"".join(thumbs) or "<p class='nodata'>no disparity recorded</p>"}
+{_texture_section(recording, t0, thumbnails, mesh_thumbnail)}
 </body></html>
 """
     path = out / "report.html"
