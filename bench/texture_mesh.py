@@ -1,7 +1,8 @@
 """Texture recovery and meshing per 640x480 frame (issue 17): time of the shipped net in ONNX
 Runtime (edge.infer.texture.Restorer, grey and RGB) and of the classical baseline, and of a
 screened Poisson mesh (edge.mesh.poisson) of a 640x480 frame's cloud of a sphere at
-0.56-0.66 m (every pixel, and every second pixel as ``[points] stride = 2`` gives).
+0.56-0.66 m (every pixel, and every second pixel as ``[points] stride = 2`` gives) and of a
+full frame of a tilted plane at 0.6 m (every second pixel: 76,800 points, a frame's most).
 
     .venv/bin/python bench/texture_mesh.py [--repeats 5] [--threads 1]
 
@@ -41,6 +42,20 @@ def _median_ms(fn: Any, repeats: int) -> float:
     return round(1000 * statistics.median(times), 1)
 
 
+def _plane_cloud() -> Any:
+    from mesh_scenes import SphereCloud
+
+    from edge.geometry.refraction import FlatPortRig
+    from edge.sim.flatport_scene import pixel_rays, plane_scene
+
+    rig = FlatPortRig.parallel(W, H)
+    px = pixel_rays(rig.left, np.arange(0, H, 2, dtype=np.float64), W, 1)[:, ::2].reshape(-1, 2)
+    o, d = rig.left.backproject(px)
+    p = plane_scene(0.6).points(o, d)
+    p = p[np.isfinite(p).all(axis=1)].astype(np.float32)
+    return SphereCloud(p, np.full(p.shape, 128, np.uint8), 0)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -70,8 +85,8 @@ def main() -> int:
     except ImportError as exc:  # pragma: no cover - without the [mesh] extra
         print(f"meshing skipped: {exc}")
     else:
-        for step in (1, 2):
-            cloud = sphere_cloud((W, H), step=step)
+        for step in (1, 2, 0):
+            cloud = sphere_cloud((W, H), step=step) if step else _plane_cloud()
             prm = MeshParams(threads=args.threads)
             out: dict[str, Any] = {}
 
@@ -81,8 +96,10 @@ def main() -> int:
                 out["vertices"], out["depth"] = len(m.vertices), m.depth
 
             ms = _median_ms(run, max(1, args.repeats // 2))
-            doc[f"mesh_step{step}"] = {"points": len(cloud.points), "ms": ms, **out}
-            rows.append([f"mesh: {len(cloud.points)} points (step {step}), Poisson depth "
+            key = f"mesh_step{step}" if step else "mesh_plane"
+            doc[key] = {"points": len(cloud.points), "ms": ms, **out}
+            what = f"sphere, step {step}" if step else "full-frame plane, step 2"
+            rows.append([f"mesh: {len(cloud.points)} points ({what}), Poisson depth "
                          f"{out['depth']}, {out['vertices']} vertices", f"{ms}"])  # fmt: skip
     doc["load_avg_after"] = machine()["load_avg"]
     print(md_table(["640x480, per frame", "ms (median)"], rows, "lr"))

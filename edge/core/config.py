@@ -194,11 +194,11 @@ DEFAULT_TEXTURE = "texture"
 class TextureConfig:
     """Texture recovery (edge.infer.texture), off by default: the 3-resolution net removes the
     projected pattern and the bubbles from the left image, recorded as
-    /stereo/left/image_restored, and the points take their colours from it. It runs where
-    the frame is recorded (the record thread), ``threads`` ORT threads, about 0.3 s a
-    640x480 grey frame on one core (BENCHMARKS.md): on board only at a low frame rate (a
-    slower recorder drops frames from its queue, counted in health); offline in ``auv-edge
-    replay --texture``. ``model``: a name in models/ or a path to an .onnx with its card."""
+    /stereo/left/image_restored, and the points take their colours from it. It runs on the
+    compute thread after the disparity (edge.runtime.app ``compute``), ``threads`` ORT
+    threads: about 0.12 s a 640x480 grey frame on one core, 0.36 s an RGB one
+    (BENCHMARKS.md), so on board only at a low frame rate; offline in ``auv-edge replay
+    --texture``. ``model``: a name in models/ or a path to an .onnx with its card."""
 
     enabled: bool = False
     model: str = DEFAULT_TEXTURE
