@@ -56,7 +56,8 @@ class FrameRecord:
     ``calibration``: written to /stereo/left/calibration and /stereo/right/calibration;
     ``tf``: transforms written to /tf with this frame's stamp. ``stamp_ns`` is the capture time.
     ``restored``: the left image with the pattern and bubbles removed (edge.infer.texture),
-    uint8 of the left image's shape, or None.
+    uint8 of the left image's shape, or None; it is the image stereo matched (rectified when
+    a calibration set rectifies the raw ``left``), the one the points' colours come from.
     """
 
     seq: int

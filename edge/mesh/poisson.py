@@ -19,6 +19,11 @@ sampling density it was built from -- what :func:`mesh_points` trims on.
    closes the surface where there were no points, and those patches have low density.
 
 Units: metres; points float32 (N, 3) in the camera frame; colours uint8 (N, 3) RGB.
+
+PyMeshLab is imported at the first call, not with this module: its wheel ships an older
+libtbb.so.12, and a process whose Numba thread pool has not started yet would find that one
+(NumbaWarning, TBB layer disabled). The export commands never start Numba; a process that
+does both starts Numba's pool first (tests/unit/mesh/conftest.py does).
 """
 
 from __future__ import annotations

@@ -3,6 +3,7 @@ seen by a vehicle sinking 2 cm a frame (the /tf the runtime writes: mount + odom
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -15,12 +16,15 @@ from edge.log.reader import open_recording
 from edge.log.recorder import Recorder
 from edge.log.records import FrameRecord
 from edge.log.tf import base_link_to_stereo_left, odom_to_base_link
-
-pytest.importorskip("pymeshlab", reason="the [mesh] extra (PyMeshLab) is not installed")
-
 from edge.mesh.export import export_meshes
 from edge.mesh.fuse import fuse_clouds
 from edge.mesh.poisson import mesh_points, read_ply
+
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("pymeshlab") is None,
+    reason="the [mesh] extra (PyMeshLab) is not installed",
+)
+
 
 SINK_M = 0.02  # the vehicle goes 2 cm deeper each frame
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import importlib.util
 import re
 from pathlib import Path
 
@@ -15,11 +16,13 @@ from edge import cli
 from edge.core.config import RecorderConfig
 from edge.log.recorder import Recorder
 from edge.log.records import FrameRecord
-
-pytest.importorskip("pymeshlab", reason="the [mesh] extra (PyMeshLab) is not installed")
-
 from edge.mesh.poisson import mesh_points
 from edge.mesh.thumbnail import render_thumbnail
+
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("pymeshlab") is None,
+    reason="the [mesh] extra (PyMeshLab) is not installed",
+)
 
 
 def test_thumbnail_of_a_sphere_cap() -> None:

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 from mesh_scenes import sphere_cloud
 
-pytest.importorskip("pymeshlab", reason="the [mesh] extra (PyMeshLab) is not installed")
-
 from edge.mesh.poisson import MeshParams, mesh_points, poisson_depth, read_ply, write_ply
+
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("pymeshlab") is None,
+    reason="the [mesh] extra (PyMeshLab) is not installed",
+)
 
 
 @pytest.fixture(scope="module")
