@@ -2,7 +2,10 @@
 
     auv-edge recover IN.mcap -o OUT.mcap     rewrite a truncated recording with its index
     auv-edge export IN --ply DIR             one binary PLY per frame with a point cloud
-    auv-edge report IN -o DIR                DIR/report.html, self-contained
+    auv-edge export IN --mesh DIR [--fuse N] one coloured Poisson mesh (PLY) per frame, from
+                                             it and the N - 1 frames before it ([mesh] extra)
+    auv-edge report IN -o DIR [--mesh]       DIR/report.html, self-contained (--mesh: a mesh
+                                             thumbnail per sampled frame, [mesh] extra)
     auv-edge info IN [--stream]              files, topics, message counts, duration
 
 ``IN`` is a file or a folder of rotated files (export, report, info). A truncated file is an
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from edge.core.errors import TruncatedRecordingError
 
@@ -23,9 +27,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("-o", "--output", type=Path, required=True, help="new indexed .mcap")
     r.set_defaults(handler=_cmd_recover)
 
-    e = sub.add_parser("export", help="write the point clouds of a recording as PLY files")
+    e = sub.add_parser("export", help="write the point clouds (or meshes) of a recording as PLY")
     e.add_argument("input", type=Path, help=".mcap file or folder of rotated files")
-    e.add_argument("--ply", type=Path, required=True, help="output folder")
+    e.add_argument("--ply", type=Path, help="output folder for the point clouds")
+    e.add_argument("--mesh", type=Path, help="output folder for Poisson meshes (needs [mesh])")
+    e.add_argument(
+        "--fuse", type=int, default=1, metavar="N",
+        help="mesh each frame with the N - 1 before it, merged through /tf (default 1)",
+    )  # fmt: skip
+    e.add_argument(
+        "--voxel-mm", type=float, default=1.5,
+        help="finest Poisson cell (mm): sets the octree depth from the cloud's size",
+    )  # fmt: skip
     e.add_argument("--stream", action="store_true", help="read a truncated file as it is")
     e.set_defaults(handler=_cmd_export)
 
@@ -33,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", type=Path, help=".mcap file or folder of rotated files")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     p.add_argument("--stream", action="store_true", help="read a truncated file as it is")
+    p.add_argument(
+        "--mesh", action="store_true", help="a mesh thumbnail per sampled frame (needs [mesh])"
+    )
     p.set_defaults(handler=_cmd_report)
 
     i = sub.add_parser("info", help="summarize a recording: files, topics, counts, duration")
@@ -49,11 +65,27 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from edge.core.errors import ConfigError
     from edge.log.export import export_ply
     from edge.log.reader import open_recording
 
-    paths = export_ply(open_recording(args.input, stream=args.stream), args.ply)
-    print(f"wrote {len(paths)} PLY files to {args.ply}")
+    if args.ply is None and args.mesh is None:
+        raise ConfigError("export", "give --ply DIR, --mesh DIR or both")
+    if args.fuse < 1:
+        raise ConfigError("export --fuse", f"must be >= 1, got {args.fuse}")
+    if not args.voxel_mm > 0:
+        raise ConfigError("export --voxel-mm", f"must be > 0, got {args.voxel_mm}")
+    recording = open_recording(args.input, stream=args.stream)
+    if args.ply is not None:
+        paths = export_ply(recording, args.ply)
+        print(f"wrote {len(paths)} PLY files to {args.ply}")
+    if args.mesh is not None:
+        from edge.mesh.export import export_meshes
+        from edge.mesh.poisson import MeshParams
+
+        params = MeshParams(voxel_m=args.voxel_mm / 1000.0)
+        paths = export_meshes(recording, args.mesh, fuse=args.fuse, params=params)
+        print(f"wrote {len(paths)} mesh PLY files to {args.mesh} (fuse {args.fuse})")
     return 0
 
 
@@ -61,7 +93,21 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from edge.log.reader import open_recording
     from edge.log.report import write_report
 
-    print(f"wrote {write_report(open_recording(args.input, stream=args.stream), args.output)}")
+    thumb = None
+    if args.mesh:
+        from edge.mesh.poisson import check_available, mesh_points
+        from edge.mesh.thumbnail import render_thumbnail
+
+        check_available()
+
+        def thumb(frame: Any) -> Any:
+            if frame.points is None:
+                return None
+            mesh = mesh_points(frame.points, frame.colours)
+            return None if mesh is None else render_thumbnail(mesh)
+
+    rec = open_recording(args.input, stream=args.stream)
+    print(f"wrote {write_report(rec, args.output, mesh_thumbnail=thumb)}")
     return 0
 
 

@@ -55,6 +55,9 @@ class FrameRecord:
     from the left image) or None;
     ``calibration``: written to /stereo/left/calibration and /stereo/right/calibration;
     ``tf``: transforms written to /tf with this frame's stamp. ``stamp_ns`` is the capture time.
+    ``restored``: the left image with the pattern and bubbles removed (edge.infer.texture),
+    uint8 of the left image's shape, or None; it is the image stereo matched (rectified when
+    a calibration set rectifies the raw ``left``), the one the points' colours come from.
     """
 
     seq: int
@@ -66,6 +69,7 @@ class FrameRecord:
     colours: NDArray[np.uint8] | None = None
     calibration: CalibrationRecord | None = None
     tf: tuple[TransformRecord, ...] = field(default_factory=tuple)
+    restored: NDArray[np.uint8] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,3 +88,4 @@ class RecordedFrame:
     calibration: CalibrationRecord | None = None
     points: NDArray[np.float32] | None = None
     colours: NDArray[np.uint8] | None = None
+    restored: NDArray[np.uint8] | None = None
