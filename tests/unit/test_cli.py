@@ -131,5 +131,5 @@ def test_cnn_cost_with_missing_or_corrupt_model_names_file_and_hash(tmp_path, ca
     err = capsys.readouterr().err
     assert "corrupt" in err and "ab" * 32 in err
     assert not (tmp_path / "o.pfm").exists()
-    assert main([*args[:-2], "--segment"]) == 2
+    assert main([*args[:-2], "--cost", "census", "--segment"]) == 2
     assert "--segment needs --cost cnn" in capsys.readouterr().err

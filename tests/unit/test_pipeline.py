@@ -21,7 +21,7 @@ def _pair(h: int = 64, w: int = 120, d: int = 7) -> tuple[np.ndarray, np.ndarray
 
 def test_census_pipeline_matches_the_shift() -> None:
     left, right = _pair()
-    pipe = StereoPipeline((64, 120), 32)
+    pipe = StereoPipeline((64, 120), 32, cost="census")
     disp = pipe.process(left, right)
     inner = disp[8:-8, 40:-8]
     assert np.nanmedian(np.abs(inner - 7)) < 0.5
