@@ -74,7 +74,9 @@ class McapSource:
             self.calibration = PinholeRig.default((h, w))
         self.frames = frames
         self.window = window
-        self._recorded: OrderedDict[int, np.ndarray | None] = OrderedDict()
+        # per recorded seq: its disparity and its calibration record (the rectified rig the
+        # frame was matched with: with depth bands, which band), for the replay's checks
+        self._recorded: OrderedDict[int, tuple[np.ndarray | None, Any]] = OrderedDict()
         self._it: Iterator[Any] | None = None
         self._n = 0
 
@@ -114,7 +116,7 @@ class McapSource:
                     colour[...] = f.left
                 else:
                     grey_to_colour(left, colour)
-            self._recorded[f.seq] = f.disparity
+            self._recorded[f.seq] = (f.disparity, f.calibration)
             while len(self._recorded) > 64:  # more than the queues can hold
                 self._recorded.popitem(last=False)
             self._n += 1
@@ -123,7 +125,13 @@ class McapSource:
 
     def recorded_disparity(self, index: int) -> np.ndarray | None:
         """The recorded disparity of the frame with recorded seq ``index`` (None if absent)."""
-        return self._recorded.get(index)
+        return self._recorded.get(index, (None, None))[0]
+
+    def recorded_calibration(self, index: int) -> Any:
+        """The recorded CalibrationRecord of the frame with recorded seq ``index`` (None if
+        absent): with depth bands it names the band the frame was rectified with, which a
+        replay cannot re-derive when the vehicle computed frames it did not record."""
+        return self._recorded.get(index, (None, None))[1]
 
     def close(self) -> None:
         self._it = None

@@ -378,6 +378,20 @@ class Runtime:
         self._rect_colour = np.zeros((*shape, 3), np.uint8)
         self._set_state("band", self.selector.band)
 
+    def _band_of(self, slot: FrameSlot) -> int:
+        """The band to rectify ``slot`` with: the selector's, or, in a replay, the band the
+        recording says the frame had (its calibration record): the vehicle's selector also
+        followed frames that were computed but not recorded (photos, a recording switched
+        on late), so a replay that re-derived the band would not reproduce it."""
+        assert self.selector is not None and slot.info is not None
+        recorded = getattr(self.source, "recorded_calibration", None)
+        cal = recorded(slot.info.index) if recorded is not None else None
+        if cal is not None:
+            for b, rig in enumerate(self.band_rigs):
+                if np.allclose(rig.K, cal.K) and math.isclose(rig.baseline_m, cal.baseline_m):
+                    return b
+        return self.selector.band
+
     def rig(self) -> PinholeRig:
         """The rectified rig in use: the current band's, or the source's."""
         if self.selector is not None:
@@ -506,7 +520,7 @@ class Runtime:
         left, right = slot.left, slot.right
         band = None
         if self.rectifier is not None and self.selector is not None:
-            band = self.selector.band
+            band = self._band_of(slot)
             left, right = self._rect
             self.rectifier.rectify(slot.left, slot.right, band, left, right)
         t_rect = time.perf_counter() - t0
