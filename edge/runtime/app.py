@@ -650,11 +650,19 @@ class Runtime:
                     self._sink_call(self.sink.poll)
                 continue
             try:
-                for cb in self.on_record:
-                    cb(slot)
                 self._record(slot)
+                self._tap(self.on_record, slot)
             finally:
                 self.pool.put(slot)
+
+    def _tap(self, taps: list[Callable[..., None]], *args: Any) -> None:
+        """Hand the record thread's frame or message to its taps (edge.live), after the
+        recorder had it: a tap that fails is a fault in health, never a lost recording."""
+        for cb in taps:
+            try:
+                cb(*args)
+            except Exception as exc:
+                self.fault("taps", f"{type(exc).__name__}: {exc}")
 
     def _record(self, slot: FrameSlot) -> None:
         assert slot.info is not None
@@ -721,13 +729,12 @@ class Runtime:
     def _drain_json(self) -> None:
         while self.json_topics:
             topic, stamp, obj = self.json_topics.popleft()
-            for cb in self.on_json:
-                cb(topic, stamp, obj)
             if self.sink is not None:
                 try:
                     self.sink.write_json(topic, stamp, obj)
                 except Exception as exc:
                     self.fault("recorder", f"{type(exc).__name__}: {exc}")
+            self._tap(self.on_json, topic, stamp, obj)
 
     # -- supervision ---------------------------------------------------------------------
 
