@@ -23,21 +23,11 @@ from mcap.writer import CompressionType, Writer
 from edge.core.errors import FormatError
 from edge.log import _scan
 from edge.log.reader import recording_paths
+from edge.log.recorder import fsync_dir
 from edge.log.schemas import FRAME_TOPICS, LIBRARY, PROFILE, RUN_CONFIG, TF
 
 _RENUMBERED = frozenset((*FRAME_TOPICS, TF))
 _CHUNK_BYTES = 4_000_000  # as the Recorder's default chunk_mb
-
-
-def fsync_dir(directory: Path) -> None:
-    """fsync(2) a folder, so that a rename in it survives a power cut (where supported)."""
-    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    try:
-        os.fsync(fd)
-    except OSError:  # some file systems refuse fsync on a folder: the rename still happened
-        pass
-    finally:
-        os.close(fd)
 
 
 def merge_parts(parts: Sequence[tuple[Path, int]], out: Path) -> int:

@@ -113,6 +113,20 @@ def file_name(stem: str, index: int) -> str:
     return f"{stem}.mcap" if index == 0 else f"{stem}-{index:04d}.mcap"
 
 
+def fsync_dir(directory: str | os.PathLike[str], fsync: Callable[[int], None] = os.fsync) -> None:
+    """fsync(2) a folder, so that a new name in it survives a power cut. A file system that
+    refuses fsync on a folder (EINVAL, ENOTSUP) is tolerated; any other error (EIO) raises:
+    what was renamed there must not be reported durable."""
+    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        fsync(fd)
+    except OSError as exc:
+        if exc.errno not in (errno.EINVAL, errno.ENOTSUP):
+            raise
+    finally:
+        os.close(fd)
+
+
 @dataclass(frozen=True, slots=True)
 class RecorderStats:
     """Totals since construction: messages written, bytes in files, chunks ended, write calls
@@ -413,14 +427,7 @@ class Recorder:
             self._add_all([(RUN_CONFIG, t, data)], 0, frame=False, durable=False)
 
     def _fsync_dir(self) -> None:
-        fd = os.open(self._dir, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-        try:
-            self._fsync_fn(fd)
-        except OSError as exc:
-            if exc.errno not in (errno.EINVAL, errno.ENOTSUP):  # some file systems refuse
-                raise
-        finally:
-            os.close(fd)
+        fsync_dir(self._dir, self._fsync_fn)
 
     def _finish_file(self) -> None:
         w, s = self._writer, self._stream
