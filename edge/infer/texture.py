@@ -26,7 +26,11 @@ class Restorer:
     ``shape``; the result is a buffer reused by the next call."""
 
     def __init__(
-        self, model: ModelFile, shape: tuple[int, ...], config: SessionConfig | None = None
+        self,
+        model: ModelFile,
+        shape: tuple[int, ...],
+        config: SessionConfig | None = None,
+        session: ort.InferenceSession | None = None,  # one made from ``model`` already
     ) -> None:
         if len(shape) not in (2, 3) or (len(shape) == 3 and shape[2] != 3):
             raise ValueError(f"shape must be (H, W) or (H, W, 3), got {shape!r}")
@@ -34,7 +38,7 @@ class Restorer:
         h, w = self.shape[:2]
         c = 1 if len(self.shape) == 2 else 3
         hp, wp = -(-h // MULTIPLE) * MULTIPLE, -(-w // MULTIPLE) * MULTIPLE
-        self.session = make_session(model, config)
+        self.session = session if session is not None else make_session(model, config)
         self._in = np.zeros((c, 1, hp, wp), np.float32)
         self._out = np.zeros((c, 1, hp, wp), np.float32)
         self.restored = np.zeros(self.shape, np.uint8)
@@ -74,13 +78,13 @@ class TextureStage:
     def __init__(self, model: ModelFile, config: SessionConfig | None = None) -> None:
         self.model = model
         self.config = config
-        make_session(model, config)  # fail now, not at the first frame
+        self._session = make_session(model, config)  # fail now, not at the first frame
         self._restorer: Restorer | None = None
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         r = self._restorer
         if r is None or r.shape != image.shape:
-            r = self._restorer = Restorer(self.model, image.shape, self.config)
+            r = self._restorer = Restorer(self.model, image.shape, self.config, self._session)
         return r(image)
 
 
