@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from edge.core.config import Config, load_config
+from edge.runtime.health import disk_usage
 
 PASS, WARN, FAIL = "pass", "warn", "fail"
 BLUEOS_CAMERA_IDS = range(100, 106)  # BlueOS's camera manager claims these component ids
@@ -390,8 +391,7 @@ def check_disk(cfg: Config) -> Iterator[Check]:
             "create it, owned by the auv-edge user (install.sh does)",
         )
         return
-    st = os.statvfs(folder)
-    free_mb = st.f_bavail * st.f_frsize / 1e6
+    free_mb = disk_usage(folder).free / 1e6  # the recorder's MB
     rate = recording_rate_mb_s(cfg)
     need_mb = max(cfg.recorder.min_free_mb, cfg.mavlink.capture.low_disk_mib * 1.048576)
     minutes = (free_mb - need_mb) / rate / 60 if rate > 0 else float("inf")
