@@ -248,32 +248,27 @@ def _build_and_run(
 
     stop = threading.Event()
     with _signals(stop) as running:
-        sink = None
+        sink = rt = None
         try:
             if record:
                 from edge.runtime.sink import open_sink
 
                 sink = open_sink(cfg, output)
             rt = Runtime(cfg, source=source, sink=sink, frames=frames)
-        except BaseException:
+            live = None
+            if cfg.live.enabled:
+                from edge.commands.live import attach
+
+                live = attach(rt, cfg)
+        except BaseException:  # rt.run() closes what it started; before it, close here
             if sink is not None:
                 sink.close()
-            if source is not None:
-                source.close()
+            src = rt.source if rt is not None else source
+            if src is not None:
+                src.close()
             raise
         if on_frame is not None:
             rt.on_frame.append(on_frame)
-        live = None
-        if cfg.live.enabled:
-            from edge.commands.live import attach
-
-            try:
-                live = attach(rt, cfg)
-            except BaseException:
-                rt.source.close()
-                if sink is not None:
-                    sink.close()
-                raise
         running()
         progress = _Progress(frames, duration, args.quiet)
         try:
