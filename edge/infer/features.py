@@ -12,7 +12,10 @@ grid; the image is padded (edge replicated) to a multiple of that stride.
 Each view is one ``run`` per window (batch 1: half the peak of a batch of 2, same
 work). Input and output buffers are bound to the session once (IO binding, one per
 view), and the features are written into ``features`` float32 (2, F, H, W), channels
-first, as ``edge.stereo``'s cost kernel reads them.
+first, as ``edge.stereo``'s cost kernel reads them. ORT writes straight into that buffer
+(no second feature-sized output buffer: 39 MB at 640x480x16) when one window covers the
+frame, and a target window's tile is written there too, then packed in place
+(``_pack_in_place``) to the (F, rows, cols) the matcher reads.
 """
 
 from __future__ import annotations
@@ -21,13 +24,16 @@ import math
 
 import numpy as np
 import onnxruntime as ort
+from numba import njit
 
 from edge.core.errors import ModelError, ShapeMismatchError
 from edge.infer.session import ModelFile, SessionConfig, make_session
 
-# a target window's tile is one of these fractions of the frame in rows and in columns
-# (16 fixed shapes at most, each planned once by ORT)
-TILE_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+# a target window's tile is one of these fractions of the frame in rows and in columns (at
+# most 256 fixed shapes: sixteenths waste <= 1/16 of the frame's side; quarters wasted up to
+# half the crop). With ORT's memory pattern off (edge.infer.session) a smaller shape reuses
+# the arena the largest one planned: 200 random crops over 256 shapes grew RSS by 1 MB.
+TILE_FRACTIONS = tuple((i + 1) / 16 for i in range(16))
 
 
 def receptive_radius(arch: dict[str, object]) -> int:
@@ -60,6 +66,21 @@ def plan_windows(height: int, win: int, halo: int, align: int) -> list[tuple[int
         out.append((start, y0, y1))
         y0 = y1
     return out
+
+
+@njit(cache=True, boundscheck=False)
+def _pack_in_place(buf, F, tr, tc, oy, ox, h, w):  # pragma: no cover - compiled
+    """Rows oy..oy+h-1, columns ox..ox+w-1 of the (F, tr, tc) array at the start of the flat
+    ``buf`` -> (F, h, w) at its start, in place. Every destination index is at most its
+    source index (h <= tr, w <= tc) and indices are written in increasing order, so no
+    source element is overwritten before it is read."""
+    k = 0
+    for f in range(F):
+        for y in range(h):
+            s = f * tr * tc + (y + oy) * tc + ox
+            for x in range(w):
+                buf[k] = buf[s + x]
+                k += 1
 
 
 class FeatureExtractor:
@@ -106,37 +127,49 @@ class FeatureExtractor:
         self.model = model
         F = self.feature_dim
         self._in = np.zeros((2, 1, self.win, self._W), np.float32)
-        self._out = np.zeros((2, F, self.win, self._W), np.float32)
-        self.features = np.zeros((2, F, H, W), np.float32)
+        # one buffer per view holds the features (F, H, W) and any tile's output (F, r, c)
+        self._store = np.zeros((2, F * max(H * W, self.win * self._W)), np.float32)
+        self.features = self._store[:, : F * H * W].reshape(2, F, H, W)
+        # the whole frame in several windows, or padded, needs its own output tile
+        self._direct = len(self.windows) == 1 and (self.win, self._W) == (H, W)
+        self._out = (
+            self._store if self._direct else np.zeros((2, F * self.win * self._W), np.float32)
+        )
         inp = self.session.get_inputs()[0].name
         outp = self.session.get_outputs()[0].name
         self.windows_run = 0  # windows computed in the last call
-        self._io = [self._bind(inp, outp, v, (self.win, self._W)) for v in range(2)]
+        self._io = [self._bind(inp, outp, v, (self.win, self._W), self._out) for v in range(2)]
         # target windows (``crop``): a few fixed tile shapes, each bound once to packed views
         # of the same buffers (ORT plans memory per shape: a window of any size reuses one)
         tr = sorted({min(self.win, -(-int(self._H * f) // a) * a) for f in TILE_FRACTIONS})
         tc = sorted({min(self._W, -(-int(self._W * f) // a) * a) for f in TILE_FRACTIONS})
         self.tile_shapes = [(r, c) for r in tr for c in tc]
-        self._tiles = {t: [self._bind(inp, outp, v, t) for v in range(2)] for t in self.tile_shapes}
+        self._tiles = {
+            t: [self._bind(inp, outp, v, t, self._store) for v in range(2)]
+            for t in self.tile_shapes
+        }
 
-    def _bind(self, inp: str, outp: str, view: int, tile: tuple[int, int]) -> ort.IOBinding:
-        """An IO binding of view ``view`` for a (rows, cols) tile: packed views of _in, _out."""
+    def _bind(
+        self, inp: str, outp: str, view: int, tile: tuple[int, int], out: np.ndarray
+    ) -> ort.IOBinding:
+        """An IO binding of view ``view`` for a (rows, cols) tile: packed views of _in and of
+        ``out`` (the store, or the whole frame's own output tiles)."""
         r, c = tile
         F = self.feature_dim
         x = self._in[view].reshape(-1)[: r * c].reshape(1, 1, r, c)
-        y = self._out[view].reshape(-1)[: F * r * c].reshape(1, F, r, c)
+        y = out[view][: F * r * c].reshape(1, F, r, c)
         io = self.session.io_binding()
         io.bind_ortvalue_input(inp, ort.OrtValue.ortvalue_from_numpy(x))
         io.bind_ortvalue_output(outp, ort.OrtValue.ortvalue_from_numpy(y))
         return io
 
     def warm_up(self) -> None:
-        """Run every tile shape once, largest first, so ORT's arena and memory patterns are
-        planned at start-up and a window of any size allocates nothing new."""
+        """Run the largest tile once, so ORT's arena is sized at start-up for every tile (a
+        smaller shape is carved out of it: a window of any size allocates nothing new)."""
         self._in.fill(0.5)
-        for t in sorted(self.tile_shapes, key=lambda t: -t[0] * t[1]):
-            for io in self._tiles[t]:
-                self.session.run_with_iobinding(io)
+        big = max(self.tile_shapes, key=lambda t: t[0] * t[1])
+        for io in self._tiles[big]:
+            self.session.run_with_iobinding(io)
 
     def tile_for(self, rows: int, cols: int) -> tuple[int, int] | None:
         """The smallest fixed tile that holds a (rows, cols) crop at an aligned start, or None
@@ -178,10 +211,8 @@ class FeatureExtractor:
         for io in self._tiles[tile]:
             self.session.run_with_iobinding(io)
         for v in range(2):
-            res = self._out[v].reshape(-1)[: F * tr * tc].reshape(F, tr, tc)
-            dst = self.features[v].reshape(-1)[: F * h * w].reshape(F, h, w)
-            np.copyto(dst, res[:, y0 - ty : y1 - ty, x0 - tx : x1 - tx])
-            out.append(dst)
+            _pack_in_place(self._store[v], F, tr, tc, y0 - ty, x0 - tx, h, w)
+            out.append(self._store[v][: F * h * w].reshape(F, h, w))
         self.windows_run = 1
         return out[0], out[1]
 
@@ -199,7 +230,8 @@ class FeatureExtractor:
 
     @property
     def buffer_bytes(self) -> int:
-        return self._in.nbytes + self._out.nbytes + self.features.nbytes
+        own_out = 0 if self._direct else self._out.nbytes
+        return self._in.nbytes + self._store.nbytes + own_out
 
     def _fill(self, view: int, img: np.ndarray, start: int) -> None:
         H, W = self.shape
@@ -237,7 +269,11 @@ class FeatureExtractor:
             self._fill(1, right, start)
             for io in self._io:
                 self.session.run_with_iobinding(io)
+            if self._direct:
+                continue  # ORT wrote the features in place
             k0, k1 = y0 - start, min(y1, H) - start
             if k1 > k0:
-                self.features[:, :, y0 : min(y1, H), :] = self._out[:, :, k0:k1, :W]
+                out = self._out[:, : self.feature_dim * self.win * self._W]
+                tiles = out.reshape(2, self.feature_dim, self.win, self._W)
+                self.features[:, :, y0 : min(y1, H), :] = tiles[:, :, k0:k1, :W]
         return self.features[0], self.features[1]

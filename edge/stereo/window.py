@@ -99,9 +99,16 @@ def plan_window(
 
 
 @njit(cache=True, boundscheck=False)
-def _quantiles(disp, mask, d0, hist, q_lo, q_hi):  # pragma: no cover - compiled
+def _quantiles(disp, mask, d0, hist, q_lo, q_hi, gap, min_share):  # pragma: no cover
     """(lo, hi, n): the q_lo and q_hi quantiles (1 px bins from d0) of the finite
-    disparities where ``mask`` is set; hist int64 scratch, one bin per disparity."""
+    disparities where ``mask`` is set, within the target's cluster; hist int64 scratch, one
+    bin per disparity.
+
+    The cluster: the histogram cut where ``gap`` or more bins in a row are (nearly) empty,
+    the nearest part (highest disparities) that holds ``min_share`` of the pixels; no part
+    does: all of them. A mask's false positives on the background behind the target (on
+    the sim rig 20-60 % of the mask, at the background's disparity) fall in a far cluster
+    and so stay out of the band."""
     hist[:] = 0
     nb = hist.shape[0]
     H, W = disp.shape
@@ -115,32 +122,64 @@ def _quantiles(disp, mask, d0, hist, q_lo, q_hi):  # pragma: no cover - compiled
                 n += 1
     if n == 0:
         return 0, 0, 0
+    empty = max(1, n // 1000)  # a bin with fewer pixels than this counts as empty
+    c_lo, c_hi, c_n = 0, nb - 1, n  # the chosen part: all bins, unless a near part qualifies
+    b = nb - 1
+    while b >= 0:  # parts from the near end (high disparities) down
+        while b >= 0 and hist[b] < empty:
+            b -= 1
+        if b < 0:
+            break
+        hi_b, cnt, run = b, 0, 0
+        lo_b = b
+        while b >= 0 and run < gap:
+            if hist[b] < empty:
+                run += 1
+            else:
+                run = 0
+                lo_b = b
+            cnt += hist[b]
+            b -= 1
+        if cnt >= min_share * n:
+            c_lo, c_hi, c_n = lo_b, hi_b, 0
+            for k in range(lo_b, hi_b + 1):
+                c_n += hist[k]
+            break
     lo = hi = -1
     acc = 0
-    for b in range(nb):
-        acc += hist[b]
-        if lo < 0 and acc > q_lo * n:
-            lo = b
-        if hi < 0 and acc >= q_hi * n:
-            hi = b
+    for k in range(c_lo, c_hi + 1):
+        acc += hist[k]
+        if lo < 0 and acc > q_lo * c_n:
+            lo = k
+        if hi < 0 and acc >= q_hi * c_n:
+            hi = k
             break
-    return lo, max(hi, lo), n
+    return lo, max(hi, lo), c_n
 
 
 class TargetBand:
     """The target's disparity band for the next frame, from the frames before (feedback).
 
     full: the configured range (absolute, inclusive); margin px added on each side of the
-    measured 2..98 % quantiles; a frame with fewer than ``min_pixels`` valid target pixels
-    resets to None (the full range), as does ``reset``. A measured edge within 1 px of the
-    band it was measured in grows by another margin (the target moves along the band)."""
+    measured 2..98 % quantiles of the target's cluster of disparities (``_quantiles``: parts
+    of the mask's histogram ``gap`` px apart; the nearest with ``min_share`` of the valid
+    pixels); a frame with fewer than ``min_pixels`` valid target pixels resets to None (the
+    full range), as does ``reset``. A measured edge within 1 px of the band it was measured
+    in grows by another margin (the target moves along the band)."""
 
     def __init__(
-        self, full: tuple[int, int], margin: int = MARGIN_PX, min_pixels: int = 200
+        self,
+        full: tuple[int, int],
+        margin: int = MARGIN_PX,
+        min_pixels: int = 200,
+        gap: int = 8,
+        min_share: float = 0.25,
     ) -> None:
         self.full = (int(full[0]), int(full[1]))
         self.margin = int(margin)
         self.min_pixels = int(min_pixels)
+        self.gap = int(gap)
+        self.min_share = float(min_share)
         self._hist = np.zeros(self.full[1] - self.full[0] + 1, np.int64)
         self.band: tuple[int, int] | None = None
 
@@ -153,7 +192,9 @@ class TargetBand:
     def update(self, disp: np.ndarray, mask: np.ndarray) -> tuple[int, int] | None:
         """disp float32 (H, W) NaN invalid, mask uint8 (H, W) -> the next band (or None)."""
         used = self.current()
-        lo, hi, n = _quantiles(disp, mask, self.full[0], self._hist, 0.02, 0.98)
+        lo, hi, n = _quantiles(
+            disp, mask, self.full[0], self._hist, 0.02, 0.98, self.gap, self.min_share
+        )
         if n < self.min_pixels:
             self.band = None
             return None

@@ -189,3 +189,30 @@ def test_a_crop_equals_the_whole_image_halo_inside(
         assert np.abs(inner - a[:, iy0:iy1, ix0:ix1]).max() <= 1e-4
     with pytest.raises(ValueError, match="outside"):
         whole.crop(left, right, 0, 151, 0, 10)
+
+
+def _vm_rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        return next(int(ln.split()[1]) for ln in fh if ln.startswith("VmRSS")) / 1024
+
+
+def test_windows_of_any_size_after_the_warm_up_allocate_nothing_new() -> None:
+    """The shipped feature net at 480x640: after ``warm_up`` (the largest tile, once), 60
+    crops of random sizes (each in one of the fixed tile shapes) and whole frames leave the
+    process's RSS within 4 MB (ORT's arena for this net is ~85 MB: a crop that planned new
+    memory would show). The whole frame's output is the features buffer itself."""
+    ext = FeatureExtractor(load_model("mcnet11_trans2"), (480, 640), 480, SessionConfig(2))
+    assert ext.buffer_bytes < 2 * 16 * 480 * 640 * 4 + 4 * 2**20  # no second output buffer
+    left, right = _pair(480, 640)
+    ext.warm_up()
+    ext.crop(left, right, 0, 30, 0, 30)  # the packing kernel's code loaded
+    before = _vm_rss_mb()
+    rng = np.random.default_rng(0)
+    for k in range(60):
+        h, w = int(rng.integers(20, 481)), int(rng.integers(20, 641))
+        y0, x0 = int(rng.integers(0, 481 - h)), int(rng.integers(0, 641 - w))
+        fl, _ = ext.crop(left, right, y0, y0 + h, x0, x0 + w)
+        assert fl.shape == (16, h, w) and np.shares_memory(fl, ext.features)
+        if k % 20 == 0:
+            ext(left, right)
+    assert _vm_rss_mb() - before <= 4.0

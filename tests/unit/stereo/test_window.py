@@ -120,3 +120,21 @@ def test_a_bad_window_is_refused() -> None:
         m.compute(img, img, window=Window(0, 50, 0, 60, 0, 15))
     with pytest.raises(ValueError, match="disparities"):
         m.compute(img, img, window=Window(0, 40, 0, 60, 0, 16))
+
+
+def test_target_band_leaves_out_the_background_behind_a_noisy_mask() -> None:
+    """Half the mask on the background (d 14, as the U-Net's false positives on the sim rig):
+    the band is the target's (60-75) grown by the margin, not 6..83 as the quantiles of the
+    whole mask would give."""
+    band = TargetBand((0, 127), margin=8, min_pixels=10)
+    disp = np.full((50, 80), np.float32(14))
+    disp[10:40, 40:70] = np.linspace(60, 75, 30, dtype=np.float32)[None, :]
+    mask = _mask(50, 80, (5, 45, 5, 75))  # the target and as much background around it
+    assert band.update(disp, mask) == (52, 83)
+    # a lone near cluster under the share (a few bubbles in front) does not take the band
+    disp[5:8, 5:20] = np.float32(120)
+    assert band.update(disp, mask) == (52, 83)
+    # no part holds the share (one spread-out distribution): the quantiles of all of it
+    disp[:] = np.linspace(0, 100, 80, dtype=np.float32)[None, :]
+    lo, hi = band.update(disp, mask)
+    assert lo <= 8 and hi >= 92
