@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/runtime.py [--frames 300] [--cost cnn] [--model msnet1_trans]
                                        [--width 640 --height 480 --max-disp 128]
+                                       [--clip 60] [--opencv-frames 20]
                                        [--realtime] [--json OUT]
 
 Runs the real runtime in this process (sim source, the configured pipeline, the MCAP
@@ -10,7 +11,14 @@ recorder into a temporary folder) and reports: frames per second over the steady
 stage, the peak RSS (VmHWM) after 30 frames and after the last one (the fixed-memory claim:
 they should agree within a few MB), and the recorder's bytes per frame. By default the sim
 is pulled as fast as the pipeline takes frames (``realtime = false``), so the rate is the
-pipeline's; ``--realtime`` paces the camera at ``--fps`` as on a vehicle.
+pipeline's; ``--realtime`` paces the camera at ``--fps`` as on a vehicle. The sim plays a
+pre-rendered clip of ``--clip`` frames in a loop (``camera.sim.clip``; 0 renders every frame
+beside the pipeline, ~0.13 s of a core each), so the rate is the runtime's, not the renderer's.
+
+Beside it, in the same process and on the same clip frames: OpenCV StereoSGBM MODE_HH at the
+same size and range (``bench/speed.py``'s settings), ``--opencv-frames`` frames before the
+runtime's run and as many after it (the machine's load is bracketed), one thread as
+cv2.setNumThreads(2) gives it; its rate and the ratio ours / OpenCV.
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -47,6 +57,7 @@ def measure(args: argparse.Namespace) -> dict:
         "camera.sim.realtime": args.realtime,
         "camera.fps": args.fps,
         "recorder.fsync": "off",  # the pipeline's speed, not the disk's (BENCHMARKS: fsync)
+        "camera.sim.clip": args.clip,
     }
     if args.model:
         over["stereo.model"] = args.model
@@ -64,9 +75,12 @@ def measure(args: argparse.Namespace) -> dict:
             marks[n] = rss_mb()[1] or 0.0
 
     rt.on_frame.append(on_frame)
+    cv_times = opencv_hh(cfg, args, 0)
+    reset_peak_rss()  # the runtime's peak, not OpenCV's buffers (freed, unmapped)
     t0 = time.monotonic()
     s = rt.run(threading.Event())
     wall = time.monotonic() - t0
+    cv_times += opencv_hh(cfg, args, args.opencv_frames)
     steady = times[10:]
     fps = (len(steady) - 1) / (steady[-1] - steady[0]) if len(steady) > 2 else 0.0
     lat = {
@@ -75,6 +89,7 @@ def measure(args: argparse.Namespace) -> dict:
         if v
     }
     st = sink.status()
+    cv_s = statistics.median(cv_times) if cv_times else 0.0
     return {
         "config": over,
         "frames": s.frames_processed,
@@ -87,7 +102,63 @@ def measure(args: argparse.Namespace) -> dict:
         "bytes_per_frame": round(st["bytes"] / max(1, s.frames_recorded)),
         "faults": s.faults,
         "files": st["files"],
+        "opencv_hh": {
+            "frames": len(cv_times),
+            "ms_median": round(1e3 * cv_s, 1) if cv_times else None,
+            "fps": round(1 / cv_s, 3) if cv_times else None,
+            "ours_over_opencv_fps": round(fps * cv_s, 3) if cv_times else None,
+        },
     }
+
+
+def reset_peak_rss() -> None:
+    """VmHWM back to the current RSS (Linux's clear_refs "5"); nothing where unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        pass
+
+
+def opencv_hh(cfg: Config, args: argparse.Namespace, first: int) -> list[float]:
+    """Seconds per frame of OpenCV MODE_HH on ``args.opencv_frames`` of the sim's frames from
+    ``first`` (the clip's, when the run plays one, as the runtime sees them)."""
+    if args.opencv_frames < 1:
+        return []
+    import cv2
+
+    from bench.speed import build_opencv
+    from edge.eval.baselines import best_params
+    from edge.sim.rig import SimRig
+
+    sim = cfg.camera.sim
+    h, w = cfg.camera.height, cfg.camera.width
+    params = dict(
+        seed=sim.seed, fps=cfg.camera.fps, kind=sim.target, bubbles=sim.bubbles,
+        depth_range_m=(sim.depth_min_m, sim.depth_max_m), backgrounds=sim.backgrounds or None,
+        baseline_m=sim.baseline_m,
+    )  # fmt: skip
+    rig = SimRig((h, w), **params)  # type: ignore[arg-type]
+    frames = []
+    if sim.clip:
+        from edge.sim.clip import Clip
+
+        clip = Clip.open_or_render(rig, sim.clip, params)
+        for i in range(first, first + args.opencv_frames):
+            frames.append(tuple(np.ascontiguousarray(v) for v in clip.pair(i % clip.frames)))
+    else:
+        for i in range(first, first + args.opencv_frames):
+            f = rig.frame(i)
+            frames.append((f.left, f.right))
+    cv2.setNumThreads(cfg.stereo.threads)
+    sgbm = build_opencv("hh", best_params("hh"), cfg.stereo.max_disp)
+    sgbm.compute(*frames[0])  # warm-up
+    out = []
+    for left, right in frames:
+        t = time.perf_counter()
+        sgbm.compute(left, right)
+        out.append(time.perf_counter() - t)
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -103,6 +174,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--max-disp", type=int, default=128)
     ap.add_argument("--realtime", action="store_true")
     ap.add_argument("--fps", type=float, default=2.0)
+    ap.add_argument("--clip", type=int, default=60, help="camera.sim.clip (0: render live)")
+    ap.add_argument("--opencv-frames", type=int, default=20,
+                    help="OpenCV MODE_HH frames before and after the run (0: none)")  # fmt: skip
     ap.add_argument("--json", type=Path, default=RESULTS / "runtime.json")
     args = ap.parse_args(argv)
     load = load_average()
@@ -121,6 +195,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("  latency (median) " + ", ".join(f"{k} {v} ms" for k, v in lat.items()))
     print(f"  peak RSS         {res['peak_rss_mb_at']} MB (after N frames)")
     print(f"  recorded         {res['bytes_per_frame'] / 1e6:.2f} MB per frame")
+    cv = res["opencv_hh"]
+    if cv["frames"]:
+        print(
+            f"  OpenCV MODE_HH   {cv['fps']:.2f} frames/s ({cv['ms_median']} ms median, "
+            f"{cv['frames']} frames); ours / OpenCV {cv['ours_over_opencv_fps']:.2f}x"
+        )
     return 0
 
 

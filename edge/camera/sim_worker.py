@@ -38,16 +38,20 @@ def _ignore_group_signals() -> None:
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _GROUP_SIGNALS)
 
 
-def _main(conn: Connection, shm_name: str, size: tuple[int, int], kwargs: dict[str, Any]) -> None:
+def _main(
+    conn: Connection, shm_name: str, size: tuple[int, int], kwargs: dict[str, Any], clip: int
+) -> None:
     _ignore_group_signals()
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
+        from edge.sim.clip import Clip
         from edge.sim.rig import SimRig
 
         h, w = size
         views = np.ndarray((2, h, w), np.uint8, buffer=shm.buf)
         try:
             rig = SimRig(size, **kwargs)
+            played = Clip.open_or_render(rig, clip, kwargs) if clip else None
         except Exception as exc:  # reported to the parent as a SourceError
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
             return
@@ -59,11 +63,17 @@ def _main(conn: Connection, shm_name: str, size: tuple[int, int], kwargs: dict[s
                 return
             if i is None:
                 return
-            f = rig.frame(int(i))
-            views[0] = f.left
-            views[1] = f.right
+            if played is not None:  # the clip, looped: frame i is clip frame i mod N
+                k = int(i) % played.frames
+                views[0], views[1] = played.pair(k)
+                z = float(played.depth_m[k])
+            else:
+                f = rig.frame(int(i))
+                views[0] = f.left
+                views[1] = f.right
+                z = rig.pose(int(i))[2]
             try:
-                conn.send(("frame", rig.pose(int(i))[2]))
+                conn.send(("frame", z))
             except OSError:  # the parent went away while this frame rendered
                 return
     finally:
@@ -72,10 +82,18 @@ def _main(conn: Connection, shm_name: str, size: tuple[int, int], kwargs: dict[s
 
 
 class SimWorker:
-    """``render(i, left, right) -> target depth (m)``; ``close()`` ends the child."""
+    """``render(i, left, right) -> target depth (m)``; ``close()`` ends the child.
+
+    ``clip`` > 0: the child plays the rig's first ``clip`` frames in a loop, pre-rendered
+    once (``edge.sim.clip``: cached on disk, so only the first run renders them; the start
+    waits for that), instead of rendering every frame beside the pipeline."""
 
     def __init__(
-        self, size: tuple[int, int], kwargs: dict[str, Any], start_timeout_s: float = 120.0
+        self,
+        size: tuple[int, int],
+        kwargs: dict[str, Any],
+        start_timeout_s: float = 120.0,
+        clip: int = 0,
     ):
         h, w = size
         self.size = (h, w)
@@ -84,7 +102,7 @@ class SimWorker:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(
-            target=_main, args=(child, self._shm.name, self.size, kwargs), daemon=True,
+            target=_main, args=(child, self._shm.name, self.size, kwargs, clip), daemon=True,
             name="auv-edge-sim",
         )  # fmt: skip
         # the child inherits the blocked mask across spawn's exec (see the module docstring);
@@ -95,6 +113,8 @@ class SimWorker:
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
         child.close()
+        # a clip to render first: ~0.15 s a 640x480 frame on one core (a loaded one: more)
+        start_timeout_s += 0.5 * clip * h * w / (480 * 640)
         try:
             kind, value = self._recv(start_timeout_s)
         except BaseException:

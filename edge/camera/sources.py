@@ -58,7 +58,9 @@ class SimSource:
     falls behind); otherwise every frame is delivered as fast as it is taken, so a run is
     deterministic. ``frames``: stop after this many (None: endless). ``process``: render in
     a child process (edge.camera.sim_worker; the default, as a camera is a device of its
-    own), else in this one.
+    own), else in this one. ``clip`` > 0 (with ``process``): the rig's first ``clip`` frames
+    pre-rendered once and played in a loop (frame i shows clip frame i mod clip; the
+    timestamps keep counting), so the renderer takes no core from the pipeline.
     """
 
     name = "sim"
@@ -79,6 +81,7 @@ class SimSource:
         frames: int | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
         process: bool = True,
+        clip: int = 0,
     ) -> None:
         self.size = (int(size[0]), int(size[1]))
         self.fps = float(fps)
@@ -90,12 +93,15 @@ class SimSource:
             backgrounds=backgrounds or None, baseline_m=baseline_m,
         )  # fmt: skip
         self._kwargs = kwargs
+        if clip and not process:
+            raise ValueError("a pre-rendered clip is played by the simulator process")
+        self.clip = int(clip)
         self.rig = None
         self.worker = None
         if process:
             from edge.camera.sim_worker import SimWorker
 
-            self.worker = SimWorker(self.size, kwargs)
+            self.worker = SimWorker(self.size, kwargs, clip=self.clip)
             focal = self.worker.focal_px
         else:
             from edge.sim.rig import SimRig
@@ -112,7 +118,7 @@ class SimSource:
         if self.worker is None and self.rig is None:
             from edge.camera.sim_worker import SimWorker
 
-            self.worker = SimWorker(self.size, self._kwargs)
+            self.worker = SimWorker(self.size, self._kwargs, clip=self.clip)
         self._next = 0
         self._t0 = time.monotonic()
         self._stamp0 = self._clock_ns()

@@ -64,6 +64,10 @@ class SimConfig:
     )
     baseline_m: float = 0.1
     realtime: bool = True  # pace frames at camera.fps; False: as fast as the pipeline takes them
+    # > 0: play the first `clip` frames in a loop, pre-rendered once (cached in
+    # ~/.cache/auv-edge/sim), so rendering (~0.13 s a 640x480 frame) takes no core from the
+    # pipeline: the demo and bench/runtime.py show the runtime's speed, not the renderer's
+    clip: int = 0
 
     def __post_init__(self) -> None:
         _choice("camera.sim.target", self.target, ("fish", "diver"))
@@ -71,6 +75,7 @@ class SimConfig:
         _range("camera.sim.depth_min_m", self.depth_min_m, 0.3, 10.0)
         _range("camera.sim.depth_max_m", self.depth_max_m, self.depth_min_m, 10.0)
         _range("camera.sim.baseline_m", self.baseline_m, 0.01, 1.0)
+        _range("camera.sim.clip", self.clip, 0, 3600)
 
 
 @dataclass(frozen=True, slots=True)

@@ -145,6 +145,7 @@ def open_source(cfg: Config, frames: int | None = None) -> StereoSource:
             baseline_m=s.baseline_m,
             realtime=s.realtime,
             frames=None if s.realtime else frames,
+            clip=s.clip,
         )
     if cam.source == "files":
         from edge.camera.sources import FilesSource
