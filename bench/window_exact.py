@@ -114,7 +114,8 @@ def run(args: argparse.Namespace) -> list[dict[str, object]]:
             print(
                 f"{sc.name:28s} {cond:9s} window {r['window_share']:.2f} of the frame, "
                 f"bad-2 whole {r['bad2_whole']:.2f} window {r['bad2_window']:.2f} %, "
-                f"max |diff| {r['max_abs_diff_px']:.2g} px, valid differ {r['valid_pixels_differ']}",
+                f"max |diff| {r['max_abs_diff_px']:.2g} px, "
+                f"valid differ {r['valid_pixels_differ']}",
                 flush=True,
             )
     return rows

@@ -68,12 +68,15 @@ def plan_windows(height: int, win: int, halo: int, align: int) -> list[tuple[int
     return out
 
 
-@njit(cache=True, boundscheck=False)
+# not cached on disk: edge.stereo's Numba cache is keyed by edge/stereo's sources only, so
+# a cached copy of this kernel would outlive an edit of it; compiled at warm_up (~0.3 s)
+@njit(cache=False, boundscheck=False)
 def _pack_in_place(buf, F, tr, tc, oy, ox, h, w):  # pragma: no cover - compiled
     """Rows oy..oy+h-1, columns ox..ox+w-1 of the (F, tr, tc) array at the start of the flat
-    ``buf`` -> (F, h, w) at its start, in place. Every destination index is at most its
-    source index (h <= tr, w <= tc) and indices are written in increasing order, so no
-    source element is overwritten before it is read."""
+    ``buf`` -> (F, h, w) at its start, in place (numpy would copy the overlapping source
+    first). Every destination index is at most its source index (h <= tr, w <= tc) and
+    indices are written in increasing order, so no source element is overwritten before it
+    is read."""
     k = 0
     for f in range(F):
         for y in range(h):
@@ -139,8 +142,8 @@ class FeatureExtractor:
         outp = self.session.get_outputs()[0].name
         self.windows_run = 0  # windows computed in the last call
         self._io = [self._bind(inp, outp, v, (self.win, self._W), self._out) for v in range(2)]
-        # target windows (``crop``): a few fixed tile shapes, each bound once to packed views
-        # of the same buffers (ORT plans memory per shape: a window of any size reuses one)
+        # target windows (``crop``): fixed tile shapes (TILE_FRACTIONS), each bound once to
+        # packed views of the same buffers
         tr = sorted({min(self.win, -(-int(self._H * f) // a) * a) for f in TILE_FRACTIONS})
         tc = sorted({min(self._W, -(-int(self._W * f) // a) * a) for f in TILE_FRACTIONS})
         self.tile_shapes = [(r, c) for r in tr for c in tc]
@@ -170,6 +173,8 @@ class FeatureExtractor:
         big = max(self.tile_shapes, key=lambda t: t[0] * t[1])
         for io in self._tiles[big]:
             self.session.run_with_iobinding(io)
+        F = self.feature_dim
+        _pack_in_place(self._store[0], F, big[0], big[1], 0, 0, 1, 1)  # compiled now
 
     def tile_for(self, rows: int, cols: int) -> tuple[int, int] | None:
         """The smallest fixed tile that holds a (rows, cols) crop at an aligned start, or None
