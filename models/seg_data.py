@@ -163,6 +163,88 @@ def render_set(
     return SegSet(images, masks, tuple(f"sim[{seed},{offset + i}]" for i in range(n)))
 
 
+COMPOSITE_SEED_OFFSET = 2_000_000  # composite frames use seeds [seed, 2_000_000 + i]
+
+
+def composite_set(
+    lib: BackgroundLibrary,
+    cutouts: Sequence[Cutout],
+    n: int,
+    seed: int,
+    size: tuple[int, int],
+    *,
+    negative_p: float = 0.15,
+) -> SegSet:
+    """``n`` real-looking frames of ``size`` = (H, W): real cut-outs pasted straight on crops
+    of real photos (no render: no pattern, caustics or bubbles, the look of a SUIM photo).
+
+    Frame i (seeds [seed, COMPOSITE_SEED_OFFSET + i]): a random crop (55-100 % of the
+    shorter side, mirrored at p 0.5, blur sigma 0-1 px) of a photo of ``lib``; with
+    probability ``negative_p`` nothing else (a hard negative: a clean photo is all
+    background), else 1-3 cut-outs, each at the photo's scale x 0.5-2 (log-uniform), rotated
+    +-30 deg, mirrored at p 0.5, its colour jittered (gain 0.7-1.3 per channel, gamma
+    0.7-1.4) and hazed toward the background's mean colour (0-40 %), centred anywhere from 5 %
+    before the frame's edges to 5 % beyond them (so some are cut by the frame's edge). Later
+    cut-outs cover earlier ones; the mask is every pasted alpha >= 0.5.
+    """
+    if not cutouts:
+        raise ValueError("composite_set needs at least one cut-out")
+    if not 0.0 <= negative_p <= 1.0:
+        raise ValueError(f"need 0 <= negative_p <= 1, got {negative_p!r}")
+    h, w = size
+    images, masks = np.zeros((n, h, w), np.uint8), np.zeros((n, h, w), np.uint8)
+    for i in range(n):
+        rng = np.random.default_rng([seed, COMPOSITE_SEED_OFFSET + i])
+        img = lib.image(int(rng.integers(len(lib)))).astype(np.float32) * np.float32(1 / 255)
+        ih, iw = img.shape[:2]
+        ch = min(ih, iw * h / w) * rng.uniform(0.55, 1.0)
+        cw = ch * w / h
+        x0, y0 = int(rng.uniform(0, iw - cw + 1)), int(rng.uniform(0, ih - ch + 1))
+        crop = img[y0 : y0 + int(ch), x0 : x0 + int(cw)]
+        frame = cv2.resize(crop, (w, h), interpolation=cv2.INTER_AREA)
+        if rng.random() < 0.5:
+            frame = np.ascontiguousarray(frame[:, ::-1])
+        blur = rng.uniform(0.0, 1.0)
+        if blur > 0.3:
+            frame = cv2.GaussianBlur(frame, (0, 0), blur)
+        mask = np.zeros((h, w), bool)
+        if rng.random() >= negative_p:
+            mean = frame.reshape(-1, 3).mean(0)
+            for _ in range(int(rng.choice([1, 2, 3], p=[0.6, 0.3, 0.1]))):
+                cut = cutouts[int(rng.integers(len(cutouts)))]
+                colour, alpha = _place(cut, (h, w), rng)
+                colour = np.clip(colour * rng.uniform(0.7, 1.3, 3).astype(np.float32), 0, 1)
+                colour = colour ** np.float32(rng.uniform(0.7, 1.4))
+                haze = np.float32(rng.uniform(0.0, 0.4))
+                colour = colour * (1 - haze) + mean * haze
+                a = alpha[..., None]
+                frame = frame * (1 - a) + colour * a
+                mask |= alpha >= 0.5
+        images[i] = to_grey(np.clip(np.rint(frame * 255), 0, 255).astype(np.uint8))
+        masks[i] = mask
+    return SegSet(images, masks, tuple(f"comp[{seed},{i}]" for i in range(n)))
+
+
+def _place(
+    cut: Cutout, size: tuple[int, int], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cut-out warped onto an (H, W) frame (see :func:`composite_set`) -> colour float32
+    (H, W, 3), alpha float32 (H, W)."""
+    h, w = size
+    ch, cw = cut.alpha.shape
+    scale = min(h, w) / min(cut.source_hw) * math.exp(rng.uniform(-0.7, 0.7))
+    m = np.asarray(
+        cv2.getRotationMatrix2D((cw / 2, ch / 2), rng.uniform(-30.0, 30.0), scale), np.float64
+    )
+    if rng.random() < 0.5:
+        m = m @ np.array([[-1.0, 0.0, cw - 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    centre = (rng.uniform(-0.05, 1.05) * w, rng.uniform(-0.05, 1.05) * h)
+    m[:, 2] += centre - m @ np.array([cw / 2, ch / 2, 1.0])
+    rgba = np.concatenate([cut.rgb, cut.alpha[..., None]], axis=2)
+    warped = cv2.warpAffine(rgba, m, (w, h), flags=cv2.INTER_LINEAR, borderValue=0.0)
+    return np.ascontiguousarray(warped[..., :3]), np.clip(warped[..., 3], 0.0, 1.0)
+
+
 def photometric(grey: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """uint8 (H, W) -> uint8 (H, W) with a random camera/water look: gamma 0.6-1.6,
     contrast 0.6-1.3 about the mean, brightness +-25, a linear illumination ramp (gain

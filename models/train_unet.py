@@ -46,6 +46,7 @@ from models.seg_data import (
     SegSet,
     augment,
     background_split,
+    composite_set,
     fit_size,
     load_suim,
     suim_cutouts,
@@ -219,6 +220,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
+    ap.add_argument("--composite", type=int, default=0, help="cut-outs-on-photos frames")
+    ap.add_argument("--composite-copies", type=int, default=1, help="augmented copies of each")
+    ap.add_argument("--negative-p", type=float, default=0.15, help="composites with no target")
     ap.add_argument("--backgrounds", type=Path, default=None, help="folder of underwater photos")
     args = ap.parse_args(argv)
     for i, fold in enumerate(args.fold):
@@ -273,11 +277,30 @@ def run(args: argparse.Namespace, fold: str, out: Path, argv: Sequence[str] | No
             np.concatenate([data.masks, photos.masks]),
             data.names + photos.names,
         )
+    if cuts and args.composite > 0:
+        comp = augment(
+            composite_set(
+                train_lib, cuts, args.composite, args.seed, size, negative_p=args.negative_p
+            ),
+            args.composite_copies,
+            np.random.default_rng([args.seed, 9]),
+            photo=args.photometric,
+        )
+        data = SegSet(
+            np.concatenate([data.images, comp.images]),
+            np.concatenate([data.masks, comp.masks]),
+            data.names + comp.names,
+        )
     per_scale = [resize_set(data, hw) for hw in scales]
     val = validation_set(old_val_lib, args.val_frames, args.seed, size)
     val_cut = (
         validation_set(val_lib, args.val_frames, args.seed, size, cutouts=held_cuts)
         if held_cuts
+        else None
+    )
+    val_comp = (
+        composite_set(val_lib, cuts, args.val_frames, args.seed + 1, size, negative_p=0.15)
+        if cuts
         else None
     )
     print(
@@ -313,6 +336,8 @@ def run(args: argparse.Namespace, fold: str, out: Path, argv: Sequence[str] | No
     }
     if val_cut is not None:
         validation["synthetic_held_out_cutouts"] = _iou_at(model, val_cut, eval_scales)
+    if val_comp is not None:  # the trained fold's cut-outs over the validation photos
+        validation["composite_validation"] = _iou_at(model, val_comp, eval_scales)
     try:
         if held:
             validation["suim_held_out"] = _iou_at(

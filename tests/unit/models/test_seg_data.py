@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 import torch
 
+from edge.formats.images import write_image
+from edge.sim.frames import BackgroundLibrary
+from edge.sim.targets import Cutout
 from models.seg_data import (
     PHOTOS_WITH_TARGETS,
     SUIM_FOLDS,
@@ -17,6 +20,7 @@ from models.seg_data import (
     SegSet,
     augment,
     background_split,
+    composite_set,
     load_suim,
     photometric,
     suim_cutouts,
@@ -107,3 +111,35 @@ def test_multi_scale_training_with_dice_and_evaluation_at_an_input_size() -> Non
     assert small["iou_pooled"] > 0.3
     with pytest.raises(ValueError, match="same frames"):
         train(net, [big, _squares(4, 32, 48)], seconds=1.0, max_steps=1)
+
+
+def _dark_photos(tmp_path: Path, n: int = 3) -> BackgroundLibrary:
+    rng = np.random.default_rng(5)
+    paths = []
+    for i in range(n):
+        img = cv2.GaussianBlur(rng.integers(0, 60, (120, 160, 3)).astype(np.uint8), (0, 0), 1.5)
+        paths.append(tmp_path / f"bg{i}.png")
+        write_image(paths[-1], img)
+    return BackgroundLibrary(tmp_path, files=paths)
+
+
+def test_composites_paste_real_cutouts_on_photos_and_keep_clean_negatives(tmp_path: Path) -> None:
+    lib = _dark_photos(tmp_path)
+    yy, xx = np.mgrid[0:40, 0:60]
+    alpha = (((yy - 20) / 18.0) ** 2 + ((xx - 30) / 28.0) ** 2 <= 1).astype(np.float32)
+    cut = Cutout("fish", np.full((40, 60, 3), 0.9, np.float32), alpha, (120, 160), "disc")
+    data = composite_set(lib, [cut], 40, 0, (48, 64), negative_p=0.0)
+    assert data.images.shape == data.masks.shape == (40, 48, 64)
+    assert set(np.unique(data.masks)) <= {0, 1} and all(m.any() for m in data.masks)
+    on, off = data.masks == 1, data.masks == 0
+    assert data.images[on].mean() > data.images[off].mean() + 60  # the bright cut-out is there
+    edge = [m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any() for m in data.masks]
+    assert 0 < sum(edge) < 40  # some cut by the frame's edge, not all
+    again = composite_set(lib, [cut], 40, 0, (48, 64), negative_p=0.0)
+    np.testing.assert_array_equal(again.images, data.images)  # deterministic for a seed
+    other = composite_set(lib, [cut], 40, 1, (48, 64), negative_p=0.0)
+    assert not np.array_equal(other.images, data.images)
+    clean = composite_set(lib, [cut], 10, 0, (48, 64), negative_p=1.0)
+    assert not clean.masks.any() and clean.images.max() < 80  # only the dark photos
+    with pytest.raises(ValueError, match="cut-out"):
+        composite_set(lib, [], 1, 0, (48, 64))
