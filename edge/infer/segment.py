@@ -3,12 +3,15 @@
 The U-Net runs at one fixed input size (the card's ``input_hw``, a multiple of 16, or
 ``input_hw=`` to override it): the frame is shrunk to it (area interpolation), standardised
 as in training (the card's ``input_spec``), and the mask is scaled back (nearest) and dilated
-by ``dilate_px`` so the target's rim is still searched.
+by ``dilate_px`` so the target's rim is still searched. A pixel is target where its logit
+margin (logit1 - logit0) exceeds the card's ``target_margin`` (default 0: the argmax; a
+card sets another only where it was chosen on the model's training data).
 
 After each call two figures say how far to trust the mask (for the target window's
 fall-back to the whole frame): ``confidence``, the mean over the target's pixels (at the net's
-size, before dilation) of the winning class's softmax probability, in [0.5, 1] (0.0 when no
-pixel is target); and ``area``, the target's share of the frame in [0, 1] (same pixels).
+size, before dilation) of the target's softmax probability, in [0.5, 1] for a margin >= 0
+(0.0 when no pixel is target); and ``area``, the target's share of the frame in [0, 1]
+(same pixels).
 
 ``range_from_mask`` turns a mask into the (lo, hi) maps of ``StereoMatcher.compute``:
 inside the mask the target's disparity band, outside an empty range (no disparity: the
@@ -42,6 +45,10 @@ class Segmenter:
             raise ModelError(str(model.path), "card lacks input_hw") from exc
         if ih % 16 or iw % 16:
             raise ModelError(str(model.path), f"input_hw {ih}x{iw} is not a multiple of 16")
+        try:
+            self.margin = float(model.card.get("target_margin", 0.0))
+        except (TypeError, ValueError) as exc:
+            raise ModelError(str(model.path), "card's target_margin is not a number") from exc
         self.shape = (int(shape[0]), int(shape[1]))
         self.input_hw = (ih, iw)
         self.session = make_session(model, config)
@@ -80,7 +87,9 @@ class Segmenter:
         x -= m
         x *= 1.0 / max(s, 1.0)
         self.session.run_with_iobinding(self._io)
-        np.greater(self._out[0, 1], self._out[0, 0], out=self._mask_small, casting="unsafe")
+        m = self._margin
+        np.subtract(self._out[0, 1], self._out[0, 0], out=m)
+        np.greater(m, self.margin, out=self._mask_small, casting="unsafe")
         self._score(ih * iw)
         H, W = self.shape
         cv2.resize(self._mask_small, (W, H), dst=self.mask, interpolation=cv2.INTER_NEAREST)
@@ -89,8 +98,8 @@ class Segmenter:
         return self.mask
 
     def _score(self, pixels: int) -> None:
-        """confidence and area of the small mask: on target pixels the winner's probability
-        is sigmoid(logit1 - logit0); computed in the preallocated margin buffer."""
+        """confidence and area of the small mask: on target pixels the target's probability
+        is sigmoid(logit1 - logit0) (the margin buffer holds logit1 - logit0)."""
         on = self._mask_small.view(bool)
         n = int(np.count_nonzero(on))
         self.area = n / pixels
@@ -98,7 +107,7 @@ class Segmenter:
             self.confidence = 0.0
             return
         m = self._margin
-        np.subtract(self._out[0, 0], self._out[0, 1], out=m)  # -(logit1 - logit0)
+        np.negative(m, out=m)  # -(logit1 - logit0)
         np.minimum(m, 60.0, out=m)  # off-target pixels: no overflow in exp (not summed)
         np.exp(m, out=m)
         m += 1.0

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import onnxruntime as ort
 import pytest
 
+from edge.core.errors import ModelError
 from edge.infer.segment import Segmenter, range_from_mask
 from edge.infer.session import MODELS_DIR, SessionConfig, load_model
 from edge.stereo import StereoMatcher
@@ -70,3 +73,26 @@ def test_segmenter_reports_confidence_and_area_of_its_mask() -> None:
         assert seg.confidence == 0.0
     seg(np.zeros((120, 160), np.uint8))  # a flat frame: figures of that frame, no warning
     assert 0.0 <= seg.area <= 1.0 and (seg.confidence == 0.0 or seg.confidence >= 0.5)
+
+
+@pytest.mark.skipif(not (MODELS_DIR / "unet.onnx").is_file(), reason="models/unet.onnx absent")
+def test_the_cards_target_margin_sets_where_the_mask_starts() -> None:
+    model = load_model("unet")
+    grey = _frame()
+
+    def mask_at(margin: object) -> np.ndarray:
+        card = {**model.card, "target_margin": margin}
+        seg = Segmenter(
+            replace(model, card=card), (120, 160), SessionConfig(threads=1), dilate_px=0,
+            input_hw=(48, 64),
+        )  # fmt: skip
+        return seg(grey).copy()
+
+    argmax = Segmenter(model, (120, 160), SessionConfig(threads=1), dilate_px=0, input_hw=(48, 64))
+    np.testing.assert_array_equal(mask_at(0.0), argmax(grey))  # 0 is the argmax
+    loose, strict = mask_at(-3.0), mask_at(3.0)
+    assert np.all(strict <= mask_at(0.0)) and np.all(mask_at(0.0) <= loose)
+    assert loose.sum() > strict.sum()  # the margin moves the boundary
+    assert not mask_at(1e9).any() and mask_at(-1e9).all()
+    with pytest.raises(ModelError, match="target_margin"):
+        mask_at("wide")
