@@ -87,9 +87,8 @@ class Segmenter:
         x -= m
         x *= 1.0 / max(s, 1.0)
         self.session.run_with_iobinding(self._io)
-        m = self._margin
-        np.subtract(self._out[0, 1], self._out[0, 0], out=m)
-        np.greater(m, self.margin, out=self._mask_small, casting="unsafe")
+        np.subtract(self._out[0, 1], self._out[0, 0], out=self._margin)
+        np.greater(self._margin, self.margin, out=self._mask_small, casting="unsafe")
         self._score(ih * iw)
         H, W = self.shape
         cv2.resize(self._mask_small, (W, H), dst=self.mask, interpolation=cv2.INTER_NEAREST)
