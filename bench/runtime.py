@@ -112,7 +112,17 @@ def measure(args: argparse.Namespace) -> dict:
 
 
 def reset_peak_rss() -> None:
-    """VmHWM back to the current RSS (Linux's clear_refs "5"); nothing where unsupported."""
+    """OpenCV's freed heap back to the system (glibc's malloc_trim: its SGBM buffers would
+    stay in the RSS otherwise), then VmHWM back to the current RSS (Linux's clear_refs "5");
+    nothing where unsupported."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
     try:
         with open("/proc/self/clear_refs", "w") as fh:
             fh.write("5")
