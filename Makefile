@@ -14,8 +14,9 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# the sim's camera at 5 frames/s from a pre-rendered clip: the rate shown is the pipeline's
 demo: $(STAMP)
-	$(VENV)/bin/auv-edge run --frames 60
+	$(VENV)/bin/auv-edge run --frames 60 --set camera.sim.clip=60 --set camera.fps=5
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -24,7 +24,6 @@ import math
 
 import numpy as np
 import onnxruntime as ort
-from numba import njit
 
 from edge.core.errors import ModelError, ShapeMismatchError
 from edge.infer.session import ModelFile, SessionConfig, make_session
@@ -68,22 +67,32 @@ def plan_windows(height: int, win: int, halo: int, align: int) -> list[tuple[int
     return out
 
 
-# not cached on disk: edge.stereo's Numba cache is keyed by edge/stereo's sources only, so
-# a cached copy of this kernel would outlive an edit of it; compiled at warm_up (~0.3 s)
-@njit(cache=False, boundscheck=False)
-def _pack_in_place(buf, F, tr, tc, oy, ox, h, w):  # pragma: no cover - compiled
+def _pack_in_place(
+    buf: np.ndarray,
+    F: int,
+    tile: tuple[int, int],
+    oy: int,
+    ox: int,
+    h: int,
+    w: int,
+    scratch: np.ndarray,
+) -> np.ndarray:
     """Rows oy..oy+h-1, columns ox..ox+w-1 of the (F, tr, tc) array at the start of the flat
-    ``buf`` -> (F, h, w) at its start, in place (numpy would copy the overlapping source
-    first). Every destination index is at most its source index (h <= tr, w <= tc) and
-    indices are written in increasing order, so no source element is overwritten before it
-    is read."""
-    k = 0
+    ``buf`` -> (F, h, w) at its start, in place; returns that view. Channel f lands at or
+    before where it was read and ahead of every later channel's source, so channels go in
+    order; one that overlaps its own source passes through ``scratch`` (float32 >= tr * tc),
+    where numpy would allocate a copy of it."""
+    tr, tc = tile
     for f in range(F):
-        for y in range(h):
-            s = f * tr * tc + (y + oy) * tc + ox
-            for x in range(w):
-                buf[k] = buf[s + x]
-                k += 1
+        src = buf[f * tr * tc : (f + 1) * tr * tc].reshape(tr, tc)[oy : oy + h, ox : ox + w]
+        dst = buf[f * h * w : (f + 1) * h * w].reshape(h, w)
+        if (f + 1) * h * w > f * tr * tc + oy * tc + ox:  # the two overlap
+            tmp = scratch[: h * w].reshape(h, w)
+            np.copyto(tmp, src)
+            np.copyto(dst, tmp)
+        else:
+            np.copyto(dst, src)
+    return buf[: F * h * w].reshape(F, h, w)
 
 
 class FeatureExtractor:
@@ -133,6 +142,7 @@ class FeatureExtractor:
         # one buffer per view holds the features (F, H, W) and any tile's output (F, r, c)
         self._store = np.zeros((2, F * max(H * W, self.win * self._W)), np.float32)
         self.features = self._store[:, : F * H * W].reshape(2, F, H, W)
+        self._scratch = np.zeros(self.win * self._W, np.float32)  # one channel of a tile
         # the whole frame in several windows, or padded, needs its own output tile
         self._direct = len(self.windows) == 1 and (self.win, self._W) == (H, W)
         self._out = (
@@ -173,8 +183,6 @@ class FeatureExtractor:
         big = max(self.tile_shapes, key=lambda t: t[0] * t[1])
         for io in self._tiles[big]:
             self.session.run_with_iobinding(io)
-        F = self.feature_dim
-        _pack_in_place(self._store[0], F, big[0], big[1], 0, 0, 1, 1)  # compiled now
 
     def tile_for(self, rows: int, cols: int) -> tuple[int, int] | None:
         """The smallest fixed tile that holds a (rows, cols) crop at an aligned start, or None
@@ -216,8 +224,9 @@ class FeatureExtractor:
         for io in self._tiles[tile]:
             self.session.run_with_iobinding(io)
         for v in range(2):
-            _pack_in_place(self._store[v], F, tr, tc, y0 - ty, x0 - tx, h, w)
-            out.append(self._store[v][: F * h * w].reshape(F, h, w))
+            out.append(
+                _pack_in_place(self._store[v], F, tile, y0 - ty, x0 - tx, h, w, self._scratch)
+            )
         self.windows_run = 1
         return out[0], out[1]
 
@@ -236,7 +245,7 @@ class FeatureExtractor:
     @property
     def buffer_bytes(self) -> int:
         own_out = 0 if self._direct else self._out.nbytes
-        return self._in.nbytes + self._store.nbytes + own_out
+        return self._in.nbytes + self._store.nbytes + own_out + self._scratch.nbytes
 
     def _fill(self, view: int, img: np.ndarray, start: int) -> None:
         H, W = self.shape
