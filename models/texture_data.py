@@ -14,6 +14,9 @@ Two kinds of pair, grey uint8 (H, W) (ITU-R 601 luma, the runtime's stereo image
   models.seg_data.background_split; SUIM test samples only for the final check) or on the
   left view of a stereo scene (../shared/data/stereo, models.stereo_data's split).
 
+Pattern pairs also carry the rendered target mask (the pattern only falls on the targets:
+the background is beyond the projector's reach), so a score can be taken over those pixels.
+
 Held-out frames use seeds ``[seed, 1_000_000 + i]`` over the held-out photos; training frames
 ``[seed, i]`` over the training photos: the two never share a frame.
 """
@@ -28,7 +31,7 @@ import cv2
 import numpy as np
 
 from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles
-from edge.sim.frames import DEFAULT_BACKGROUNDS, BackgroundLibrary, render_frame
+from edge.sim.frames import DEFAULT_BACKGROUNDS, BackgroundLibrary, SimFrame, render_frame
 
 VAL_OFFSET = 1_000_000
 # the projector matters at close range (its light fades with the square of the distance):
@@ -39,28 +42,34 @@ SUIM = DEFAULT_BACKGROUNDS / "suim_test_samples" / "images"
 
 @dataclass
 class PairSet:
-    """inputs, targets: uint8 (N, H, W); names: one per pair; kinds: "pattern" | "bubbles"."""
+    """inputs, targets: uint8 (N, H, W); names: one per pair; kinds: "pattern" | "bubbles";
+    masks: uint8 (N, H, W) 0/1 target pixels (edge.sim's mask), None where a set has none."""
 
     inputs: np.ndarray
     targets: np.ndarray
     names: tuple[str, ...]
     kinds: tuple[str, ...]
+    masks: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.inputs)
 
     def select(self, kind: str) -> PairSet:
         idx = [i for i, k in enumerate(self.kinds) if k == kind]
+        masks = None if self.masks is None else self.masks[idx]
         return PairSet(self.inputs[idx], self.targets[idx], tuple(self.names[i] for i in idx),
-                       tuple(self.kinds[i] for i in idx))  # fmt: skip
+                       tuple(self.kinds[i] for i in idx), masks)  # fmt: skip
 
 
 def concat(sets: Sequence[PairSet]) -> PairSet:
+    """One set of all pairs; masks kept only if every set has them."""
+    masks = [s.masks for s in sets]
     return PairSet(
         np.concatenate([s.inputs for s in sets]),
         np.concatenate([s.targets for s in sets]),
         tuple(n for s in sets for n in s.names),
         tuple(k for s in sets for k in s.kinds),
+        None if any(m is None for m in masks) else np.concatenate(masks),  # type: ignore[arg-type]
     )
 
 
@@ -75,17 +84,18 @@ def match_brightness(clean: np.ndarray, lit: np.ndarray, sigma: float = 4.0) -> 
 
 def pattern_pair(
     lib: BackgroundLibrary, seed: Sequence[int], size: tuple[int, int]
-) -> tuple[np.ndarray, np.ndarray]:
-    """(pattern-lit input, matched clean target) of one frame, see the module docstring."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pattern-lit input, matched clean target, 0/1 target mask), each uint8 (H, W), of one
+    frame, see the module docstring. Both renders draw the same targets, so one mask."""
 
-    def draw(projector: bool, noise: float) -> np.ndarray:
+    def draw(projector: bool, noise: float) -> SimFrame:
         return render_frame(
             np.random.default_rng(list(seed)), size, backgrounds=lib, bubbles=None,
             depth_range_m=DEPTH_RANGE_M, noise_sigma=noise, projector=projector,
-        ).left  # fmt: skip
+        )  # fmt: skip
 
     lit, off = draw(True, 1.0), draw(False, 0.0)
-    return lit, match_brightness(off, lit)
+    return lit.left, match_brightness(off.left, lit.left), lit.mask
 
 
 def pattern_set(lib: BackgroundLibrary, n: int, seed: int, size: tuple[int, int],
@@ -94,6 +104,7 @@ def pattern_set(lib: BackgroundLibrary, n: int, seed: int, size: tuple[int, int]
     return PairSet(
         np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs]),
         tuple(f"pattern[{seed},{offset + i}]" for i in range(n)), ("pattern",) * n,
+        np.stack([p[2] for p in pairs]),
     )  # fmt: skip
 
 

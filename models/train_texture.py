@@ -5,6 +5,7 @@
     .venv/bin/python -m models.train_texture --mode supervised --out models/texture.onnx
         [--minutes 12] [--frames 120] [--threads 1] [--seed 0]
     .venv/bin/python -m models.train_texture --mode unsupervised --out models/texture_unsup.onnx
+    .venv/bin/python -m models.train_texture --evaluate models/texture.onnx [--threads 1]
 
 Data (models.texture_data), grey 240 x 320, random 64 x 64 crops with flips:
 
@@ -21,12 +22,16 @@ Validation (never trained on): ``--val-frames`` pattern pairs with seeds
 ``[seed, 1000000 + i]`` over the held-out photos; bubbles over the held-out photos and over
 the SUIM test photos. PSNR / SSIM of the input, of the classical baseline
 (models.texture_eval.classical_restore) and of the net against the clean image.
+Pattern pairs are also scored over the target pixels only (``target_psnr_db``): the pattern
+falls on the targets alone (2-22 % of a frame), so the whole-frame PSNR hides most of it.
 Runs on ``--threads`` torch threads; prints progress; writes ``<out>`` and its ``.json``.
+``--evaluate MODEL.onnx`` prints the same validation of an exported remover and trains nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import shlex
 import sys
@@ -76,17 +81,36 @@ def restore(model: TextureNet, images: np.ndarray, batch: int = 4) -> np.ndarray
     return np.concatenate(out)
 
 
-def scores(data: PairSet, model: TextureNet | None) -> dict[str, Any]:
-    """Mean PSNR (dB) and SSIM of input, classical baseline and net against the targets."""
+def target_psnr(est: np.ndarray, ref: np.ndarray, mask: np.ndarray) -> float | None:
+    """PSNR (dB) of uint8 (H, W) ``est`` against ``ref`` over the pixels where ``mask`` is
+    non-zero; None if there are none (a frame without targets)."""
+    on = mask.astype(bool)
+    if not on.any():
+        return None
+    mse = float(np.mean((est[on].astype(np.float64) - ref[on].astype(np.float64)) ** 2))
+    return float("inf") if mse == 0 else 10.0 * math.log10(255.0**2 / mse)
+
+
+def scores(data: PairSet, restorer: Callable[[np.ndarray], np.ndarray] | None) -> dict[str, Any]:
+    """Mean PSNR (dB) and SSIM of input, classical baseline and net (``restorer``: uint8
+    (N, H, W) -> uint8 (N, H, W)) against the targets. Sets with masks also get the mean PSNR
+    over the target pixels (``target_psnr_db``, frames with targets only)."""
     rows: dict[str, list[tuple[float, float]]] = {"input": [], "classical": [], "net": []}
-    net = restore(model, data.inputs) if model is not None else None
+    on_target: dict[str, list[float]] = {k: [] for k in rows}
+    net = restorer(data.inputs) if restorer is not None else None
     for i, (x, y) in enumerate(zip(data.inputs, data.targets, strict=True)):
-        rows["input"].append((psnr(x, y), ssim(x, y)))
-        c = classical_restore(x)
-        rows["classical"].append((psnr(c, y), ssim(c, y)))
+        made = {"input": x, "classical": classical_restore(x)}
         if net is not None:
-            rows["net"].append((psnr(net[i], y), ssim(net[i], y)))
+            made["net"] = net[i]
+        for k, v in made.items():
+            rows[k].append((psnr(v, y), ssim(v, y)))
+            t = target_psnr(v, y, data.masks[i]) if data.masks is not None else None
+            if t is not None:
+                on_target[k].append(t)
     out: dict[str, Any] = {"images": len(data)}
+    if data.masks is not None:
+        out["target_images"] = len(on_target["input"])
+        out["target_share"] = round(float(data.masks.astype(bool).mean()), 4)
     for k, v in rows.items():
         if v:
             a = np.asarray(v)
@@ -94,7 +118,27 @@ def scores(data: PairSet, model: TextureNet | None) -> dict[str, Any]:
                 "psnr_db": round(float(a[:, 0].mean()), 2),
                 "ssim": round(float(a[:, 1].mean()), 4),
             }
+            if on_target[k]:
+                out[k]["target_psnr_db"] = round(float(np.mean(on_target[k])), 2)
     return out
+
+
+def onnx_restorer(path: Path, threads: int) -> Callable[[np.ndarray], np.ndarray]:
+    """An exported remover (input ``image``, see its card) as uint8 (N, H, W) -> uint8."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = opts.inter_op_num_threads = threads
+    sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+    def run(images: np.ndarray, batch: int = 4) -> np.ndarray:
+        out = []
+        for i in range(0, len(images), batch):
+            (y,) = sess.run(None, {"image": to_tensor(images[i : i + batch]).numpy()})
+            out.append(np.clip(np.rint(y[:, 0] * 255.0), 0, 255).astype(np.uint8))
+        return np.concatenate(out)
+
+    return run
 
 
 def crops(data: PairSet, n: int, crop: int, gen: np.random.Generator) -> tuple[torch.Tensor, ...]:
@@ -156,8 +200,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m models.train_texture", description=__doc__.split("\n")[0]
     )
-    ap.add_argument("--mode", choices=("supervised", "unsupervised"), required=True)
-    ap.add_argument("--out", type=Path, required=True, help="output .onnx path")
+    ap.add_argument("--mode", choices=("supervised", "unsupervised"), default="supervised")
+    ap.add_argument("--out", type=Path, help="output .onnx path (needed unless --evaluate)")
+    ap.add_argument("--evaluate", type=Path, default=None, help="score this .onnx; no training")
     ap.add_argument("--minutes", type=float, default=12.0, help="training time budget")
     ap.add_argument("--max-steps", type=int, default=None, help="step budget (deterministic)")
     ap.add_argument("--frames", type=int, default=120, help="rendered pattern pairs")
@@ -170,19 +215,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    if args.out is None and args.evaluate is None:
+        ap.error("--out is required unless --evaluate")
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     gen = np.random.default_rng(args.seed)
 
     t0 = time.monotonic()
     train_lib, val_lib = background_split()
+    val_pattern = pattern_set(val_lib, args.val_frames, args.seed, SIZE, offset=VAL_OFFSET)
+    val_bubbles = photo_bubble_set(val_lib, SIZE, args.seed + 1)
+    suim = suim_bubble_set(SIZE, args.seed + 2)
+    if args.evaluate is not None:
+        net = onnx_restorer(args.evaluate, args.threads)
+        print(json.dumps({
+            "pattern_held_out": scores(val_pattern, net),
+            "bubbles_held_out_photos": scores(val_bubbles, net),
+            "bubbles_suim_photos": scores(suim, net),
+        }, indent=1), flush=True)  # fmt: skip
+        return 0
     pattern = pattern_set(train_lib, args.frames, args.seed, SIZE)
     train_scenes, _ = split_scenes(STEREO) if STEREO.is_dir() else ([], [])
     bubbles = concat([photo_bubble_set(train_lib, SIZE, args.seed),
                       stereo_bubble_set(train_scenes, SIZE, args.seed)])  # fmt: skip
-    val_pattern = pattern_set(val_lib, args.val_frames, args.seed, SIZE, offset=VAL_OFFSET)
-    val_bubbles = photo_bubble_set(val_lib, SIZE, args.seed + 1)
-    suim = suim_bubble_set(SIZE, args.seed + 2)
     print(f"data: {len(pattern)} pattern pairs, {len(bubbles)} bubble pairs, "
           f"{time.monotonic() - t0:.0f} s", flush=True)  # fmt: skip
 
@@ -219,9 +274,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     train_s = time.monotonic() - t1
 
     validation = {
-        "pattern_held_out": scores(val_pattern, model),
-        "bubbles_held_out_photos": scores(val_bubbles, model),
-        "bubbles_suim_photos": scores(suim, model),
+        "pattern_held_out": scores(val_pattern, lambda x: restore(model, x)),
+        "bubbles_held_out_photos": scores(val_bubbles, lambda x: restore(model, x)),
+        "bubbles_suim_photos": scores(suim, lambda x: restore(model, x)),
     }
     print(f"validation {validation}", flush=True)
     command = (
@@ -273,8 +328,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             **validation,
             "pattern_seeds": f"[{args.seed}, {VAL_OFFSET} + i] over the held-out photos",
             "metrics": "mean over images of PSNR (dB, whole image) and SSIM (Gaussian 11x11, "
-            "sigma 1.5) against the clean image; classical = Telea inpainting over a "
-            "white-top-hat mask (models.texture_eval)",
+            "sigma 1.5) against the clean image; target_psnr_db: mean PSNR over the target "
+            "pixels of edge.sim's mask (frames with targets), where the pattern falls; "
+            "classical = Telea inpainting over a white-top-hat mask (models.texture_eval)",
         },
         "reproduce": command,
     }

@@ -14,9 +14,17 @@ import torch
 import torch.nn.functional as F
 
 from models.export import export_onnx, sha256_file
-from models.texture_data import bubble_pair, fit_grey, match_brightness, pattern_pair
+from models.texture_data import (
+    PairSet,
+    bubble_pair,
+    concat,
+    fit_grey,
+    match_brightness,
+    pattern_pair,
+)
 from models.texture_eval import classical_restore, detect_bright_mask, psnr, ssim
 from models.texture_net import TextureNet
+from models.train_texture import onnx_restorer, restore, scores, target_psnr
 
 torch.set_num_threads(1)
 cv2.setNumThreads(1)
@@ -108,14 +116,80 @@ def backgrounds():  # type: ignore[no-untyped-def]
 
 
 def test_pattern_pair_differs_by_the_pattern_only(backgrounds) -> None:  # type: ignore[no-untyped-def]
-    lit, clean = pattern_pair(backgrounds, (0, 3), (96, 128))
-    assert lit.shape == clean.shape == (96, 128) and lit.dtype == clean.dtype == np.uint8
+    lit, clean, mask = pattern_pair(backgrounds, (0, 3), (96, 128))
+    assert lit.shape == clean.shape == mask.shape == (96, 128)
+    assert lit.dtype == clean.dtype == mask.dtype == np.uint8
     assert 25.0 < psnr(lit, clean) < 60.0  # not the same image, the same scene
     # matched: the blurred brightness agrees (the pattern's light is not counted as texture)
     blur = [cv2.GaussianBlur(v.astype(np.float32), (0, 0), 4) for v in (lit, clean)]
     assert abs(float(blur[0].mean() - blur[1].mean())) < 1.0
     again = pattern_pair(backgrounds, (0, 3), (96, 128))
     assert np.array_equal(again[0], lit) and np.array_equal(again[1], clean)
+    assert np.array_equal(again[2], mask)
+
+
+def test_pattern_pair_mask_is_where_the_pattern_falls(backgrounds) -> None:  # type: ignore[no-untyped-def]
+    """The projector lights the (near) targets only: off the mask the pair differs by the
+    sensor noise, on it by the pattern, so a score over the mask sees what the frame hides."""
+    seen = 0
+    for i in range(6):
+        lit, clean, mask = pattern_pair(backgrounds, (0, i), (120, 160))
+        assert set(np.unique(mask)) <= {0, 1}
+        on = mask.astype(bool)
+        if not on.any() or on.all():
+            continue
+        seen += 1
+        diff = np.abs(lit.astype(float) - clean.astype(float))
+        assert diff[on].mean() > diff[~on].mean()
+        assert target_psnr(lit, clean, mask) < psnr(lit, clean)
+    assert seen >= 2  # seeds 0..5 draw frames with targets
+
+
+def test_target_psnr_by_hand() -> None:
+    ref = np.full((8, 8), 100, np.uint8)
+    est = ref.copy()
+    est[0, :4] = 104  # MSE over those 4 pixels = 16
+    mask = np.zeros_like(ref)
+    mask[0, :4] = 1
+    assert target_psnr(est, ref, mask) == pytest.approx(10 * np.log10(255**2 / 16))
+    assert target_psnr(est, ref, 1 - mask) == float("inf")  # nothing changed off the mask
+    assert target_psnr(est, ref, np.zeros_like(mask)) is None  # a frame without targets
+
+
+def test_scores_over_target_pixels_and_sets_keep_masks() -> None:
+    rng = np.random.default_rng(3)
+    clean = rng.integers(50, 200, (3, 16, 16)).astype(np.uint8)
+    lit = clean.copy()
+    masks = np.zeros_like(clean)
+    masks[0, :4, :4] = masks[1, 8:, 8:] = 1  # frame 2 has no targets
+    lit[masks.astype(bool)] += 8
+    data = PairSet(lit, clean, ("a", "b", "c"), ("pattern",) * 3, masks)
+    got = scores(data, lambda x: x)
+    assert got["images"] == 3 and got["target_images"] == 2
+    assert got["target_share"] == pytest.approx(masks.mean(), abs=1e-4)
+    assert got["input"]["target_psnr_db"] == pytest.approx(10 * np.log10(255**2 / 64), abs=0.01)
+    assert got["net"]["target_psnr_db"] == got["input"]["target_psnr_db"]
+    assert got["input"]["psnr_db"] > got["input"]["target_psnr_db"]  # the frame hides it
+    bubbles = PairSet(clean, clean, ("d",) * 3, ("bubbles",) * 3)
+    assert "target_psnr_db" not in scores(bubbles, None)["input"]
+    assert concat([data, data]).masks.shape == (6, 16, 16)  # type: ignore[union-attr]
+    assert concat([data, bubbles]).masks is None
+    assert np.array_equal(concat([data, bubbles]).select("pattern").inputs, lit)
+
+
+def test_onnx_restorer_matches_the_torch_restore(tmp_path: Path) -> None:
+    net = TextureNet()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.05 * torch.randn_like(p))  # away from the identity it starts at
+    export_onnx(net, torch.rand(1, 1, 32, 48), tmp_path / "t.onnx", {"name": "t"},
+                output_names=("restored",))  # fmt: skip
+    images = np.random.default_rng(4).integers(0, 256, (5, 40, 48)).astype(np.uint8)
+    want = restore(net, images)
+    assert not np.array_equal(want, images)
+    got = onnx_restorer(tmp_path / "t.onnx", threads=1)(images)
+    assert got.shape == images.shape and got.dtype == np.uint8
+    assert np.abs(got.astype(int) - want).max() <= 1  # float rounding at the .5 boundary
 
 
 def test_bubble_pair_over_a_photo(backgrounds) -> None:  # type: ignore[no-untyped-def]
