@@ -68,7 +68,8 @@ def run(args: argparse.Namespace) -> list[dict[str, object]]:
         pipe = StereoPipeline(
             sc.shape, sc.max_disp, cost=cost, median=st.median, threads=2, tile_rows=None
         )
-        pipe.extractor.warm_up() if pipe.extractor is not None else None
+        if pipe.extractor is not None:
+            pipe.extractor.warm_up()
         mask = target(sc.gt)
         gtm = sc.gt[(mask > 0) & np.isfinite(sc.gt)]
         band = (max(int(gtm.min()) - 4, 0), min(int(np.ceil(gtm.max())) + 4, sc.max_disp - 1))
