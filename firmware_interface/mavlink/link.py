@@ -20,12 +20,10 @@ the package work without it.
 
 from __future__ import annotations
 
-import gc
 import logging
 import os
 import socket
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -99,6 +97,22 @@ def _import_mavutil() -> Any:
     except ImportError as exc:
         raise MavlinkUnavailableError("pymavlink", exc) from exc
     return mavutil
+
+
+def _close_half_made(exc: BaseException) -> None:
+    """Close the socket of a pymavlink connection whose ``__init__`` failed after making it.
+
+    The half-made object sits in a reference cycle (it and its MAVLink encoder point at each
+    other), so only the cyclic collector would free it, with an "unclosed socket" warning.
+    A full ``gc.collect()`` here took 0.7 s on a large heap, in the thread that answers the
+    ground station; closing the socket found in the failing frames takes microseconds.
+    """
+    tb = exc.__traceback__
+    while tb is not None:
+        port = getattr(tb.tb_frame.f_locals.get("self"), "port", None)
+        if isinstance(port, socket.socket):
+            port.close()
+        tb = tb.tb_next
 
 
 def _quiet_tcp(mavutil: Any, device: str, **kw: Any) -> Any:
@@ -200,19 +214,14 @@ class MavlinkLink:
                 raise MavlinkUnavailableError("pyserial", exc) from exc
             kw["baud"] = u.baud
         failure: str | None = None
-        # pymavlink leaves its half-made socket behind when bind/connect fails; it is
-        # closed when the traceback goes, which must not warn ("unclosed socket")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ResourceWarning)
-            try:
-                if u.device.startswith("tcp:"):
-                    conn = _quiet_tcp(mavutil, u.device[4:], **kw)
-                else:
-                    conn = mavutil.mavlink_connection(u.device, **kw)
-            except Exception as exc:  # pymavlink raises OSError, socket.error, serial errors
-                failure = f"cannot open ({exc})"
-            if failure is not None:
-                gc.collect()
+        try:
+            if u.device.startswith("tcp:"):
+                conn = _quiet_tcp(mavutil, u.device[4:], **kw)
+            else:
+                conn = mavutil.mavlink_connection(u.device, **kw)
+        except Exception as exc:  # pymavlink raises OSError, socket.error, serial errors
+            failure = f"cannot open ({exc})"
+            _close_half_made(exc)
         if failure is not None:
             if log_failure:
                 self._outage(failure)

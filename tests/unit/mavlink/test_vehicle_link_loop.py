@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import os
@@ -238,6 +239,7 @@ def test_tcp_reconnect_chatter_stays_off_stdout(
     be = DirBackend(tmp_path / "rec")
     loop = VehicleLinkLoop(VehicleLinkConfig(url=f"tcp:127.0.0.1:{port}"), be)
     caplog.set_level(logging.DEBUG, logger="firmware_interface.mavlink")
+    loop.step()  # the first step imports pymavlink
     worst = 0.0
     t_end = time.monotonic() + 3.0
     while time.monotonic() < t_end:
@@ -252,6 +254,28 @@ def test_tcp_reconnect_chatter_stays_off_stdout(
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "refused" in warnings[0].getMessage().lower()
     assert worst < 0.5  # one refused connect, no sleeping retries
+
+
+@pytest.mark.parametrize("scheme", ["udpin", "tcp"])
+def test_a_failed_open_closes_its_socket_at_once(
+    scheme: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """pymavlink's half-made connection sits in a reference cycle: its socket must be closed
+    when the open fails, not by a collector pass (a full gc.collect() took 0.7 s on a large
+    heap, in the thread that answers the ground station)."""
+    from firmware_interface.mavlink.errors import MavlinkIOError
+    from firmware_interface.mavlink.link import MavlinkLink
+
+    # udpin: an address no interface has (bind fails); tcp: a closed loopback port
+    device = "192.0.2.1:14550" if scheme == "udpin" else f"127.0.0.1:{_free_tcp_port()}"
+    link = MavlinkLink(f"{scheme}:{device}")
+    collections: list[object] = []
+    monkeypatch.setattr(gc, "collect", lambda *a: collections.append(a) or 0)
+    fds = set(os.listdir("/proc/self/fd"))
+    with pytest.raises(MavlinkIOError):
+        link.open(log_failure=False)
+    assert set(os.listdir("/proc/self/fd")) == fds  # nothing left for the collector
+    assert collections == []
 
 
 def test_status_text_only_when_recording_really_changes(tmp_path: Path) -> None:
