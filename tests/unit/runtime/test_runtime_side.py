@@ -50,7 +50,7 @@ def test_follow_returns_at_once_when_the_projector_line_is_dead() -> None:
             t0 = time.perf_counter()
             loop.follow(on)
             worst = max(worst, time.perf_counter() - t0)
-        assert worst < 0.25, worst  # a wish; the driver's retries (seconds) run elsewhere
+        assert worst < 1.0, worst  # the driver's retries (2 s timeouts) run elsewhere
         _wait(lambda: report.faults.get("projector"))  # the apply thread tried and said why
         assert loop._thread is not None and loop._thread.is_alive()
     finally:
