@@ -138,16 +138,13 @@ def opencv_hh(cfg: Config, args: argparse.Namespace, first: int) -> list[float]:
     import cv2
 
     from bench.speed import build_opencv
+    from edge.camera.sources import rig_params
     from edge.eval.baselines import best_params
     from edge.sim.rig import SimRig
 
     sim = cfg.camera.sim
     h, w = cfg.camera.height, cfg.camera.width
-    params = dict(
-        seed=sim.seed, fps=cfg.camera.fps, kind=sim.target, bubbles=sim.bubbles,
-        depth_range_m=(sim.depth_min_m, sim.depth_max_m), backgrounds=sim.backgrounds or None,
-        baseline_m=sim.baseline_m,
-    )  # fmt: skip
+    params = rig_params(sim, cfg.camera.fps)
     rig = SimRig((h, w), **params)  # type: ignore[arg-type]
     frames = []
     if sim.clip:

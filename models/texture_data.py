@@ -30,7 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles
+from edge.sim.bubbles import PAPER_CONDITIONS, BubbleCondition, overlay_bubbles
 from edge.sim.frames import DEFAULT_BACKGROUNDS, BackgroundLibrary, SimFrame, render_frame
 
 VAL_OFFSET = 1_000_000
@@ -62,14 +62,16 @@ class PairSet:
 
 
 def concat(sets: Sequence[PairSet]) -> PairSet:
-    """One set of all pairs; masks kept only if every set has them."""
-    masks = [s.masks for s in sets]
+    """One set of all pairs. Masks: None if no set has them, else a set without masks (the
+    bubble pairs: no rendered target) counts as no target pixels."""
+    has = any(s.masks is not None for s in sets)
+    masks = [s.masks if s.masks is not None else np.zeros(s.inputs.shape, np.uint8) for s in sets]
     return PairSet(
         np.concatenate([s.inputs for s in sets]),
         np.concatenate([s.targets for s in sets]),
         tuple(n for s in sets for n in s.names),
         tuple(k for s in sets for k in s.kinds),
-        None if any(m is None for m in masks) else np.concatenate(masks),  # type: ignore[arg-type]
+        np.concatenate(masks) if has else None,
     )
 
 
@@ -83,27 +85,38 @@ def match_brightness(clean: np.ndarray, lit: np.ndarray, sigma: float = 4.0) -> 
 
 
 def pattern_pair(
-    lib: BackgroundLibrary, seed: Sequence[int], size: tuple[int, int]
+    lib: BackgroundLibrary,
+    seed: Sequence[int],
+    size: tuple[int, int],
+    bubbles: BubbleCondition | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pattern-lit input, matched clean target, 0/1 target mask), each uint8 (H, W), of one
-    frame, see the module docstring. Both renders draw the same targets, so one mask."""
+    frame, see the module docstring. Both renders draw the same targets, so one mask.
+    ``bubbles``: the input also has these bubbles in front (the vehicle's case; they are drawn
+    after the scene, so the scene is the same), the clean target none."""
 
-    def draw(projector: bool, noise: float) -> SimFrame:
+    def draw(projector: bool, noise: float, cond: BubbleCondition | None) -> SimFrame:
         return render_frame(
-            np.random.default_rng(list(seed)), size, backgrounds=lib, bubbles=None,
+            np.random.default_rng(list(seed)), size, backgrounds=lib, bubbles=cond,
             depth_range_m=DEPTH_RANGE_M, noise_sigma=noise, projector=projector,
         )  # fmt: skip
 
-    lit, off = draw(True, 1.0), draw(False, 0.0)
-    return lit.left, match_brightness(off.left, lit.left), lit.mask
+    lit, off = draw(True, 1.0, bubbles), draw(False, 0.0, None)
+    # the gain and offset are fitted without the bubbles (they add light the clean one lacks)
+    ref = lit if bubbles is None else draw(True, 0.0, None)
+    return lit.left, match_brightness(off.left, ref.left), lit.mask
 
 
 def pattern_set(lib: BackgroundLibrary, n: int, seed: int, size: tuple[int, int],
-                *, offset: int = 0) -> PairSet:  # fmt: skip
-    pairs = [pattern_pair(lib, (seed, offset + i), size) for i in range(n)]
+                *, offset: int = 0, bubbles: bool = False) -> PairSet:  # fmt: skip
+    """``n`` pattern pairs with seeds ``[seed, offset + i]``; ``bubbles``: frame i also has
+    the bubbles of the paper's condition i mod 8 in its input (kind "pattern+bubbles")."""
+    conds = [PAPER_CONDITIONS[i % len(PAPER_CONDITIONS)] if bubbles else None for i in range(n)]
+    pairs = [pattern_pair(lib, (seed, offset + i), size, conds[i]) for i in range(n)]
+    kind = "pattern+bubbles" if bubbles else "pattern"
     return PairSet(
         np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs]),
-        tuple(f"pattern[{seed},{offset + i}]" for i in range(n)), ("pattern",) * n,
+        tuple(f"{kind}[{seed},{offset + i}]" for i in range(n)), (kind,) * n,
         np.stack([p[2] for p in pairs]),
     )  # fmt: skip
 

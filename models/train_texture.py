@@ -25,7 +25,8 @@ the SUIM test photos. PSNR / SSIM of the input, of the classical baseline
 Pattern pairs are also scored over the target pixels only (``target_psnr_db``): the pattern
 falls on the targets alone (2-22 % of a frame), so the whole-frame PSNR hides most of it.
 Runs on ``--threads`` torch threads; prints progress; writes ``<out>`` and its ``.json``.
-``--evaluate MODEL.onnx`` prints the same validation of an exported remover and trains nothing.
+``--evaluate A.onnx [B.onnx ...]`` prints the same validation of exported removers (applied
+in that order, as the runtime's ``[texture]`` chain) and trains nothing.
 """
 
 from __future__ import annotations
@@ -141,11 +142,25 @@ def onnx_restorer(path: Path, threads: int) -> Callable[[np.ndarray], np.ndarray
     return run
 
 
-def crops(data: PairSet, n: int, crop: int, gen: np.random.Generator) -> tuple[torch.Tensor, ...]:
-    """``n`` random crop x crop pairs with random flips -> (inputs, targets) tensors."""
+def crops(
+    data: PairSet, n: int, crop: int, gen: np.random.Generator, focus: float = 0.0
+) -> tuple[torch.Tensor, ...]:
+    """``n`` random crop x crop pairs with random flips -> (inputs, targets) tensors.
+
+    ``focus``: the share of crops centred on a random target pixel (``data.masks``), where
+    the pattern falls; the others (and pairs without a target) are placed uniformly. 0 draws
+    exactly what earlier versions drew.
+    """
     idx = gen.integers(0, len(data), n)
     h, w = data.inputs.shape[1:]
     ys, xs = gen.integers(0, h - crop + 1, n), gen.integers(0, w - crop + 1, n)
+    if focus > 0.0 and data.masks is not None:
+        for k in np.flatnonzero(gen.random(n) < focus):
+            ty, tx = np.nonzero(data.masks[idx[k]])
+            if len(ty):
+                j = gen.integers(len(ty))
+                ys[k] = min(max(ty[j] - crop // 2, 0), h - crop)
+                xs[k] = min(max(tx[j] - crop // 2, 0), w - crop)
     a = np.stack(
         [data.inputs[i, y : y + crop, x : x + crop] for i, y, x in zip(idx, ys, xs, strict=True)]
     )
@@ -169,6 +184,7 @@ def fit(
     lr: float,
     gen: np.random.Generator,
     tag: str,
+    focus: float = 0.0,
     log_every: int = 50,
 ) -> list[float]:
     """Adam with cosine decay over the time (or steps) budget -> the loss of each step."""
@@ -183,7 +199,7 @@ def fit(
         done = step / max_steps if max_steps else elapsed / seconds
         for g in opt.param_groups:
             g["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * min(done, 1.0)))
-        x, y = crops(data, batch, crop, gen)
+        x, y = crops(data, batch, crop, gen, focus)
         model.train()
         loss = loss_fn(x, y)
         opt.zero_grad()
@@ -202,7 +218,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--mode", choices=("supervised", "unsupervised"), default="supervised")
     ap.add_argument("--out", type=Path, help="output .onnx path (needed unless --evaluate)")
-    ap.add_argument("--evaluate", type=Path, default=None, help="score this .onnx; no training")
+    ap.add_argument(
+        "--evaluate",
+        type=Path,
+        nargs="+",
+        default=None,
+        metavar="ONNX",
+        help="score these removers, applied in this order (uint8 between them, as "
+        "the runtime's [texture] chain); no training",
+    )
     ap.add_argument("--minutes", type=float, default=12.0, help="training time budget")
     ap.add_argument("--max-steps", type=int, default=None, help="step budget (deterministic)")
     ap.add_argument("--frames", type=int, default=120, help="rendered pattern pairs")
@@ -212,6 +236,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--lam", type=float, default=4.0, help="unsupervised: weight of D(R(in))")
     ap.add_argument("--detector-share", type=float, default=0.35, help="unsupervised: D's time")
+    ap.add_argument(
+        "--focus",
+        type=float,
+        default=0.0,
+        help="share of crops centred on a target pixel (where the pattern is)",
+    )
+    ap.add_argument(
+        "--kinds",
+        choices=("both", "pattern"),
+        default="both",
+        help="supervised: what the remover is trained on",
+    )
+    ap.add_argument(
+        "--widths",
+        type=int,
+        nargs=3,
+        default=(12, 16, 24),
+        metavar="W",
+        help="channels per resolution, fine to coarse",
+    )
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -224,12 +268,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.monotonic()
     train_lib, val_lib = background_split()
     val_pattern = pattern_set(val_lib, args.val_frames, args.seed, SIZE, offset=VAL_OFFSET)
+    val_both = pattern_set(val_lib, args.val_frames, args.seed, SIZE, offset=VAL_OFFSET,
+                           bubbles=True)  # fmt: skip
     val_bubbles = photo_bubble_set(val_lib, SIZE, args.seed + 1)
     suim = suim_bubble_set(SIZE, args.seed + 2)
     if args.evaluate is not None:
-        net = onnx_restorer(args.evaluate, args.threads)
+        stages = [onnx_restorer(p, args.threads) for p in args.evaluate]
+
+        def net(images: np.ndarray) -> np.ndarray:
+            for stage in stages:
+                images = stage(images)
+            return images
+
         print(json.dumps({
             "pattern_held_out": scores(val_pattern, net),
+            "pattern_bubbles_held_out": scores(val_both, net),
             "bubbles_held_out_photos": scores(val_bubbles, net),
             "bubbles_suim_photos": scores(suim, net),
         }, indent=1), flush=True)  # fmt: skip
@@ -242,24 +295,28 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{time.monotonic() - t0:.0f} s", flush=True)  # fmt: skip
 
     seconds = args.minutes * 60.0
-    common = dict(max_steps=args.max_steps, batch=args.batch, crop=args.crop, lr=args.lr, gen=gen)
-    model = TextureNet()
+    common = dict(max_steps=args.max_steps, batch=args.batch, crop=args.crop, lr=args.lr, gen=gen,
+                  focus=args.focus)  # fmt: skip
+    widths = tuple(args.widths)
+    with_bubbles = args.mode == "supervised" and args.kinds == "both"
+    model = TextureNet(widths=widths)
     losses: dict[str, list[float]] = {}
     t1 = time.monotonic()
     if args.mode == "supervised":
-        data = concat([pattern, bubbles])
+        data = concat([pattern, bubbles]) if with_bubbles else pattern
         losses["R"] = fit(model, lambda x, y: F.mse_loss(model(x), y), data, seconds=seconds,
                           tag="R", **common)  # fmt: skip
         unsup_data: dict[str, Any] = {}
     else:
-        det = TextureNet(residual=False)
+        det = TextureNet(widths=widths, residual=False)
         losses["D"] = fit(det, lambda x, y: F.mse_loss(det(x), x - y), pattern,
                           seconds=seconds * args.detector_share, tag="D", **common)  # fmt: skip
         for p in det.parameters():
             p.requires_grad_(False)
         det.eval()
         own = pattern_set(train_lib, args.frames, args.seed, SIZE, offset=UNSUP_OFFSET)
-        own = PairSet(own.inputs, own.inputs, own.names, own.kinds)  # inputs only: no clean
+        # inputs only, no clean images; the target masks stay (the U-Net gives them at run time)
+        own = PairSet(own.inputs, own.inputs, own.names, own.kinds, own.masks)
 
         def unsup_loss(x: torch.Tensor, _: torch.Tensor) -> torch.Tensor:
             r = model(x)
@@ -275,6 +332,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     validation = {
         "pattern_held_out": scores(val_pattern, lambda x: restore(model, x)),
+        "pattern_bubbles_held_out": scores(val_both, lambda x: restore(model, x)),
         "bubbles_held_out_photos": scores(val_bubbles, lambda x: restore(model, x)),
         "bubbles_suim_photos": scores(suim, lambda x: restore(model, x)),
     }
@@ -288,7 +346,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "name": f"texture-{args.mode}",
         "architecture": (
             "3-resolution texture net (full, 1/2, 1/4 by 2x2 average pooling), an independent "
-            "CNN per resolution ((3x3 conv + ReLU) x (3, 3, 4), widths (12, 16, 24)), each "
+            f"CNN per resolution ((3x3 conv + ReLU) x (3, 3, 4), widths {widths}), each "
             "output (8 ch) bilinearly up-sampled x2 and concatenated to the next finer image, "
             "residual 1-channel output"
         ),
@@ -300,11 +358,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             else f"D: MSE(D(in), in - clean); R: MSE(in, R(in)) + {args.lam} MSE(D(R(in)), 0) "
             "with D frozen"
         ),
-        "removes": ["pattern", "bubbles"] if args.mode == "supervised" else ["pattern"],
+        "removes": ["pattern", "bubbles"] if with_bubbles else ["pattern"],
         "training": {
             "optimizer": f"Adam lr {args.lr}, cosine decay over the time budget",
             "batch": args.batch,
             "crop": args.crop,
+            "target_centred_crops": args.focus,
             "steps": steps,
             "minutes": round(train_s / 60, 1),
             "threads": args.threads,
@@ -317,7 +376,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "(sensor noise 1 grey level) and off (noise 0, brightness/contrast matched by "
             f"models.texture_data.match_brightness); bubbles off; targets at {DEPTH_RANGE_M} m",
             "pattern_seeds": f"[{args.seed}, i], i < {args.frames}",
-            "bubble_pairs": len(bubbles) if args.mode == "supervised" else 0,
+            "bubble_pairs": len(bubbles) if with_bubbles else 0,
             "bubble_source": "edge.sim.bubbles.overlay_bubbles (the 8 paper conditions by seed) "
             "over the training photos of models.seg_data.background_split and the left views "
             "of the training stereo scenes (models.stereo_data.split_scenes)",

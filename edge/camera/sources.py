@@ -10,6 +10,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -24,6 +25,9 @@ from edge.camera import (
 )
 from edge.core.errors import ShapeMismatchError
 from edge.formats.images import IMAGE_SUFFIXES, read_image
+
+if TYPE_CHECKING:
+    from edge.core.config import SimConfig
 
 
 def _grey_into(img: np.ndarray, out: np.ndarray, what: str, *, bgr: bool = False) -> None:
@@ -49,6 +53,17 @@ def _colour_into(img: np.ndarray, out: np.ndarray | None, *, bgr: bool = False) 
         else:
             out[...] = img
     return True
+
+
+def rig_params(sim: SimConfig, fps: float) -> dict[str, Any]:
+    """The keyword arguments of edge.sim.rig.SimRig (and of :class:`SimSource`, which takes
+    the same names) for the ``[camera.sim]`` table at ``fps``: the one mapping, used by the
+    runtime's source and by bench/runtime.py's OpenCV frames."""
+    return dict(
+        seed=sim.seed, fps=float(fps), kind=sim.target, bubbles=sim.bubbles,
+        depth_range_m=(sim.depth_min_m, sim.depth_max_m), backgrounds=sim.backgrounds or None,
+        baseline_m=sim.baseline_m,
+    )  # fmt: skip
 
 
 class SimSource:
@@ -486,4 +501,4 @@ class OpenCVSource:
         self._threads.clear()
 
 
-__all__ = ["FilesSource", "OpenCVSource", "SimSource"]
+__all__ = ["FilesSource", "OpenCVSource", "SimSource", "rig_params"]

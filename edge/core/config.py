@@ -218,6 +218,9 @@ class TextureConfig:
 
     enabled: bool = False
     model: str = DEFAULT_TEXTURE
+    # a second remover run on ``model``'s output ("" = none): the pattern-only net, which
+    # removes the pattern better than the net trained on both (BENCHMARKS.md, issue 17)
+    pattern_model: str = ""
     threads: int = 1
 
     def __post_init__(self) -> None:

@@ -72,25 +72,43 @@ class Restorer:
 
 
 class TextureStage:
-    """``[texture]``: a :class:`Restorer` built for the first frame's shape (one shape in a
-    run, so one fixed-shape session); ModelError at construction if the model is bad."""
+    """``[texture]``: one or more removers applied in order (``model``, then ``pattern_model``
+    when set), each a :class:`Restorer` built for the first frame's shape (one shape in a
+    run, so fixed-shape sessions); ModelError at construction if a model is bad. Each
+    stage takes the previous one's uint8 output, as the chain was scored
+    (``models.train_texture --evaluate A.onnx B.onnx``)."""
 
-    def __init__(self, model: ModelFile, config: SessionConfig | None = None) -> None:
-        self.model = model
+    def __init__(self, *models: ModelFile, config: SessionConfig | None = None) -> None:
+        if not models:
+            raise ValueError("TextureStage needs at least one model")
+        self.models = models
         self.config = config
-        self._session = make_session(model, config)  # fail now, not at the first frame
-        self._restorer: Restorer | None = None
+        self._sessions = [make_session(m, config) for m in models]  # fail now, not later
+        self._restorers: list[Restorer] = []
+
+    @property
+    def model(self) -> ModelFile:
+        """The first remover (the one named by ``[texture] model``)."""
+        return self.models[0]
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
-        r = self._restorer
-        if r is None or r.shape != image.shape:
-            r = self._restorer = Restorer(self.model, image.shape, self.config, self._session)
-        return r(image)
+        rs = self._restorers
+        if not rs or rs[0].shape != image.shape:
+            rs = self._restorers = [
+                Restorer(m, image.shape, self.config, s)
+                for m, s in zip(self.models, self._sessions, strict=True)
+            ]
+        out = image
+        for r in rs:
+            out = r(out)
+        return out
 
 
-def open_texture(model: str, threads: int = 1) -> TextureStage:
-    """The stage from ``[texture] model`` (a name in models/ or a path) and ``threads``."""
-    return TextureStage(load_model(model), SessionConfig(threads=threads))
+def open_texture(model: str, threads: int = 1, pattern_model: str = "") -> TextureStage:
+    """The stage from ``[texture] model`` and ``pattern_model`` (names in models/ or paths;
+    ``pattern_model`` "" = none) and ``threads``."""
+    names = [model] + ([pattern_model] if pattern_model else [])
+    return TextureStage(*(load_model(n) for n in names), config=SessionConfig(threads=threads))
 
 
 __all__ = ["MULTIPLE", "Restorer", "TextureStage", "open_texture"]

@@ -131,18 +131,12 @@ def open_source(cfg: Config, frames: int | None = None) -> StereoSource:
     cam = cfg.camera
     size = (cam.height, cam.width)
     if cam.source == "sim":
-        from edge.camera.sources import SimSource
+        from edge.camera.sources import SimSource, rig_params
 
         s = cam.sim
         return SimSource(
             size,
-            fps=cam.fps,
-            seed=s.seed,
-            kind=s.target,
-            bubbles=s.bubbles,
-            depth_range_m=(s.depth_min_m, s.depth_max_m),
-            backgrounds=s.backgrounds or None,
-            baseline_m=s.baseline_m,
+            **rig_params(s, cam.fps),
             realtime=s.realtime,
             frames=None if s.realtime else frames,
             clip=s.clip,
@@ -302,7 +296,8 @@ class Runtime:
         if cfg.texture.enabled:
             from edge.infer.texture import open_texture
 
-            self.texture = open_texture(cfg.texture.model, cfg.texture.threads)
+            t = cfg.texture
+            self.texture = open_texture(t.model, t.threads, t.pattern_model)
         p = cfg.points
         self.points = PointCloudBuilder(
             (H, W),

@@ -7,7 +7,8 @@ Rendering a 640x480 frame takes ~125 ms of one core, which on a 2-core computer 
 core taken from the pipeline the demo and the benchmark are there to show. A clip holds
 frames 0..N-1 of a rig exactly as :meth:`SimRig.frame` renders them (frame i is a pure
 function of the rig's parameters and i), in one uncompressed ``.npy`` of shape (N, 2, H, W)
-uint8 plus their target depths, mapped read-only (the page cache holds it, not the heap).
+uint8, mapped read-only (the page cache holds it, not the heap). The target depths are not
+stored: :meth:`SimRig.pose` is closed-form, so they are computed again when a clip is opened.
 
 The file is named by a key over everything a frame depends on: the rig's parameters, the
 source of ``edge.sim`` (an edit renders a new clip) and the background photo's name and
@@ -78,46 +79,37 @@ class Clip:
         key = clip_key(rig, params or {}, frames)
         path = root / f"clip-{key}.npy"
         h, w = rig.size
-        clip = cls._load(path, (frames, 2, h, w))
+        depth = np.array([rig.pose(i)[2] for i in range(frames)], np.float64)
+        clip = cls._load(path, (frames, 2, h, w), depth)
         if clip is not None:
             return clip
         root.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
             images = np.lib.format.open_memmap(tmp, "w+", np.uint8, (frames, 2, h, w))
-            depth = np.empty(frames, np.float64)
             for i in range(frames):
                 f = rig.frame(i)
                 images[i, 0] = f.left  # the rig renders grey (H, W)
                 images[i, 1] = f.right
-                depth[i] = rig.pose(i)[2]
             images.flush()
             del images
-            np.save(_depth_path(tmp), depth)
-            os.replace(_depth_path(tmp), _depth_path(path))
             os.replace(tmp, path)
         finally:
-            for p in (tmp, _depth_path(tmp)):
-                p.unlink(missing_ok=True)
-        loaded = cls._load(path, (frames, 2, h, w))
+            tmp.unlink(missing_ok=True)
+        loaded = cls._load(path, (frames, 2, h, w), depth)
         if loaded is None:
             raise OSError(f"{path}: the clip just written does not load")
         return loaded
 
     @classmethod
-    def _load(cls, path: Path, shape: tuple[int, ...]) -> Clip | None:
+    def _load(cls, path: Path, shape: tuple[int, ...], depth_m: np.ndarray) -> Clip | None:
         try:
             images = np.load(path, mmap_mode="r")
-            depth = np.load(_depth_path(path))
         except (OSError, ValueError):
             return None
-        if images.shape != shape or images.dtype != np.uint8 or depth.shape != shape[:1]:
+        if images.shape != shape or images.dtype != np.uint8:
             return None
-        return cls(images, depth, path)
-
-
-def _depth_path(path: Path) -> Path:
-    return path.with_name(path.name.removesuffix(".npy").removesuffix(".tmp") + ".depth.npy")
+        return cls(images, depth_m, path)
 
 
 __all__ = ["Clip", "clip_key", "default_folder"]

@@ -67,3 +67,26 @@ def test_wrong_frames(net_and_model, tmp_path: Path) -> None:  # type: ignore[no
         r(np.zeros((16, 16), np.float32))
     with pytest.raises(ValueError, match="shape must be"):
         Restorer(model, (16, 16, 2))
+
+
+def test_a_chain_applies_its_removers_in_order(net_and_model, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """[texture] model then pattern_model: the second net takes the first one's uint8 output
+    (what `train_texture --evaluate A B` scores), and the order matters."""
+    net, model = net_and_model
+    torch.manual_seed(1)
+    other = TextureNet()
+    with torch.no_grad():
+        other.fine[-1].weight.normal_(0, 0.05)
+        other.fine[-1].bias.fill_(-0.03)
+    path = tmp_path / "u.onnx"
+    export_onnx(other.eval(), torch.rand(1, 1, 32, 32), path, {"name": "u"},
+                output_names=("restored",))  # fmt: skip
+    second = load_model(path)
+    grey = np.random.default_rng(2).integers(0, 256, (30, 42), dtype=np.uint8)
+    out = TextureStage(model, second)(grey).copy()
+    assert np.abs(out.astype(int) - _torch(other, _torch(net, grey))).max() <= 1
+    flipped = TextureStage(second, model)(grey)
+    assert np.abs(flipped.astype(int) - _torch(net, _torch(other, grey))).max() <= 1
+    assert not np.array_equal(out, flipped)
+    with pytest.raises(ValueError, match="at least one"):
+        TextureStage()

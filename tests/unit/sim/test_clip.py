@@ -28,7 +28,7 @@ def test_a_clip_holds_the_rigs_frames_and_is_rendered_once(tmp_path: Path) -> No
         assert clip.depth_m[i] == rig.pose(i)[2]
     assert not clip.images.flags.writeable  # mapped read-only
     files = sorted(p.name for p in tmp_path.iterdir())
-    assert len(files) == 2 and not any(n.startswith(".") for n in files)
+    assert len(files) == 1 and not any(n.startswith(".") for n in files)  # one file
     stamp = clip.path.stat().st_mtime_ns
     again = Clip.open_or_render(_rig(), 4, {"seed": 3}, tmp_path)
     assert again.path == clip.path and again.path.stat().st_mtime_ns == stamp
@@ -78,7 +78,7 @@ def test_the_sim_source_plays_the_clip_in_a_loop(
             got.append((info.index, info.stamp_ns, left.copy(), right.copy()))
     finally:
         src.close()
-    assert len(list((tmp_path / "auv-edge" / "sim").glob("clip-*.npy"))) == 2  # + depths
+    assert len(list((tmp_path / "auv-edge" / "sim").glob("clip-*.npy"))) == 1
     rig = SimRig(SIZE, seed=2, fps=2.0)
     for i, stamp, lft, rgt in got:
         f = rig.frame(i % 3)
