@@ -142,14 +142,14 @@ def onnx_restorer(path: Path, threads: int) -> Callable[[np.ndarray], np.ndarray
     return run
 
 
-def crops(
+def crop_origins(
     data: PairSet, n: int, crop: int, gen: np.random.Generator, focus: float = 0.0
-) -> tuple[torch.Tensor, ...]:
-    """``n`` random crop x crop pairs with random flips -> (inputs, targets) tensors.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where ``n`` random crop x crop pairs are cut: (pair index, top row, left column).
 
     ``focus``: the share of crops centred on a random target pixel (``data.masks``), where
-    the pattern falls; the others (and pairs without a target) are placed uniformly. 0 draws
-    exactly what earlier versions drew.
+    the pattern falls (clamped at the border); the others (and pairs without a target) are
+    placed uniformly. 0 draws exactly what earlier versions drew.
     """
     idx = gen.integers(0, len(data), n)
     h, w = data.inputs.shape[1:]
@@ -161,6 +161,15 @@ def crops(
                 j = gen.integers(len(ty))
                 ys[k] = min(max(ty[j] - crop // 2, 0), h - crop)
                 xs[k] = min(max(tx[j] - crop // 2, 0), w - crop)
+    return idx, ys, xs
+
+
+def crops(
+    data: PairSet, n: int, crop: int, gen: np.random.Generator, focus: float = 0.0
+) -> tuple[torch.Tensor, ...]:
+    """``n`` random crop x crop pairs (:func:`crop_origins`) with random flips -> (inputs,
+    targets) tensors."""
+    idx, ys, xs = crop_origins(data, n, crop, gen, focus)
     a = np.stack(
         [data.inputs[i, y : y + crop, x : x + crop] for i, y, x in zip(idx, ys, xs, strict=True)]
     )

@@ -173,8 +173,50 @@ def test_scores_over_target_pixels_and_sets_keep_masks() -> None:
     bubbles = PairSet(clean, clean, ("d",) * 3, ("bubbles",) * 3)
     assert "target_psnr_db" not in scores(bubbles, None)["input"]
     assert concat([data, data]).masks.shape == (6, 16, 16)  # type: ignore[union-attr]
-    assert concat([data, bubbles]).masks is None
-    assert np.array_equal(concat([data, bubbles]).select("pattern").inputs, lit)
+    both = concat([data, bubbles])  # the bubble pairs have no rendered target: zero masks
+    assert both.masks is not None and both.masks[3:].sum() == 0
+    assert np.array_equal(both.masks[:3], masks)
+    assert concat([bubbles, bubbles]).masks is None
+    assert np.array_equal(both.select("pattern").inputs, lit)
+
+
+def test_focused_crops_are_centred_on_target_pixels() -> None:
+    """--focus 1: every crop of a frame with a target is centred on a target pixel (clamped
+    at the border, so it still holds one); without focus most crops miss a small target;
+    focus 0 draws what the earlier versions drew (the shipped cards' reproduce)."""
+    from models.train_texture import crop_origins, crops
+
+    rng = np.random.default_rng(5)
+    n, h, w, crop = 3, 60, 80, 16
+    inputs = rng.integers(0, 256, (n, h, w)).astype(np.uint8)
+    masks = np.zeros_like(inputs)
+    masks[0, 55:58, 74:77] = 1  # a small target in a corner: the crop is clamped
+    masks[1, 5:8, 30:33] = 1  # frame 2: no target
+    data = PairSet(inputs, inputs, tuple("abc"), ("pattern",) * n, masks)
+
+    def holds(idx: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> list[bool]:
+        return [bool(masks[i, y : y + crop, x : x + crop].any())
+                for i, y, x in zip(idx, ys, xs, strict=True) if i < 2]  # fmt: skip
+
+    focused = holds(*crop_origins(data, 200, crop, np.random.default_rng(0), focus=1.0))
+    uniform = holds(*crop_origins(data, 200, crop, np.random.default_rng(0), focus=0.0))
+    assert len(focused) > 100 and all(focused)
+    assert np.mean(uniform) < 0.3
+    a, _ = crops(data, 8, crop, np.random.default_rng(1), focus=0.0)
+    b, _ = crops(PairSet(inputs, inputs, tuple("abc"), ("pattern",) * n), 8, crop,
+                 np.random.default_rng(1))  # fmt: skip
+    assert torch.equal(a, b)
+
+
+def test_pattern_pair_with_bubbles_keeps_the_scene_and_the_clean_target(backgrounds) -> None:  # type: ignore[no-untyped-def]
+    """The vehicle's case: bubbles in front of the lit target; the same scene and the same
+    clean target as without them."""
+    from edge.sim.bubbles import PAPER_CONDITIONS
+
+    lit, clean, mask = pattern_pair(backgrounds, (0, 3), (96, 128))
+    blit, bclean, bmask = pattern_pair(backgrounds, (0, 3), (96, 128), PAPER_CONDITIONS[3])
+    assert np.array_equal(bclean, clean) and np.array_equal(bmask, mask)
+    assert psnr(blit, clean) < psnr(lit, clean)  # the bubbles degrade it further
 
 
 def test_onnx_restorer_matches_the_torch_restore(tmp_path: Path) -> None:
