@@ -32,6 +32,7 @@ import numpy as np
 
 from edge.sim.bubbles import PAPER_CONDITIONS, BubbleCondition, overlay_bubbles
 from edge.sim.frames import DEFAULT_BACKGROUNDS, BackgroundLibrary, SimFrame, render_frame
+from edge.sim.pattern import CONTRAST as PATTERN_CONTRAST
 
 VAL_OFFSET = 1_000_000
 # the projector matters at close range (its light fades with the square of the distance):
@@ -89,16 +90,19 @@ def pattern_pair(
     seed: Sequence[int],
     size: tuple[int, int],
     bubbles: BubbleCondition | None = None,
+    contrast: float = PATTERN_CONTRAST,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pattern-lit input, matched clean target, 0/1 target mask), each uint8 (H, W), of one
     frame, see the module docstring. Both renders draw the same targets, so one mask.
     ``bubbles``: the input also has these bubbles in front (the vehicle's case; they are drawn
-    after the scene, so the scene is the same), the clean target none."""
+    after the scene, so the scene is the same), the clean target none. ``contrast``: the
+    projector's strength (edge.sim.pattern.CONTRAST by default)."""
 
     def draw(projector: bool, noise: float, cond: BubbleCondition | None) -> SimFrame:
         return render_frame(
             np.random.default_rng(list(seed)), size, backgrounds=lib, bubbles=cond,
             depth_range_m=DEPTH_RANGE_M, noise_sigma=noise, projector=projector,
+            projector_contrast=contrast,
         )  # fmt: skip
 
     lit, off = draw(True, 1.0, bubbles), draw(False, 0.0, None)
@@ -108,11 +112,20 @@ def pattern_pair(
 
 
 def pattern_set(lib: BackgroundLibrary, n: int, seed: int, size: tuple[int, int],
-                *, offset: int = 0, bubbles: bool = False) -> PairSet:  # fmt: skip
+                *, offset: int = 0, bubbles: bool = False,
+                contrast: float | tuple[float, float] = PATTERN_CONTRAST) -> PairSet:  # fmt: skip
     """``n`` pattern pairs with seeds ``[seed, offset + i]``; ``bubbles``: frame i also has
-    the bubbles of the paper's condition i mod 8 in its input (kind "pattern+bubbles")."""
+    the bubbles of the paper's condition i mod 8 in its input (kind "pattern+bubbles").
+    ``contrast``: the projector's strength, or a (lo, hi) range each frame draws from
+    uniformly (from its own seed, so the scene is the one drawn at any strength)."""
     conds = [PAPER_CONDITIONS[i % len(PAPER_CONDITIONS)] if bubbles else None for i in range(n)]
-    pairs = [pattern_pair(lib, (seed, offset + i), size, conds[i]) for i in range(n)]
+    if isinstance(contrast, tuple):
+        lo, hi = contrast
+        cs = [float(np.random.default_rng([seed, offset + i, 1]).uniform(lo, hi))
+              for i in range(n)]  # fmt: skip
+    else:
+        cs = [float(contrast)] * n
+    pairs = [pattern_pair(lib, (seed, offset + i), size, conds[i], cs[i]) for i in range(n)]
     kind = "pattern+bubbles" if bubbles else "pattern"
     return PairSet(
         np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs]),

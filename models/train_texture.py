@@ -45,6 +45,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from edge.sim.pattern import CONTRAST as PATTERN_CONTRAST
 from models.export import export_onnx
 from models.seg_data import background_split
 from models.stereo_data import split_scenes
@@ -64,6 +65,8 @@ from models.texture_net import TextureNet
 SIZE = (240, 320)
 STEREO = Path(__file__).resolve().parents[2] / "shared" / "data" / "stereo"
 UNSUP_OFFSET = 500_000  # the remover's own frames in the unsupervised variant
+STRONG_CONTRAST = 2.0  # a second held-out set: a projector 3.3x the rig's (dots 6x the ground)
+STRONG_CONTRAST = 2.0  # a second held-out set: a projector 3.3x the sim rig's (dots 6x the ground)
 
 
 def to_tensor(images: np.ndarray) -> torch.Tensor:
@@ -246,6 +249,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--lam", type=float, default=4.0, help="unsupervised: weight of D(R(in))")
     ap.add_argument("--detector-share", type=float, default=0.35, help="unsupervised: D's time")
     ap.add_argument(
+        "--contrast",
+        type=float,
+        nargs=2,
+        default=(PATTERN_CONTRAST, PATTERN_CONTRAST),
+        metavar=("LO", "HI"),
+        help="training frames' projector strength range (default: the sim rig's)",
+    )
+    ap.add_argument(
         "--focus",
         type=float,
         default=0.0,
@@ -279,6 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     val_pattern = pattern_set(val_lib, args.val_frames, args.seed, SIZE, offset=VAL_OFFSET)
     val_both = pattern_set(val_lib, args.val_frames, args.seed, SIZE, offset=VAL_OFFSET,
                            bubbles=True)  # fmt: skip
+    val_strong = pattern_set(val_lib, args.val_frames, args.seed, SIZE, offset=VAL_OFFSET,
+                             contrast=STRONG_CONTRAST)  # fmt: skip
     val_bubbles = photo_bubble_set(val_lib, SIZE, args.seed + 1)
     suim = suim_bubble_set(SIZE, args.seed + 2)
     if args.evaluate is not None:
@@ -292,11 +305,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps({
             "pattern_held_out": scores(val_pattern, net),
             "pattern_bubbles_held_out": scores(val_both, net),
+            "pattern_strong_held_out": scores(val_strong, net),
             "bubbles_held_out_photos": scores(val_bubbles, net),
             "bubbles_suim_photos": scores(suim, net),
         }, indent=1), flush=True)  # fmt: skip
         return 0
-    pattern = pattern_set(train_lib, args.frames, args.seed, SIZE)
+    contrast = tuple(args.contrast) if args.contrast[0] != args.contrast[1] else args.contrast[0]
+    pattern = pattern_set(train_lib, args.frames, args.seed, SIZE, contrast=contrast)
     train_scenes, _ = split_scenes(STEREO) if STEREO.is_dir() else ([], [])
     bubbles = concat([photo_bubble_set(train_lib, SIZE, args.seed),
                       stereo_bubble_set(train_scenes, SIZE, args.seed)])  # fmt: skip
@@ -323,7 +338,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for p in det.parameters():
             p.requires_grad_(False)
         det.eval()
-        own = pattern_set(train_lib, args.frames, args.seed, SIZE, offset=UNSUP_OFFSET)
+        own = pattern_set(train_lib, args.frames, args.seed, SIZE, offset=UNSUP_OFFSET,
+                          contrast=contrast)  # fmt: skip
         # inputs only, no clean images; the target masks stay (the U-Net gives them at run time)
         own = PairSet(own.inputs, own.inputs, own.names, own.kinds, own.masks)
 
@@ -342,6 +358,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     validation = {
         "pattern_held_out": scores(val_pattern, lambda x: restore(model, x)),
         "pattern_bubbles_held_out": scores(val_both, lambda x: restore(model, x)),
+        "pattern_strong_held_out": scores(val_strong, lambda x: restore(model, x)),
         "bubbles_held_out_photos": scores(val_bubbles, lambda x: restore(model, x)),
         "bubbles_suim_photos": scores(suim, lambda x: restore(model, x)),
     }
@@ -383,7 +400,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "pattern_pairs": len(pattern),
             "pattern_source": "edge.sim.frames.render_frame twice per seed, projector on "
             "(sensor noise 1 grey level) and off (noise 0, brightness/contrast matched by "
-            f"models.texture_data.match_brightness); bubbles off; targets at {DEPTH_RANGE_M} m",
+            f"models.texture_data.match_brightness); bubbles off; targets at {DEPTH_RANGE_M} m; "
+            f"projector contrast {contrast}",
             "pattern_seeds": f"[{args.seed}, i], i < {args.frames}",
             "bubble_pairs": len(bubbles) if with_bubbles else 0,
             "bubble_source": "edge.sim.bubbles.overlay_bubbles (the 8 paper conditions by seed) "
@@ -395,6 +413,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "validation": {
             **validation,
             "pattern_seeds": f"[{args.seed}, {VAL_OFFSET} + i] over the held-out photos",
+            "pattern_contrast": PATTERN_CONTRAST,
+            "pattern_strong_contrast": STRONG_CONTRAST,
+            "pattern_bubbles": "the pattern frames with the paper's condition i mod 8 in front",
             "metrics": "mean over images of PSNR (dB, whole image) and SSIM (Gaussian 11x11, "
             "sigma 1.5) against the clean image; target_psnr_db: mean PSNR over the target "
             "pixels of edge.sim's mask (frames with targets), where the pattern falls; "

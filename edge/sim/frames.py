@@ -49,6 +49,7 @@ from edge.core.errors import InputError
 from edge.formats.images import IMAGE_SUFFIXES, read_image
 from edge.sim.bubbles import PAPER_CONDITIONS, Bubble, BubbleCondition, render_bubbles
 from edge.sim.bubbles import sample_bubbles as _sample_bubbles
+from edge.sim.pattern import CONTRAST as PATTERN_CONTRAST
 from edge.sim.pattern import make_pattern, project_pattern
 from edge.sim.targets import (
     TARGET_KINDS,
@@ -321,6 +322,7 @@ def render_frame(
     t_s: float | None = None,
     noise_sigma: float = 1.0,
     projector: bool = True,
+    projector_contrast: float = PATTERN_CONTRAST,
     cutouts: Sequence[Cutout] = (),
     cutout_p: float = 0.5,
 ) -> SimFrame:
@@ -336,7 +338,9 @@ def render_frame(
     ``proj_baseline_m``: projector offset right of the left camera (m). ``depth_range_m``:
     allowed target base depths (m). ``t_s``: time (s) of the caustics (None: random).
     ``noise_sigma``: sensor noise (grey levels, >= 0). ``projector``: False renders the
-    scene unlit by the pattern (same seed: the same scene, draws and all, without it).
+    scene unlit by the pattern (same seed: the same scene, draws and all, without it);
+    ``projector_contrast``: the pattern's strength (edge.sim.pattern.CONTRAST, >= 0; it
+    draws nothing, so the scene is the same at any strength).
     ``cutouts``: real targets (:class:`edge.sim.targets.Cutout`); each target is one of them
     (of its kind where there is one) with probability ``cutout_p``, else a parametric body.
     Without cutouts nothing more is drawn: frames equal those rendered before they existed.
@@ -352,6 +356,7 @@ def render_frame(
     b = _positive("baseline_m", baseline_m)
     bp = _positive("proj_baseline_m", proj_baseline_m, zero=True)
     sigma = _positive("noise_sigma", noise_sigma, zero=True)
+    pc = _positive("projector_contrast", projector_contrast, zero=True)
     if n_targets is not None and (isinstance(n_targets, bool) or n_targets not in range(4)):
         raise ValueError(f"n_targets must be 0..3 or None, got {n_targets!r}")
     if not kinds or any(k not in TARGET_KINDS for k in kinds):
@@ -383,7 +388,9 @@ def render_frame(
     net = caustics((h, wc), rng, t_s=t, scale_px=0.5 * f / z_bg + 8.0)
     light = caustic_light(net, z_bg, water)
     if projector:
-        light = light * project_pattern(pattern, z_bg_map, focal_px=f, proj_baseline_m=bp)
+        light = light * project_pattern(
+            pattern, z_bg_map, focal_px=f, proj_baseline_m=bp, contrast=pc
+        )
     bg = attenuate(bg * light[..., None], float(rng.uniform(0.0, 3.0)), water)
     # drawn before the targets, so a frame with the same seed and fewer targets is the
     # same scene with those targets missing
@@ -411,7 +418,7 @@ def render_frame(
             lit = caustic_light(net[y0:y1, x0:x1], z, water)
             if projector:
                 lit = lit * project_pattern(
-                    pattern[y0:y1], z, focal_px=f, proj_baseline_m=bp, x0=int(x0)
+                    pattern[y0:y1], z, focal_px=f, proj_baseline_m=bp, x0=int(x0), contrast=pc
                 )
             col = layer.colour[y0:y1, x0:x1] * lit[..., None]
             seen[y0:y1, x0:x1] = attenuate(col, z, water, rows=(int(y0), h))

@@ -23,6 +23,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+# the pattern's albedo modulation at close range (``contrast`` of project_pattern): dots at
+# 1 + 0.6 (1 - mean), ground at 1 - 0.6 mean; a brighter projector (or darker water) is more
+CONTRAST = 0.6
+
 
 def make_pattern(
     shape: tuple[int, int], seed: int = 0, *, dot_px: float = 2.0, density: float = 0.3
@@ -54,7 +58,7 @@ def project_pattern(
     *,
     focal_px: float,
     proj_baseline_m: float,
-    contrast: float = 0.6,
+    contrast: float = CONTRAST,
     ref_depth_m: float = 1.5,
     x0: int = 0,
 ) -> np.ndarray:

@@ -13,9 +13,8 @@ import pytest
 from edge import cli
 from edge.camera import PinholeRig
 from edge.camera.sources import FilesSource
-from edge.core.config import Config, with_overrides
-from edge.infer.session import load_model
-from edge.infer.texture import Restorer
+from edge.core.config import Config, TextureConfig, with_overrides
+from edge.infer.texture import open_texture
 from edge.log.reader import open_recording
 from edge.log.schemas import LEFT_RESTORED
 from edge.runtime.app import Runtime
@@ -54,7 +53,8 @@ def test_replay_texture_records_restored_and_colours_points(tmp_path: Path) -> N
     rec = open_recording(out)
     assert rec.message_counts()[LEFT_RESTORED] == 2
     assert rec.config is not None and rec.config["texture"]["enabled"] is True
-    ref = Restorer(load_model("texture"), (H, W, 3))
+    t = TextureConfig()  # the defaults: the chain [texture] runs
+    ref = open_texture(t.model, 1, t.pattern_model)
     before = list(open_recording(first).frames())
     for a, b in zip(before, rec.frames(), strict=True):
         assert b.left is not None and b.restored is not None and b.restored.shape == (H, W, 3)
@@ -69,11 +69,12 @@ def test_replay_texture_records_restored_and_colours_points(tmp_path: Path) -> N
         assert np.array_equal(a.disparity.view(np.uint32), b.disparity.view(np.uint32))
 
 
+@pytest.mark.parametrize("key", ["texture.model", "texture.pattern_model"])
 def test_texture_with_a_missing_model_fails_clearly(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    key: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     first = _record(tmp_path)
     code = cli.main(["replay", first, "-o", str(tmp_path / "x.mcap"), "--texture",
-                     "--set", "texture.model=nope"])  # fmt: skip
+                     "--set", f"{key}=nope"])  # fmt: skip
     assert code == 2
     assert "nope.onnx" in capsys.readouterr().err
