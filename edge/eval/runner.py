@@ -25,7 +25,7 @@ import numpy as np
 from edge.core.errors import ConfigError, InputError
 from edge.eval.baselines import Mode, opencv_disparity, tuned_params
 from edge.eval.datasets import Scene, find_scenes, load_scene, scene_name
-from edge.eval.metrics import score
+from edge.eval.metrics import bad_fraction, score
 from edge.formats.images import to_grey
 
 DisparityFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -314,9 +314,7 @@ def _run(
         from edge.stereo.postprocess import MedianFilter, fill_invalid
 
         r = score(disp, sc.gt)
-        both = np.isfinite(sc.gt) & np.isfinite(disp)
-        n = int(np.count_nonzero(both))
-        bad_v = float(np.mean(np.abs(disp[both] - sc.gt[both]) > 2.0)) if n else float("nan")
+        bad_v = bad_fraction(disp, sc.gt, 2.0, mask=np.isfinite(disp))  # among valid pixels
         raw = {"bad_2_raw": r.bad_2, "density_raw": r.density, "bad_2_valid": bad_v}
         t1 = time.perf_counter()
         disp = np.array(disp, np.float32)  # the matcher's buffer stays as it returned it

@@ -24,6 +24,9 @@ def test_ours_scores_the_unfilled_map_beside_the_filled_one(png8_scene: Path) ->
     m = rep.mean
     assert m.bad_2_raw is not None and m.density_raw is not None and m.bad_2_valid is not None
     assert 0 < m.density_raw <= m.density and m.bad_2 <= m.bad_2_raw
+    # sparse bad-2 = the invalid share + the bad share of the valid ones (one scene)
+    want = (1 - m.density_raw) + m.density_raw * m.bad_2_valid
+    assert m.bad_2_raw == pytest.approx(want, abs=1e-9)
     # the runner's fill is the matcher's own: the main scores are what fill=True gives
     sc = load_scene(png8_scene)
     params = replace(default_params("census"), fill=True)
