@@ -31,11 +31,11 @@ import numpy as np  # noqa: E402
 
 from bench._common import DATA_DIR, md_table  # noqa: E402
 from edge.eval.datasets import load_scene  # noqa: E402
-from edge.eval.runner import condition_seed  # noqa: E402
+from edge.eval.runner import bubbled_pairs  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
 from edge.infer import FeatureExtractor, SessionConfig, load_model  # noqa: E402
 from edge.pipeline import CNN_PARAMS, DEFAULT_CNN, FEATURE_SCALE  # noqa: E402
-from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # noqa: E402
+from edge.sim.bubbles import PAPER_CONDITIONS  # noqa: E402
 from edge.stereo import SGMParams, StereoMatcher  # noqa: E402
 from edge.stereo.census import census_transform, hamming_cost_volume  # noqa: E402
 from edge.stereo.feature_cost import feature_cost_volume  # noqa: E402
@@ -60,9 +60,7 @@ def _pairs(paths: Sequence[Path], n_bubbles: int) -> Any:
     for path in paths:
         sc = load_scene(path)
         yield "clean", to_grey(sc.left), to_grey(sc.right), sc
-        for j in range(n_bubbles):
-            s = condition_seed(0, sc.name, j)
-            lb, rb, _ = overlay_bubbles(sc.left, sc.right, PAPER_CONDITIONS[j], sc.gt_max, s)
+        for _cond, _s, lb, rb, _cov in bubbled_pairs(sc, 0, n_bubbles):
             yield "bubbles", to_grey(lb), to_grey(rb), sc
 
 

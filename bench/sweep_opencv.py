@@ -58,7 +58,7 @@ from edge.eval.baselines import (  # noqa: E402
 )
 from edge.eval.datasets import find_scenes, load_scene, scene_name  # noqa: E402
 from edge.eval.metrics import score  # noqa: E402
-from edge.eval.runner import condition_seed  # noqa: E402
+from edge.eval.runner import bubbled_pairs  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
 
 START = OpenCVParams(
@@ -133,15 +133,7 @@ def _init_worker(paths: list[str], bubbles: bool = False, seed: int = 0) -> None
         if not bubbles:
             pairs = [(to_grey(sc.left), to_grey(sc.right))]
         else:  # exactly as edge.eval.runner.evaluate(..., bubbles=True)
-            from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles
-
-            pairs = []
-            for k, cond in enumerate(PAPER_CONDITIONS):
-                s = condition_seed(seed, sc.name, k)
-                lb, rb, _cov = overlay_bubbles(
-                    sc.left, sc.right, cond, scene_max_disp=sc.gt_max, seed=s
-                )
-                pairs.append((to_grey(lb), to_grey(rb)))
+            pairs = [(to_grey(lb), to_grey(rb)) for _c, _s, lb, rb, _v in bubbled_pairs(sc, seed)]
         _SCENES.append((sc.name, pairs, sc.gt, sc.max_disp))
 
 

@@ -31,10 +31,9 @@ if str(REPO) not in sys.path:
 from bench._common import RESULTS, load_average, machine  # noqa: E402
 from edge.core.config import StereoConfig  # noqa: E402
 from edge.eval.datasets import load_scene  # noqa: E402
-from edge.eval.runner import condition_seed  # noqa: E402
+from edge.eval.runner import bubbled_pairs  # noqa: E402
 from edge.infer.segment import range_from_mask  # noqa: E402
 from edge.pipeline import StereoPipeline  # noqa: E402
-from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # noqa: E402
 from edge.stereo.window import MARGIN_PX, plan_window  # noqa: E402
 from models.stereo_data import VALIDATION, split_scenes  # noqa: E402
 
@@ -75,10 +74,7 @@ def run(args: argparse.Namespace) -> list[dict[str, object]]:
         band = (max(int(gtm.min()) - 4, 0), min(int(np.ceil(gtm.max())) + 4, sc.max_disp - 1))
         on = mask > 0
         pairs = [("clean", sc.left, sc.right)]
-        for j in range(args.conditions):
-            lb, rb, _ = overlay_bubbles(
-                sc.left, sc.right, PAPER_CONDITIONS[j], sc.gt_max, condition_seed(0, sc.name, j)
-            )
+        for j, (_cond, _s, lb, rb, _cov) in enumerate(bubbled_pairs(sc, 0, args.conditions)):
             pairs.append((f"bubbles{j}", lb, rb))
         for cond, left, right in pairs:
             gl = pipe.matcher.as_grey(left, 0).copy()

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from functools import partial
@@ -204,6 +204,20 @@ def condition_seed(seed: int, scene: str, index: int) -> int:
     return int.from_bytes(digest[:8], "little") % (2**31)
 
 
+def bubbled_pairs(
+    sc: Scene, seed: int = 0, count: int | None = None
+) -> Iterator[tuple[Any, int, np.ndarray, np.ndarray, np.ndarray]]:
+    """The evaluation's bubbled copies of ``sc`` (``auv-edge eval --bubbles``): for k in
+    range(``count``, default all 8), the paper's condition k over the scene, seeded by
+    :func:`condition_seed` -> (condition, seed, left, right, bubble coverage)."""
+    from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # lazy, like "ours"
+
+    for k, cond in enumerate(PAPER_CONDITIONS[:count]):
+        s = condition_seed(seed, sc.name, k)
+        lb, rb, cov = overlay_bubbles(sc.left, sc.right, cond, scene_max_disp=sc.gt_max, seed=s)
+        yield cond, s, lb, rb, cov
+
+
 def evaluate(
     data_dir: str | Path,
     method: str,
@@ -222,13 +236,6 @@ def evaluate(
     factory = (BUBBLE_METHODS.get(method) if bubbles else None) or METHODS[base]
     spec = _ours_learned(arg, *LEARNED[base]) if arg else factory()
     say = progress or (lambda _msg: None)
-    conditions: list[Any] = []
-    overlay: Callable[..., Any] | None = None
-    if bubbles:
-        from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # lazy, like "ours"
-
-        conditions, overlay = list(PAPER_CONDITIONS), overlay_bubbles
-
     rows: list[Row] = []
     cells: list[tuple[str, int, Row]] = []  # (condition name, seed, row)
     warm = not spec.warmup
@@ -239,13 +246,11 @@ def evaluate(
             fn(to_grey(sc.left), to_grey(sc.right))
             warm = True
         run = partial(_run, fill=spec.fill, max_run=spec.fill_max_run, median=spec.fill_median)
-        if overlay is None:
+        if not bubbles:
             row = run(sc, fn, sc.left, sc.right, sc.name)
         else:
             per: list[Row] = []
-            for k, cond in enumerate(conditions):
-                s = condition_seed(seed, sc.name, k)
-                lb, rb, cov = overlay(sc.left, sc.right, cond, scene_max_disp=sc.gt_max, seed=s)
+            for cond, s, lb, rb, cov in bubbled_pairs(sc, seed):
                 per.append(run(sc, fn, lb, rb, sc.name, coverage=float(np.mean(cov))))
                 cells.append((str(cond.name), s, per[-1]))
             row = _mean_row(sc.name, per, max_disp=sc.max_disp, n_gt=per[0].n_gt)
@@ -254,7 +259,7 @@ def evaluate(
             f"[{i + 1}/{len(paths)}] {sc.name}: bad2 {100 * row.bad_2:.2f}% "
             f"density {100 * row.density:.1f}% {row.runtime_s:.3f}s"
         )
-    names = [str(c.name) for c in conditions]
+    names = list(dict.fromkeys(c for c, _, _ in cells))  # the conditions, in their order
     return EvalReport(
         method=method,
         settings=spec.settings,
