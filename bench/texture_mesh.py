@@ -25,8 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "unit" / 
 import numpy as np
 
 from bench._common import machine, md_table, write_json
+from edge.core.config import TextureConfig
 from edge.infer.session import SessionConfig, load_model
-from edge.infer.texture import Restorer
+from edge.infer.texture import Restorer, open_texture
 from models.texture_eval import classical_restore
 
 H, W = 480, 640
@@ -67,7 +68,7 @@ def main() -> int:
     rows: list[list[str]] = []
     doc: dict[str, Any] = {"machine": machine(), "threads": args.threads}
     cfg = SessionConfig(threads=args.threads)
-    for name in ("texture", "texture_unsup"):
+    for name in ("texture", "texture_pattern", "texture_unsup"):
         model = load_model(name)
         g, c = Restorer(model, (H, W), cfg), Restorer(model, (H, W, 3), cfg)
         doc[name] = {
@@ -76,6 +77,14 @@ def main() -> int:
         }
         rows.append([f"{name} net, grey", f"{doc[name]['grey_ms']}"])
         rows.append([f"{name} net, RGB (3 planes)", f"{doc[name]['rgb_ms']}"])
+    t = TextureConfig()  # the [texture] defaults: the chain the runtime runs
+    stage = open_texture(t.model, args.threads, t.pattern_model)
+    chain = " + ".join(m.path.stem for m in stage.models)
+    doc["default_chain"] = {
+        "models": chain,
+        "grey_ms": _median_ms(lambda: stage(grey), args.repeats),
+    }
+    rows.append([f"[texture] default ({chain}), grey", f"{doc['default_chain']['grey_ms']}"])
     doc["classical_ms"] = _median_ms(lambda: classical_restore(grey), args.repeats)
     rows.append(["classical (top-hat mask + Telea inpainting), grey", f"{doc['classical_ms']}"])
     try:

@@ -369,7 +369,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     steps = {k: len(v) for k, v in losses.items()}
     card = {
-        "name": f"texture-{args.mode}",
+        "name": f"texture-{args.mode}"
+        if with_bubbles or args.mode != "supervised"
+        else "texture-pattern",
         "architecture": (
             "3-resolution texture net (full, 1/2, 1/4 by 2x2 average pooling), an independent "
             f"CNN per resolution ((3x3 conv + ReLU) x (3, 3, 4), widths {widths}), each "
