@@ -18,7 +18,8 @@ SHAPE = (240, 320)
 
 @pytest.fixture(scope="module")
 def cnn() -> StereoPipeline:
-    return StereoPipeline(SHAPE, 64, cost="cnn", median=5, workspace_mb=24, threads=1)
+    # 12 MB: several strips (seams to check) with one Numba thread or more (1: 3, 2: 8)
+    return StereoPipeline(SHAPE, 64, cost="cnn", median=5, workspace_mb=12, threads=1)
 
 
 @pytest.mark.parametrize("penalties", ["uniform", "guided"])
