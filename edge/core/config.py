@@ -204,23 +204,27 @@ class PointsConfig:
 
 
 DEFAULT_TEXTURE = "texture"
+DEFAULT_TEXTURE_PATTERN = "texture_pattern"
 
 
 @dataclass(frozen=True, slots=True)
 class TextureConfig:
-    """Texture recovery (edge.infer.texture), off by default: the 3-resolution net removes the
-    projected pattern and the bubbles from the left image, recorded as
-    /stereo/left/image_restored, and the points take their colours from it. It runs on the
-    compute thread after the disparity (edge.runtime.app ``compute``), ``threads`` ORT
-    threads: about 0.12 s a 640x480 grey frame on one core, 0.36 s an RGB one
-    (BENCHMARKS.md), so on board only at a low frame rate; offline in ``auv-edge replay
-    --texture``. ``model``: a name in models/ or a path to an .onnx with its card."""
+    """Texture recovery (edge.infer.texture), off by default: the 3-resolution nets remove the
+    bubbles and the projected pattern from the left image, recorded as
+    /stereo/left/image_restored, and the points take their colours from it. ``model`` (the
+    net trained on both) runs first, then ``pattern_model`` (trained on the pattern alone,
+    "" = none) on its output: on held-out rendered frames with the pattern and bubbles the
+    two gain 7.6 dB over the input, the first alone 6.6 (BENCHMARKS.md, issue 17). On photos
+    without a pattern the second costs 1.2 dB: set it to "" for a rig without a projector.
+    They run on the compute thread after the disparity (edge.runtime.app ``compute``),
+    ``threads`` ORT threads: about 0.12 s per net for a 640x480 grey frame on one core, 0.36 s
+    for an RGB one (BENCHMARKS.md), so on board only at a low frame rate; offline in
+    ``auv-edge replay --texture``. Models: a name in models/ or a path to an .onnx with its
+    card."""
 
     enabled: bool = False
     model: str = DEFAULT_TEXTURE
-    # a second remover run on ``model``'s output ("" = none): the pattern-only net, which
-    # removes the pattern better than the net trained on both (BENCHMARKS.md, issue 17)
-    pattern_model: str = ""
+    pattern_model: str = DEFAULT_TEXTURE_PATTERN
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -533,6 +537,7 @@ __all__ = [
     "DEFAULT_CNN",
     "DEFAULT_SEG",
     "DEFAULT_TEXTURE",
+    "DEFAULT_TEXTURE_PATTERN",
     "SCHEMA_VERSION",
     "CalibrationConfig",
     "CameraConfig",

@@ -242,7 +242,7 @@ def test_bubble_pair_over_a_photo(backgrounds) -> None:  # type: ignore[no-untyp
     assert np.array_equal(bubble_pair(clean, 5), noisy)
 
 
-@pytest.mark.parametrize("name", ["texture", "texture_unsup"])
+@pytest.mark.parametrize("name", ["texture", "texture_pattern", "texture_unsup"])
 def test_shipped_cards(name: str) -> None:
     onnx_path = MODELS / f"{name}.onnx"
     card = json.loads(onnx_path.with_suffix(".json").read_text())
@@ -255,3 +255,7 @@ def test_shipped_cards(name: str) -> None:
         assert {"psnr_db", "ssim"} <= set(val[k])
     if name == "texture":
         assert {"bubbles_held_out_photos", "bubbles_suim_photos"} <= set(card["validation"])
+    assert f"--out models/{name}.onnx" in card["reproduce"]
+    if name != "texture":  # the pattern removers: their own held-out figures show a gain
+        assert card["removes"] == ["pattern"]
+        assert val["net"]["target_psnr_db"] > val["input"]["target_psnr_db"] + 1.0
