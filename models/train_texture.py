@@ -66,7 +66,6 @@ SIZE = (240, 320)
 STEREO = Path(__file__).resolve().parents[2] / "shared" / "data" / "stereo"
 UNSUP_OFFSET = 500_000  # the remover's own frames in the unsupervised variant
 STRONG_CONTRAST = 2.0  # a second held-out set: a projector 3.3x the rig's (dots 6x the ground)
-STRONG_CONTRAST = 2.0  # a second held-out set: a projector 3.3x the sim rig's (dots 6x the ground)
 
 
 def to_tensor(images: np.ndarray) -> torch.Tensor:
@@ -127,20 +126,17 @@ def scores(data: PairSet, restorer: Callable[[np.ndarray], np.ndarray] | None) -
     return out
 
 
-def onnx_restorer(path: Path, threads: int) -> Callable[[np.ndarray], np.ndarray]:
-    """An exported remover (input ``image``, see its card) as uint8 (N, H, W) -> uint8."""
-    import onnxruntime as ort
+def onnx_restorer(*paths: Path, threads: int = 1) -> Callable[[np.ndarray], np.ndarray]:
+    """Exported removers (each with its card), applied in order through the runtime's own
+    chain (edge.infer.texture.TextureStage, uint8 between stages), as uint8 (N, H, W) ->
+    uint8 (N, H, W)."""
+    from edge.infer.session import SessionConfig, load_model
+    from edge.infer.texture import TextureStage
 
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = opts.inter_op_num_threads = threads
-    sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    stage = TextureStage(*(load_model(p) for p in paths), config=SessionConfig(threads=threads))
 
-    def run(images: np.ndarray, batch: int = 4) -> np.ndarray:
-        out = []
-        for i in range(0, len(images), batch):
-            (y,) = sess.run(None, {"image": to_tensor(images[i : i + batch]).numpy()})
-            out.append(np.clip(np.rint(y[:, 0] * 255.0), 0, 255).astype(np.uint8))
-        return np.concatenate(out)
+    def run(images: np.ndarray) -> np.ndarray:
+        return np.stack([stage(x).copy() for x in images])  # the stage reuses its buffer
 
     return run
 
@@ -294,40 +290,38 @@ def main(argv: Sequence[str] | None = None) -> int:
                              contrast=STRONG_CONTRAST)  # fmt: skip
     val_bubbles = photo_bubble_set(val_lib, SIZE, args.seed + 1)
     suim = suim_bubble_set(SIZE, args.seed + 2)
+    held_out = {  # the validation, in the cards' order
+        "pattern_held_out": val_pattern,
+        "pattern_bubbles_held_out": val_both,
+        "pattern_strong_held_out": val_strong,
+        "bubbles_held_out_photos": val_bubbles,
+        "bubbles_suim_photos": suim,
+    }
     if args.evaluate is not None:
-        stages = [onnx_restorer(p, args.threads) for p in args.evaluate]
-
-        def net(images: np.ndarray) -> np.ndarray:
-            for stage in stages:
-                images = stage(images)
-            return images
-
-        print(json.dumps({
-            "pattern_held_out": scores(val_pattern, net),
-            "pattern_bubbles_held_out": scores(val_both, net),
-            "pattern_strong_held_out": scores(val_strong, net),
-            "bubbles_held_out_photos": scores(val_bubbles, net),
-            "bubbles_suim_photos": scores(suim, net),
-        }, indent=1), flush=True)  # fmt: skip
+        net = onnx_restorer(*args.evaluate, threads=args.threads)
+        print(json.dumps({k: scores(v, net) for k, v in held_out.items()}, indent=1), flush=True)
         return 0
     contrast = tuple(args.contrast) if args.contrast[0] != args.contrast[1] else args.contrast[0]
     pattern = pattern_set(train_lib, args.frames, args.seed, SIZE, contrast=contrast)
-    train_scenes, _ = split_scenes(STEREO) if STEREO.is_dir() else ([], [])
-    bubbles = concat([photo_bubble_set(train_lib, SIZE, args.seed),
-                      stereo_bubble_set(train_scenes, SIZE, args.seed)])  # fmt: skip
-    print(f"data: {len(pattern)} pattern pairs, {len(bubbles)} bubble pairs, "
+    with_bubbles = args.mode == "supervised" and args.kinds == "both"
+    bubbles: PairSet | None = None
+    if with_bubbles:  # rendered only for the net that trains on them
+        train_scenes, _ = split_scenes(STEREO) if STEREO.is_dir() else ([], [])
+        bubbles = concat([photo_bubble_set(train_lib, SIZE, args.seed),
+                          stereo_bubble_set(train_scenes, SIZE, args.seed)])  # fmt: skip
+    n_bubbles = len(bubbles) if bubbles is not None else 0
+    print(f"data: {len(pattern)} pattern pairs, {n_bubbles} bubble pairs, "
           f"{time.monotonic() - t0:.0f} s", flush=True)  # fmt: skip
 
     seconds = args.minutes * 60.0
     common = dict(max_steps=args.max_steps, batch=args.batch, crop=args.crop, lr=args.lr, gen=gen,
                   focus=args.focus)  # fmt: skip
     widths = tuple(args.widths)
-    with_bubbles = args.mode == "supervised" and args.kinds == "both"
     model = TextureNet(widths=widths)
     losses: dict[str, list[float]] = {}
     t1 = time.monotonic()
     if args.mode == "supervised":
-        data = concat([pattern, bubbles]) if with_bubbles else pattern
+        data = concat([pattern, bubbles]) if bubbles is not None else pattern
         losses["R"] = fit(model, lambda x, y: F.mse_loss(model(x), y), data, seconds=seconds,
                           tag="R", **common)  # fmt: skip
         unsup_data: dict[str, Any] = {}
@@ -355,13 +349,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
     train_s = time.monotonic() - t1
 
-    validation = {
-        "pattern_held_out": scores(val_pattern, lambda x: restore(model, x)),
-        "pattern_bubbles_held_out": scores(val_both, lambda x: restore(model, x)),
-        "pattern_strong_held_out": scores(val_strong, lambda x: restore(model, x)),
-        "bubbles_held_out_photos": scores(val_bubbles, lambda x: restore(model, x)),
-        "bubbles_suim_photos": scores(suim, lambda x: restore(model, x)),
-    }
+    validation = {k: scores(v, lambda x: restore(model, x)) for k, v in held_out.items()}
     print(f"validation {validation}", flush=True)
     command = (
         f"OMP_NUM_THREADS={args.threads} .venv/bin/python -m models.train_texture "
@@ -405,7 +393,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"models.texture_data.match_brightness); bubbles off; targets at {DEPTH_RANGE_M} m; "
             f"projector contrast {contrast}",
             "pattern_seeds": f"[{args.seed}, i], i < {args.frames}",
-            "bubble_pairs": len(bubbles) if with_bubbles else 0,
+            "bubble_pairs": n_bubbles,
             "bubble_source": "edge.sim.bubbles.overlay_bubbles (the 8 paper conditions by seed) "
             "over the training photos of models.seg_data.background_split and the left views "
             "of the training stereo scenes (models.stereo_data.split_scenes)",

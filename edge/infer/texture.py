@@ -86,11 +86,6 @@ class TextureStage:
         self._sessions = [make_session(m, config) for m in models]  # fail now, not later
         self._restorers: list[Restorer] = []
 
-    @property
-    def model(self) -> ModelFile:
-        """The first remover (the one named by ``[texture] model``)."""
-        return self.models[0]
-
     def __call__(self, image: np.ndarray) -> np.ndarray:
         rs = self._restorers
         if not rs or rs[0].shape != image.shape:
