@@ -95,8 +95,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="k x k median of the valid disparities after the checks (0: off)",
     )  # fmt: skip
     s.add_argument(
-        "--workspace-mb", type=float, default=160.0, help="memory bound of the matcher (MB)"
-    )
+        "--workspace-mb", type=float, default=_STEREO.workspace_mb,
+        help="memory bound of the matcher (MB)",
+    )  # fmt: skip
+    s.add_argument(
+        "--levels", type=int, choices=(1, 2, 3), default=_STEREO.levels,
+        help="1: one level; 2 or 3: coarse-to-fine from 1/2 or 1/4 of the size (stereo.levels)",
+    )  # fmt: skip
 
     e = sub.add_parser("eval", help="score a method on scene folders (shared/data/stereo)")
     e.add_argument("data_dir", type=Path)
@@ -135,7 +140,7 @@ def _cmd_stereo(args: argparse.Namespace) -> int:
     if args.segment and args.cost == "census":
         raise _usage("--segment needs --cost cnn or fused")
     t0 = time.perf_counter()
-    if args.cost != "census":
+    if args.cost != "census" or args.levels > 1:
         from edge.pipeline import DEFAULT_CNN, StereoPipeline
 
         params = default_params(args.cost, args.penalties)
@@ -151,6 +156,7 @@ def _cmd_stereo(args: argparse.Namespace) -> int:
             workspace_mb=args.workspace_mb,
             segment=args.segment,
             seg_model=args.seg_model,
+            levels=args.levels,
         )
         disp = pipe.process(left, right)
     else:

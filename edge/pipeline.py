@@ -36,6 +36,7 @@ from edge.stereo.fused import FusedCost
 from edge.stereo.window import MARGIN_PX, TargetBand, Window, plan_window
 
 if TYPE_CHECKING:
+    from edge.coarse import CoarseLevel
     from edge.infer import ModelFile
 
 # SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE), tuned on training scenes
@@ -134,14 +135,28 @@ class FrameHint:
 
 @dataclass
 class StageTimes:
+    """Seconds of the last frame's stages. With levels >= 2, ``features`` is the coarse
+    level's features and ``match`` everything after them (the coarse match, the ranges and
+    the fine match), itemised in ``coarse_match`` (its cost, SGM and checks), ``ranges``
+    (down-sampling and the fine ranges) and ``fine`` (the fine cost, SGM and checks)."""
+
     grey: float = 0.0
     segment: float = 0.0
     features: float = 0.0
     match: float = 0.0
+    coarse_match: float = 0.0
+    ranges: float = 0.0
+    fine: float = 0.0
 
     @property
     def total(self) -> float:
         return self.grey + self.segment + self.features + self.match
+
+    def per_level(self) -> dict[str, float]:
+        """The levels' own stages (empty with one level: ``features`` and ``match`` say it)."""
+        if not (self.coarse_match or self.ranges or self.fine):
+            return {}
+        return {"coarse_match": self.coarse_match, "ranges": self.ranges, "fine": self.fine}
 
 
 # The runtime's defaults (edge.core.config) for what the CLI, the evaluation and the
@@ -176,11 +191,26 @@ class StereoPipeline:
     # on it (strip seams), not on the threads that run them: a fleet worker with one thread
     # keeps the strips of the machine it must reproduce (edge.fleet)
     strips: int | None = None
+    # coarse-to-fine (StereoConfig has the meaning of each): 1 level, or the pair matched
+    # first at 1 / 2 ** (levels - 1) of its size with ``cost``, then the full-size pixels
+    # with ``fine_cost`` in their own ranges (edge.stereo.pyramid)
+    levels: int = _RUN.levels
+    fine_cost: str = _RUN.fine_cost
+    fine_radius: int = _RUN.fine_radius
+    edge_radius: int = _RUN.edge_radius
+    range_max_width: int = _RUN.range_max_width
+    range_mean_width: int = _RUN.range_mean_width
     timings: StageTimes = field(default_factory=StageTimes)
 
     def __post_init__(self) -> None:
         if self.cost not in COSTS:
             raise ValueError(f"cost must be one of {COSTS}, got {self.cost!r}")
+        if self.levels not in (1, 2, 3):
+            raise ValueError(f"levels must be 1, 2 or 3, got {self.levels!r}")
+        self.coarse: CoarseLevel | None = None  # levels >= 2: the coarse level
+        if self.levels > 1:
+            self._init_levels()
+            return
         params = self.params or default_params(self.cost, self.penalties)
         H, W = self.shape
         self.extractor = None
@@ -227,6 +257,48 @@ class StereoPipeline:
             fused=(self.fused or FUSED_COST) if self.cost == "fused" else None,
         )
 
+    def _init_levels(self) -> None:
+        """levels >= 2: the segmenter and the window's feedback as with one level, the
+        coarse level (features, matcher) and the fine matcher."""
+        from edge.coarse import CoarseLevel, fine_matcher
+
+        H, W = self.shape
+        if self.fine_cost == "fused" and self.cost != "fused":
+            raise ValueError("fine_cost fused needs cost fused")
+        self.extractor = None  # the coarse level owns its features
+        self.segmenter = None
+        self.last_mask = None
+        if self.segment:
+            from edge.infer import SessionConfig
+            from edge.infer.segment import Segmenter
+
+            seg = _verified(self.seg_model or DEFAULT_SEG)
+            self.segmenter = Segmenter(seg, (H, W), SessionConfig(threads=self.threads))
+        full = self.target_disp or (self.min_disp, self.max_disp - 1)
+        self.band = TargetBand(full, MARGIN_PX)
+        self.last_window = None
+        params = self.params or default_params(self.cost, self.penalties)
+        self.coarse = CoarseLevel(
+            (H, W), 2 ** (self.levels - 1), self.max_disp, self.min_disp, self.cost,
+            _verified(self.model) if self.cost != "census" else None, params,
+            fused=self.fused or FUSED_COST, feature_scale=FEATURE_SCALE, paths=self.paths,
+            threads=self.threads,
+            workspace_mb=self.workspace_mb, strips=self.strips,
+        )  # fmt: skip
+        # the fine level keeps the caller's checks and filters (fill, median) with the fine
+        # cost's penalties; its census window is the only context it needs
+        fine = default_params(self.fine_cost, self.penalties)
+        fine = replace(
+            fine, fill=params.fill, fill_max_run=params.fill_max_run,
+            fill_median=params.fill_median,
+            median=params.median if self.median is None else self.median,
+        )  # fmt: skip
+        cw, ch = fine.census_window
+        self.halo = max(cw // 2, ch // 2)
+        self._rows = np.empty(H, bool)
+        self._has_range = np.empty((H, W), bool)
+        self.matcher = fine_matcher(self, fine)
+
     def feedback(self) -> tuple[int, int] | None:
         """The target band the next frame's window is planned over (None: the full range):
         the ``target_band`` of that frame's :class:`FrameHint`."""
@@ -267,6 +339,8 @@ class StereoPipeline:
         if hint is not None:
             self.check_hint(hint)
             self.band.band = hint.target_band
+        if self.coarse is not None:
+            return self._process_levels(left, right, disp_range)
         t = self.timings
         t0 = time.perf_counter()
         gl = self.matcher.as_grey(left, 0, "left")
@@ -304,6 +378,58 @@ class StereoPipeline:
         if win is not None and self.last_mask is not None:
             self.band.update(disp, self.last_mask)
         t.match = time.perf_counter() - t2
+        return disp
+
+    def _process_levels(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        disp_range: tuple[np.ndarray, np.ndarray] | None,
+    ) -> np.ndarray:
+        """levels >= 2: the target's mask and window as with one level (they decide where
+        and over which band the fine level searches), the coarse level over the whole frame,
+        then each full-size pixel in its range (``edge.coarse``)."""
+        from edge.coarse import fine_compute
+
+        assert self.coarse is not None
+        t = self.timings
+        t0 = time.perf_counter()
+        gl = self.matcher.as_grey(left, 0, "left")
+        gr = self.matcher.as_grey(right, 1, "right")
+        t1 = time.perf_counter()
+        t.grey = t1 - t0
+        win = None
+        target = None
+        band = self.band.full
+        if self.segmenter is not None and disp_range is None:
+            self.last_mask = self.segmenter(gl)
+            target = self.last_mask
+            if self.window:
+                win = self._plan(self.last_mask)
+                if win is None:
+                    target = None  # an unsure mask: the whole frame at the full range
+                else:
+                    band = (win.d_lo, win.d_hi)
+        self.last_window = win
+        t2 = time.perf_counter()
+        t.segment = t2 - t1
+        c = self.coarse
+        c.features(gl, gr)
+        t3 = time.perf_counter()
+        t.features = t3 - t2
+        c.match()
+        t4 = time.perf_counter()
+        t.coarse_match = t4 - t3
+        if disp_range is None:
+            disp_range = c.ranges(band, self.fine_radius, self.edge_radius, target)
+        t5 = time.perf_counter()
+        t.ranges = t5 - t4
+        disp = fine_compute(self, gl, gr, disp_range, win)
+        if win is not None and self.last_mask is not None:
+            self.band.update(disp, self.last_mask)
+        t6 = time.perf_counter()
+        t.fine = t6 - t5
+        t.match = t6 - t3
         return disp
 
 

@@ -170,6 +170,25 @@ class StereoConfig:
     # disparity depends on the strip seams, so a run records the number it used in
     # /run/config and a replay of it on a machine with other cores reproduces it bit for bit
     strips: int = 0
+    # --- coarse-to-fine (issue 26; edge.stereo.pyramid, edge.pipeline) ---
+    # 1: one level at full resolution (the matcher above, as before); 2 or 3: the pair is
+    # first matched at 1/2 or 1/4 of its size with ``cost`` (the learned features are
+    # computed there only), then each full-size pixel only near the surface found there
+    levels: int = 1
+    # the full-size level's cost: "census", or "fused" with the coarse level's features
+    # sampled at its stride (nearest; needs cost = fused)
+    fine_cost: str = "census"
+    # fine half-widths (full-size px): +- fine_radius around s x the coarse disparity where
+    # the coarse match is valid (LR-consistent, unique) and its 3x3 neighbours agree;
+    # +- edge_radius around the min..max of the valid neighbours at a depth edge or next
+    # to an invalid coarse pixel; the whole band where no neighbour is valid
+    fine_radius: int = 2
+    edge_radius: int = 4
+    # the fine level's budget: the widest range of one pixel (0: the whole band) and the
+    # mean width per row (its workspace is W x range_mean_width per row, not W x D); an
+    # over-full row has its widest ranges narrowed about their centres (fit_ranges)
+    range_max_width: int = 0
+    range_mean_width: int = 16
 
     def __post_init__(self) -> None:
         _range("stereo.max_disp", self.max_disp, 1, 1024)
@@ -183,6 +202,17 @@ class StereoConfig:
         _range("stereo.tile_rows", self.tile_rows, 16, 4096)
         _range("stereo.workspace_mb", self.workspace_mb, 8.0, 65536.0)
         _range("stereo.strips", self.strips, 0, 1024)
+        _check("stereo.levels", self.levels in (1, 2, 3), f"must be 1, 2 or 3; got {self.levels!r}")
+        _choice("stereo.fine_cost", self.fine_cost, ("census", "fused"))
+        _check("stereo.fine_cost", self.fine_cost == "census" or self.cost == "fused",
+               f"fused needs stereo.cost = fused; got {self.cost!r}")  # fmt: skip
+        _range("stereo.fine_radius", self.fine_radius, 0, 64)
+        _range("stereo.edge_radius", self.edge_radius, self.fine_radius, 128)
+        _range("stereo.range_mean_width", self.range_mean_width, 1, 1024)
+        _check("stereo.range_max_width",
+               self.range_max_width == 0 or self.range_max_width >= 2 * self.edge_radius + 1,
+               f"must be 0 (the whole band) or >= 2 x edge_radius + 1 "
+               f"({2 * self.edge_radius + 1}); got {self.range_max_width!r}")  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)

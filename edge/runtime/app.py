@@ -81,7 +81,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("edge.runtime")
 
-STAGES = ("rectify", "grey", "segment", "features", "match", "points")
+# with stereo.levels >= 2, "match" is itemised in coarse_match, ranges and fine (StageTimes)
+STAGES = ("rectify", "grey", "segment", "features", "match", "coarse_match", "ranges", "fine",
+          "points")  # fmt: skip
 
 
 class FrameSink(Protocol):
@@ -192,6 +194,12 @@ def build_pipeline(
         seg_model=st.seg_model,
         window=st.window,
         strips=strips or st.strips or None,
+        levels=st.levels,
+        fine_cost=st.fine_cost,
+        fine_radius=st.fine_radius,
+        edge_radius=st.edge_radius,
+        range_max_width=st.range_max_width,
+        range_mean_width=st.range_mean_width,
     )
 
 
@@ -595,6 +603,7 @@ class Runtime:
             "segment": tm.segment,
             "features": tm.features,
             "match": tm.match,
+            **tm.per_level(),  # levels >= 2: the coarse match, the ranges, the fine match
             "points": t2 - t1,
             "total": t2 - t0,
         }

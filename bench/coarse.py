@@ -1,0 +1,93 @@
+"""Coarse-to-fine against one level: dense bad-2 after the fill (clean, with bubbles).
+
+Every (scene, bubble condition) pair of ``bench/fill_checks.py``'s split is matched by a
+``StereoPipeline`` per variant (levels, fine radii, fine cost) with the fill and its
+median on (the runtime's checks), and scored as fill_checks' "filled" column; the share of
+the bubbles' own pixels matched nearer than the truth (at a bubble's disparity) is shown
+beside (``bubble``: bad-2 among pixels a bubble covers, disparity above the truth).
+
+    .venv/bin/python bench/coarse.py --split train --scenes 5 --conditions 2 \
+        --variants 1 2:2:4 2:1:3 2:3:6
+    .venv/bin/python bench/coarse.py --split validation --conditions 8 --variants 1 2:2:4
+
+A variant is ``LEVELS[:FINE_RADIUS:EDGE_RADIUS[:FINE_COST]]`` (omitted: StereoConfig's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+from bench.fill_checks import cases  # noqa: E402
+from edge.core.config import StereoConfig  # noqa: E402
+from edge.formats.images import to_grey  # noqa: E402
+from edge.pipeline import StereoPipeline, default_params  # noqa: E402
+
+
+def variant(text: str, st: StereoConfig) -> dict[str, object]:
+    parts = text.split(":")
+    out: dict[str, object] = {"levels": int(parts[0])}
+    if len(parts) > 1:
+        out["fine_radius"] = int(parts[1])
+    if len(parts) > 2:
+        out["edge_radius"] = int(parts[2])
+    if len(parts) > 3:
+        out["fine_cost"] = parts[3]
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--split", choices=("train", "validation"), default="train")
+    ap.add_argument("--scenes", type=int, default=5)
+    ap.add_argument("--conditions", type=int, default=2)
+    ap.add_argument("--variants", nargs="+", default=["1", "2"])
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    st = StereoConfig()
+    t0 = time.perf_counter()
+    pairs = cases(args.split, args.scenes, args.conditions)
+    params = replace(default_params(st.cost, st.penalties), fill=True, fill_median=5)
+    results = []
+    for text in args.variants:
+        kw = variant(text, st)
+        pipes: dict[tuple[tuple[int, int], int], StereoPipeline] = {}
+        per: dict[str, list[tuple[float, float]]] = {"clean": [], "bubbles": []}
+        tv = time.perf_counter()
+        for sc, lft, rgt, kind in pairs:
+            key = (sc.shape, sc.max_disp)
+            if key not in pipes:
+                pipes[key] = StereoPipeline(
+                    sc.shape, sc.max_disp, cost=st.cost, params=params, model=st.model,
+                    tile_rows=None, **kw,  # type: ignore[arg-type]
+                )  # fmt: skip
+            d = pipes[key].process(to_grey(lft), to_grey(rgt))
+            g = np.isfinite(sc.gt)
+            ve = g & np.isfinite(d)
+            err = np.abs(np.where(ve, d, 0) - np.where(g, sc.gt, 0))
+            bad = (g & (~ve | (err > 2))).sum() / g.sum()
+            near = (ve & (d - np.where(g, sc.gt, 0) > 2)).sum() / g.sum()  # matched nearer
+            per[kind].append((float(bad), float(near)))
+        row = {k: np.mean(v, axis=0).tolist() for k, v in per.items() if v}
+        results.append({"variant": text, **kw, **row})
+        txt = "  ".join(f"{k} {100 * v[0]:5.2f} (nearer {100 * v[1]:5.2f})" for k, v in row.items())
+        print(f"{text:16s} {txt}  {time.perf_counter() - tv:.0f}s", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+    print(f"wall {time.perf_counter() - t0:.0f}s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
