@@ -10,12 +10,15 @@ JIT_CACHE_DIR = configure_cache()  # before any kernel module is imported
 
 from edge.stereo.census import census_transform, hamming_cost_volume  # noqa: E402
 from edge.stereo.matcher import SGMParams, StereoMatcher, plan_strips  # noqa: E402
+from edge.stereo.ranges import RangeBudget, fit_ranges  # noqa: E402
 
 __all__ = [
     "JIT_CACHE_DIR",
+    "RangeBudget",
     "SGMParams",
     "StereoMatcher",
     "census_transform",
+    "fit_ranges",
     "hamming_cost_volume",
     "plan_strips",
 ]

@@ -26,6 +26,8 @@ from edge.core.memory import commit
 from edge.stereo.census import CENSUS_BLOCKS, census_transform
 from edge.stereo.fused import Q_SCALE, FusedCost
 from edge.stereo.postprocess import MedianFilter, fill_invalid, remove_speckles, to_grey_into
+from edge.stereo.ragged import RaggedSearch, n_vectors, ragged_strips, slot_length
+from edge.stereo.ranges import RangeBudget, ragged_offsets
 from edge.stereo.sgm import (
     COST_CENSUS,
     COST_FEATURES,
@@ -181,6 +183,12 @@ class StereoMatcher:
     ``compute(..., features=(fl, fr))`` with float32 (feature_dim, H, W) unit vectors; the
     cost is round(feature_scale * (1 - cosine)), or with ``fused`` the census and the
     learned costs combined (``edge.stereo.fused``; feature_scale is then unused).
+
+    ranges (``RangeBudget``): the ragged mode (``edge.stereo.ragged``, the fine level of
+    coarse-to-fine): every ``compute`` gives per-pixel ranges and each pixel is searched in
+    its own only; S, the costs and the path vectors are sized by the budget, not W x D.
+    Features may then come at ``feature_stride`` 2: (feature_dim, ceil(H/2), ceil(W/2)),
+    sampled nearest.
     """
 
     def __init__(
@@ -198,6 +206,8 @@ class StereoMatcher:
         feature_dim: int = 0,
         feature_scale: float = 32.0,
         fused: FusedCost | None = None,
+        ranges: RangeBudget | None = None,
+        feature_stride: int = 1,
     ) -> None:
         H, W = (int(shape[0]), int(shape[1]))
         if H < 1 or W < 2:
@@ -211,6 +221,25 @@ class StereoMatcher:
             raise ValueError(f"paths must be 4 or 8, got {paths}")
         if fused is not None and feature_dim < 1:
             raise ValueError("a fused cost needs feature_dim > 0")
+        if feature_stride not in (1, 2) or (feature_stride != 1 and ranges is None):
+            raise ValueError(
+                f"feature_stride must be 1, or 2 with ranges (ragged mode), got {feature_stride}"
+            )
+        if ranges is not None and ranges.max_width > D:
+            raise ValueError(
+                f"ranges.max_width {ranges.max_width} exceeds the disparity range {D}"
+            )
+        # --- ragged mode (``ranges``): a row of costs or sums is ``row`` flat entries, a
+        # path vector a slot of ``vec_len``; else (W, D) and D + 2, today's kernel ---
+        self.ranges = ranges
+        self.feature_stride = int(feature_stride)
+        if ranges is None:
+            row: tuple[int, ...] = (W, D)
+            n_vec, vec_len = 6 * (W + 2) + 2, D + 2
+        else:
+            row = (ranges.row_capacity(W),)
+            n_vec, vec_len = n_vectors(W), slot_length(ranges.max_width)
+        row_n = math.prod(row)
         self.shape = (H, W)
         self.min_disp = int(min_disp)
         self.max_disp = int(max_disp)
@@ -227,7 +256,8 @@ class StereoMatcher:
         # labels, queue, confidence x2; and a window's grey, disparities and confidences
         per_image += H * W * (2 + 4 + 4 + 8)
         per_image += H * W * MedianFilter.BYTES_PER_PIXEL if self.params.median else 0
-        per_worker = W * D * 3 + (6 * (W + 2) + 2) * (D + 4) * 2 + W * 4
+        per_image += H * (W + 1) * 4 if ranges is not None else 0  # the row offsets
+        per_worker = row_n * 3 + n_vec * (vec_len + 2) * 2 + W * 4
         per_worker += 17 * (W + D + abs(int(min_disp))) * 2  # guided penalty rows
         per_worker += max(int(feature_dim), 1) * (fw + W) * 4
         fixed = per_image + workers * per_worker
@@ -238,11 +268,11 @@ class StereoMatcher:
                 f"{fixed / 2**20:.0f} MB are needed besides the aggregation buffers"
             )
         self.strips, rows, self.n_workers = plan_strips(
-            H, W * D * 2, workers, budget, overlap, tile_rows
+            H, row_n * 2, workers, budget, overlap, tile_rows
         )
         # keep each strip's costs for the backward pass when that needs no more strips
         # (saves one cost computation per row: ~10% with census, ~40% with CNN features)
-        cached = plan_strips(H, W * D * 3, workers, budget, overlap, tile_rows)
+        cached = plan_strips(H, row_n * 3, workers, budget, overlap, tile_rows)
         self.cost_cache = len(cached[0]) == len(self.strips)
         cw, ch = self.params.census_window
         self.fused = fused
@@ -252,12 +282,13 @@ class StereoMatcher:
         self._guided_table = self.params.guided_table()
         nw = self.n_workers
         # --- the workspace: everything compute() touches, allocated once ---
-        self._S = np.empty((nw, rows, W, D), np.int16)
-        self._crow = np.empty((nw, W, D), np.uint8)
-        self._ccache = np.empty((nw, rows if self.cost_cache else 1, W, D), np.uint8)
-        self._T = np.empty((nw, 1, W, D), np.int16)
-        self._P = np.empty((nw, 6 * (W + 2) + 2, D + 2), np.int16)
-        self._Mv = np.empty((nw, 6 * (W + 2) + 2), np.int16)
+        self._S = np.empty((nw, rows, *row), np.int16)
+        self._crow = np.empty((nw, *row), np.uint8)
+        self._ccache = np.empty((nw, rows if self.cost_cache else 1, *row), np.uint8)
+        self._T = np.empty((nw, 1, *row), np.int16)
+        self._P = np.empty((nw, n_vec, vec_len), np.int16)
+        self._Mv = np.empty((nw, n_vec), np.int16)
+        self._off = np.zeros((H if ranges is not None else 1, W + 1), np.int32)
         self._rcost = np.empty((nw, W), np.int32)
         self._G = np.empty((nw, 17, W + D + abs(self.min_disp)), np.int16)
         self._grey = np.empty((2, H, W), np.uint8)
@@ -308,7 +339,7 @@ class StereoMatcher:
             self._S, self._T, self._crow, self._ccache, self._P, self._Mv, self._rcost, self._G,
             self._flt, self._frt, self._grey, self._census, self._census_scratch, self._range,
             self._disp, self._disp_r, self._conf, self._labels, self._queue, self._wgrey,
-            self._wdisp, self._wdisp_r, self._wconf,
+            self._wdisp, self._wdisp_r, self._wconf, self._off,
         )  # fmt: skip
 
     @property
@@ -391,6 +422,12 @@ class StereoMatcher:
         """
         gl = self.as_grey(left, 0, "left")
         gr = self.as_grey(right, 1, "right")
+        if self.ranges is not None:
+            disp = self._run_ragged(gl, gr, disp_range, features, window)
+            if out is None:
+                return disp
+            np.copyto(out, disp)
+            return out
         if disp_range is not None:
             for name, m in (("lo", disp_range[0]), ("hi", disp_range[1])):
                 if np.shape(m) != self.shape:
@@ -530,6 +567,11 @@ class StereoMatcher:
             self._cost_out, False,
         )  # fmt: skip
         sgm_strips(src, pen, opt, v.ws, v.strips, v.disp, v.disp_r, v.conf)
+        return self._checks(v)
+
+    def _checks(self, v: _Views) -> np.ndarray:
+        """The checks and filters after the kernel, on one set of views -> the disparity."""
+        p = self.params
         disp = v.disp
         if p.max_match < 1:
             match_check(disp, v.conf[1], np.float32(p.max_match))
@@ -544,6 +586,75 @@ class StereoMatcher:
             if self._fill_median is not None:
                 disp = self._fill_median(disp)
         return disp
+
+    def _run_ragged(
+        self,
+        gl: np.ndarray,
+        gr: np.ndarray,
+        disp_range: tuple[np.ndarray, np.ndarray] | None,
+        features: tuple[np.ndarray, np.ndarray] | None,
+        window: Window | None,
+    ) -> np.ndarray:
+        """``_run`` of the ragged mode: ranges checked and laid out, cost, ragged SGM, the
+        same checks and filters."""
+        assert self.ranges is not None
+        if window is not None:
+            raise ValueError("a window is not used with ranges: give its outside empty ranges")
+        if disp_range is None:
+            raise ValueError("a matcher with ranges needs disp_range=(lo, hi) in every compute")
+        H, W = self.shape
+        lo, hi = self._range[0], self._range[1]
+        maps = []
+        for name, m in (("lo", disp_range[0]), ("hi", disp_range[1])):
+            a = np.asarray(m)
+            if a.shape != self.shape or a.dtype.kind not in "iu":
+                raise ValueError(f"disp_range {name} must be an integer map {self.shape}, "
+                                 f"got {a.dtype} {a.shape}")  # fmt: skip
+            maps.append(a if a.dtype == np.int32 and a.flags.c_contiguous else None)
+        if maps[0] is None or maps[1] is None:  # other integer types: through our buffers
+            np.copyto(lo, disp_range[0], casting="unsafe")
+            np.copyto(hi, disp_range[1], casting="unsafe")
+            maps = [lo, hi]
+        K = self.ranges.max_width
+        cap = self.ranges.row_capacity(W)
+        fault = ragged_offsets(maps[0], maps[1], self.min_disp, self.max_disp, K, cap, lo, hi,
+                               self._off)  # fmt: skip
+        if fault[0] == 1:
+            raise ValueError(
+                f"disp_range row {fault[1]}, column {fault[2]}: a range of {fault[3]} "
+                f"disparities exceeds max_width {K} (fit_ranges narrows them)"
+            )
+        if fault[0] == 2:
+            raise ValueError(
+                f"disp_range row {fault[1]}: {fault[2]} disparities in total exceed the row "
+                f"capacity {cap} ({W} x mean_width {self.ranges.mean_width}; fit_ranges)"
+            )
+        s = self.feature_stride
+        self._check_features(features, (self.feature_dim, -(-H // s), -(-W // s)))
+        p = self.params
+        mode = COST_CENSUS
+        fl = fr = self._no_features
+        cl, cr = self._census[0], self._census[1]
+        if features is not None:
+            fl, fr = features
+            mode = COST_FEATURES if self.fused is None else COST_FUSED
+        if mode != COST_FEATURES:
+            census_transform(gl, p.census_window, cl, self._census_scratch)
+            census_transform(gr, p.census_window, cr, self._census_scratch)
+        scale = Q_SCALE if mode == COST_FUSED else self.feature_scale
+        guided = p.penalties == "guided"
+        src = CostSource(mode, cl, cr, self._no_volume, fl, fr, np.float32(scale), self._fuse_lut)
+        pen = Penalties(
+            gl, gr, np.int16(p.p1), self._p2lut, guided, np.int32(p.guide_thresh),
+            self._guided_table if guided else self._uniform_table,
+        )  # fmt: skip
+        opt = RaggedSearch(
+            self.min_disp, self.paths == 8, p.uniqueness, p.subpixel, lo, self._off, K, s,
+            self._cost_out, False,
+        )  # fmt: skip
+        v = self._full_views
+        ragged_strips(src, pen, opt, v.ws, v.strips, v.disp, v.disp_r, v.conf)
+        return self._checks(v)
 
 
 class _Views(NamedTuple):
