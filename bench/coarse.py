@@ -10,7 +10,8 @@ beside (``bubble``: bad-2 among pixels a bubble covers, disparity above the trut
         --variants 1 2:2:4 2:1:3 2:3:6
     .venv/bin/python bench/coarse.py --split validation --conditions 8 --variants 1 2:2:4
 
-A variant is ``LEVELS[:FINE_RADIUS:EDGE_RADIUS[:FINE_COST]]`` (omitted: StereoConfig's).
+A variant is ``LEVELS[:FINE_RADIUS[:EDGE_RADIUS[:FINE_COST[:MEAN_WIDTH]]]]`` (omitted or
+empty: StereoConfig's).
 """
 
 from __future__ import annotations
@@ -42,8 +43,10 @@ def variant(text: str, st: StereoConfig) -> dict[str, object]:
         out["fine_radius"] = int(parts[1])
     if len(parts) > 2:
         out["edge_radius"] = int(parts[2])
-    if len(parts) > 3:
+    if len(parts) > 3 and parts[3]:
         out["fine_cost"] = parts[3]
+    if len(parts) > 4:
+        out["range_mean_width"] = int(parts[4])
     return out
 
 

@@ -30,6 +30,7 @@ import numpy as np
 from edge.stereo import SGMParams, StereoMatcher
 from edge.stereo.fused import FusedCost
 from edge.stereo.pyramid import coarse_range, coarse_shape, downsample, fine_ranges
+from edge.stereo.ranges import RangeBudget, fit_ranges
 from edge.stereo.window import Window
 
 if TYPE_CHECKING:
@@ -61,6 +62,7 @@ class CoarseLevel:
         threads: int,
         workspace_mb: float,
         strips: int | None,
+        fine_features: bool = False,
     ) -> None:
         H, W = int(shape[0]), int(shape[1])
         h, w = coarse_shape((H, W), s)
@@ -77,34 +79,80 @@ class CoarseLevel:
             if model is None:
                 raise ValueError(f"cost {cost!r} needs a model")
             self.extractor = FeatureExtractor(model, (h, w), None, SessionConfig(threads=threads))
+            self.extractor.warm_up()  # ORT's arena sized for every window's tile now
             feature_dim = self.extractor.feature_dim
+        from edge.pipeline import workspace_for
+
         self.matcher = StereoMatcher(
             (h, w), self.max_disp, self.min_disp, paths=paths,
             params=replace(params, fill=False, median=0),
-            workspace_mb=workspace_mb, n_workers=strips, feature_dim=feature_dim,
+            workspace_mb=workspace_for(workspace_mb, (h, w), self.max_disp - self.min_disp),
+            n_workers=strips, feature_dim=feature_dim,
             feature_scale=feature_scale, fused=fused if cost == "fused" else None,
         )  # fmt: skip
         self._features: tuple[np.ndarray, np.ndarray] | None = None
+        # fine_features (s = 2): the features as the fine level reads them at stride 2,
+        # (F, ceil(H / 2), ceil(W / 2)); an odd frame's last full-size row / column has no
+        # whole block, so it takes the last coarse one (a copy; an even frame needs none)
+        self._padded: np.ndarray | None = None
+        if fine_features and self.extractor is not None and (H % s or W % s):
+            F = self.extractor.feature_dim
+            self._padded = np.zeros((2, F, -(-H // s), -(-W // s)), np.float32)
         self.disp = self.matcher._disp  # overwritten by each match
         self.lo = np.zeros((H, W), np.int32)
         self.hi = np.zeros((H, W), np.int32)
 
-    def features(self, gl: np.ndarray, gr: np.ndarray) -> None:
-        """Full-size grey uint8 (H, W) views -> the coarse pair (and its features)."""
+    def window(self, win: Window | None) -> Window | None:
+        """The coarse window of a full-size one (its blocks, the disparities / s rounded
+        out), or None (the whole coarse frame)."""
+        if win is None:
+            return None
+        s, (h, w) = self.s, self.shape
+        d_lo = max(win.d_lo // s, self.min_disp)
+        d_hi = min(-(-win.d_hi // s), self.max_disp - 1)
+        cw = Window(win.y0 // s, min(-(-win.y1 // s), h), win.x0 // s, min(-(-win.x1 // s), w),
+                    d_lo, d_hi)  # fmt: skip
+        return cw if cw.cols >= 2 and cw.rows >= 1 else None
+
+    def features(self, gl: np.ndarray, gr: np.ndarray, win: Window | None = None) -> None:
+        """Full-size grey uint8 (H, W) views -> the coarse pair (and its features: in the
+        coarse window ``win`` only when given, :meth:`window`)."""
         downsample(gl, self.s, self.grey[0])
         downsample(gr, self.s, self.grey[1])
         if self.extractor is not None:
-            self._features = self.extractor(self.grey[0], self.grey[1])
+            if win is None:
+                self._features = self.extractor(self.grey[0], self.grey[1])
+            else:
+                self._features = self.extractor.crop(
+                    self.grey[0], self.grey[1], win.y0, win.y1, win.x0, win.x1
+                )
 
-    def match(self) -> np.ndarray:
-        """The coarse disparity of the pair :meth:`features` took (``disp``)."""
-        self.disp = self.matcher.compute(self.grey[0], self.grey[1], features=self._features)
+    def match(self, win: Window | None = None) -> np.ndarray:
+        """The coarse disparity of the pair :meth:`features` took (``disp``), in the coarse
+        window ``win`` only when given (the same one; NaN outside)."""
+        self.disp = self.matcher.compute(
+            self.grey[0], self.grey[1], features=self._features, window=win
+        )
         return self.disp
 
     @property
     def coarse_features(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(left, right) float32 (F, H // s, W // s) of the last pair, or None (census)."""
         return self._features
+
+    def fine_features(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(left, right) float32 (F, ceil(H / s), ceil(W / s)) of the last pair, the
+        coarse features as the fine level reads them at stride s (nearest: the matcher's
+        ``feature_stride``), or None (census)."""
+        f, pad = self._features, self._padded
+        if f is None or pad is None:
+            return f
+        h, w = self.shape
+        for v in range(2):
+            pad[v, :, :h, :w] = f[v]
+            pad[v, :, h:, :w] = f[v][:, h - 1 : h, :]
+            pad[v, :, :, w:] = pad[v, :, :, w - 1 : w]
+        return pad[0], pad[1]
 
     def ranges(
         self,
@@ -127,12 +175,31 @@ class CoarseLevel:
 
 
 def fine_matcher(p: StereoPipeline, params: SGMParams) -> StereoMatcher:
-    """The full-size level's matcher of pipeline ``p`` (levels >= 2) with ``params``."""
-    if p.fine_cost != "census":
-        raise ValueError("fine_cost fused needs the ragged matcher (feature_stride)")
+    """The full-size level's matcher of pipeline ``p`` (levels >= 2) with ``params``: the
+    ragged matcher (``edge.stereo.ragged``), its workspace sized by the range budget (W x
+    ``range_mean_width`` per row, not W x D). The fused fine cost reads the coarse
+    features at stride 2 (nearest; levels 2 only). Measured on the training scenes
+    (bench/coarse.py, 2:2:12 with mean width 32): census 15.19 % clean / 21.79 % with
+    bubbles, fused at stride 2 17.42 / 22.38, fused with the features up-sampled
+    bilinearly and normalised 17.27 / 22.39 (not kept): census is the fine cost."""
+    D = p.max_disp - p.min_disp
+    K = min(p.range_max_width or D, D)
+    budget = RangeBudget(max_width=K, mean_width=min(p.range_mean_width, K))
+    fused = p.fine_cost == "fused"
+    if fused and p.levels != 2:
+        raise ValueError(
+            f"fine_cost fused reads the features at stride 2: levels 2, not {p.levels}"
+        )
+    assert p.coarse is not None
+    fx = p.coarse.extractor
+    from edge.pipeline import FUSED_COST, workspace_for
+
     return StereoMatcher(
-        p.shape, p.max_disp, p.min_disp, paths=p.paths, params=params,
-        workspace_mb=p.workspace_mb, n_workers=p.strips,
+        p.shape, p.max_disp, p.min_disp, paths=p.paths, params=params, ranges=budget,
+        workspace_mb=workspace_for(p.workspace_mb, p.shape, budget.mean_width),
+        n_workers=p.strips,
+        feature_dim=fx.feature_dim if fused and fx is not None else 0,
+        fused=(p.fused or FUSED_COST) if fused else None, feature_stride=2 if fused else 1,
     )  # fmt: skip
 
 
@@ -141,11 +208,17 @@ def fine_compute(
     gl: np.ndarray,
     gr: np.ndarray,
     disp_range: tuple[np.ndarray, np.ndarray],
-    win: Window | None,
 ) -> np.ndarray:
     """The full-size disparity of pipeline ``p`` in the per-pixel ranges ``disp_range``
-    (inside the target's window ``win`` when there is one)."""
-    return p.matcher.compute(gl, gr, disp_range=disp_range, window=win)
+    (empty outside the target: the window needs no crop of its own): fitted to the range budget in
+    place (the widest ranges of an over-full row narrowed about their centres), then the
+    ragged match."""
+    m = p.matcher
+    assert m.ranges is not None and p.coarse is not None
+    lo, hi = disp_range
+    fit_ranges(lo, hi, m.ranges.max_width, m.ranges.row_capacity(p.shape[1]))
+    feats = p.coarse.fine_features() if m.fused is not None else None
+    return m.compute(gl, gr, disp_range=(lo, hi), features=feats)
 
 
 __all__ = ["CoarseLevel", "fine_compute", "fine_matcher"]

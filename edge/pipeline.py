@@ -88,6 +88,19 @@ def default_params(cost: str, penalties: str = "uniform") -> SGMParams:
         raise ValueError(f"no settings for cost {cost!r} with {penalties!r} penalties") from None
 
 
+# stereo.workspace_mb bounds a matcher of up to this many pixel-disparities (640 x 480 x 128,
+# the rig's frame); a larger one gets it scaled by its own H x W x D (ragged: x the range
+# budget's mean width), so a 1280x960 frame with 256 disparities runs with the default
+WORKSPACE_REFERENCE = 640 * 480 * 128
+
+
+def workspace_for(workspace_mb: float, shape: tuple[int, int], n_disp: int) -> float:
+    """The budget (MB) of a matcher of ``shape`` (H, W) searching ``n_disp`` disparities
+    per pixel (the full range, or a ragged level's mean width): ``workspace_mb`` up to
+    ``WORKSPACE_REFERENCE`` pixel-disparities, proportionally more above."""
+    return workspace_mb * max(1.0, shape[0] * shape[1] * n_disp / WORKSPACE_REFERENCE)
+
+
 def _verified(model: str | Path | ModelFile) -> ModelFile:
     from edge.infer import ModelFile as _MF
     from edge.infer import load_model
@@ -250,7 +263,7 @@ class StereoPipeline:
             self.min_disp,
             paths=self.paths,
             params=params,
-            workspace_mb=self.workspace_mb,
+            workspace_mb=workspace_for(self.workspace_mb, (H, W), self.max_disp - self.min_disp),
             n_workers=self.strips,
             feature_dim=feature_dim,
             feature_scale=FEATURE_SCALE,
@@ -284,6 +297,7 @@ class StereoPipeline:
             fused=self.fused or FUSED_COST, feature_scale=FEATURE_SCALE, paths=self.paths,
             threads=self.threads,
             workspace_mb=self.workspace_mb, strips=self.strips,
+            fine_features=self.fine_cost == "fused",
         )  # fmt: skip
         # the fine level keeps the caller's checks and filters (fill, median) with the fine
         # cost's penalties; its census window is the only context it needs
@@ -293,8 +307,11 @@ class StereoPipeline:
             fill_median=params.fill_median,
             median=params.median if self.median is None else self.median,
         )  # fmt: skip
+        # the window's context: the fine census's, and the coarse features' (s x theirs), so
+        # the coarse level's window (its blocks) equals its whole frame inside the target
         cw, ch = fine.census_window
-        self.halo = max(cw // 2, ch // 2)
+        fx = self.coarse.extractor
+        self.halo = max(cw // 2, ch // 2, self.coarse.s * (fx.halo if fx is not None else 4))
         self._rows = np.empty(H, bool)
         self._has_range = np.empty((H, W), bool)
         self.matcher = fine_matcher(self, fine)
@@ -414,17 +431,18 @@ class StereoPipeline:
         t2 = time.perf_counter()
         t.segment = t2 - t1
         c = self.coarse
-        c.features(gl, gr)
+        cwin = c.window(win)  # the target's window at the coarse level (None: whole frame)
+        c.features(gl, gr, cwin)
         t3 = time.perf_counter()
         t.features = t3 - t2
-        c.match()
+        c.match(cwin)
         t4 = time.perf_counter()
         t.coarse_match = t4 - t3
         if disp_range is None:
             disp_range = c.ranges(band, self.fine_radius, self.edge_radius, target)
         t5 = time.perf_counter()
         t.ranges = t5 - t4
-        disp = fine_compute(self, gl, gr, disp_range, win)
+        disp = fine_compute(self, gl, gr, disp_range)
         if win is not None and self.last_mask is not None:
             self.band.update(disp, self.last_mask)
         t6 = time.perf_counter()

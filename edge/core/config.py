@@ -162,6 +162,8 @@ class StereoConfig:
     median: int = 5  # k x k median of the valid disparities (0 off, 3, 5)
     threads: int = 2
     tile_rows: int = 480  # one feature window for a 480-row frame
+    # bound on a matcher's buffers up to 640x480 px x 128 disparities; a larger frame or
+    # range scales it by H x W x D (edge.pipeline.workspace_for): no setting to raise
     workspace_mb: float = 160.0
     # with segment: features, cost, SGM and checks only in the target's window (its box,
     # halo and margin, over its disparity band); an unsure mask runs the whole frame
@@ -183,12 +185,12 @@ class StereoConfig:
     # +- edge_radius around the min..max of the valid neighbours at a depth edge or next
     # to an invalid coarse pixel; the whole band where no neighbour is valid
     fine_radius: int = 2
-    edge_radius: int = 4
+    edge_radius: int = 12
     # the fine level's budget: the widest range of one pixel (0: the whole band) and the
     # mean width per row (its workspace is W x range_mean_width per row, not W x D); an
     # over-full row has its widest ranges narrowed about their centres (fit_ranges)
     range_max_width: int = 0
-    range_mean_width: int = 16
+    range_mean_width: int = 32
 
     def __post_init__(self) -> None:
         _range("stereo.max_disp", self.max_disp, 1, 1024)
@@ -206,6 +208,8 @@ class StereoConfig:
         _choice("stereo.fine_cost", self.fine_cost, ("census", "fused"))
         _check("stereo.fine_cost", self.fine_cost == "census" or self.cost == "fused",
                f"fused needs stereo.cost = fused; got {self.cost!r}")  # fmt: skip
+        _check("stereo.fine_cost", self.fine_cost == "census" or self.levels != 3,
+               "fused reads the coarse features at stride 2: levels 1 or 2")  # fmt: skip
         _range("stereo.fine_radius", self.fine_radius, 0, 64)
         _range("stereo.edge_radius", self.edge_radius, self.fine_radius, 128)
         _range("stereo.range_mean_width", self.range_mean_width, 1, 1024)

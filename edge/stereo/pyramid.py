@@ -38,6 +38,8 @@ from numba import njit
 # coarse neighbours "agree" when their disparities span at most this (coarse px): a
 # plane's slope within the 3x3 neighbourhood stays under it on the rig's targets
 AGREE_PX = 1.0
+# the neighbourhood: coarse pixels within this many of the pixel's own (1: 3x3)
+REACH = 1
 _NO_TARGET = np.zeros((0, 0), np.uint8)
 
 
@@ -68,7 +70,9 @@ def downsample(img: np.ndarray, s: int, out: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, boundscheck=False)
-def _fine_ranges(coarse, s, b_lo, b_hi, r_fine, r_edge, agree, lo, hi, target):  # pragma: no cover
+def _fine_ranges(
+    coarse, s, b_lo, b_hi, r_fine, r_edge, agree, reach, lo, hi, target
+):  # pragma: no cover
     H, W = lo.shape
     h, w = coarse.shape
     masked = target.shape[0] > 0
@@ -77,14 +81,16 @@ def _fine_ranges(coarse, s, b_lo, b_hi, r_fine, r_edge, agree, lo, hi, target): 
             n = 0
             dmin = np.inf
             dmax = -np.inf
-            for yy in range(max(cy - 1, 0), min(cy + 2, h)):
-                for xx in range(max(cx - 1, 0), min(cx + 2, w)):
+            for yy in range(max(cy - reach, 0), min(cy + reach + 1, h)):
+                for xx in range(max(cx - reach, 0), min(cx + reach + 1, w)):
                     d = coarse[yy, xx]
                     if not np.isnan(d):
                         n += 1
                         dmin = min(dmin, d)
                         dmax = max(dmax, d)
-            total = (min(cy + 2, h) - max(cy - 1, 0)) * (min(cx + 2, w) - max(cx - 1, 0))
+            total = (min(cy + reach + 1, h) - max(cy - reach, 0)) * (
+                min(cx + reach + 1, w) - max(cx - reach, 0)
+            )
             c = coarse[cy, cx]
             if n == 0:
                 r_lo, r_hi = b_lo, b_hi
@@ -144,7 +150,7 @@ def fine_ranges(
         tgt = np.ascontiguousarray(target)
     _fine_ranges(
         np.ascontiguousarray(coarse), s, b_lo, b_hi, int(fine_radius), int(edge_radius),
-        AGREE_PX, lo, hi, tgt,
+        AGREE_PX, REACH, lo, hi, tgt,
     )  # fmt: skip
     return lo, hi
 
