@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/runtime.py [--frames 300] [--cost cnn] [--model msnet1_trans]
                                        [--width 640 --height 480 --max-disp 128]
+                                       [--levels 2]
                                        [--clip 60] [--opencv-frames 20]
                                        [--realtime] [--json OUT]
 
@@ -58,6 +59,7 @@ def measure(args: argparse.Namespace) -> dict:
         "camera.fps": args.fps,
         "recorder.fsync": "off",  # the pipeline's speed, not the disk's (BENCHMARKS: fsync)
         "camera.sim.clip": args.clip,
+        "stereo.levels": args.levels,
     }
     if args.model:
         over["stereo.model"] = args.model
@@ -176,6 +178,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-segment", action="store_true")
     ap.add_argument("--no-window", action="store_true", help="stereo.window = false")
     ap.add_argument("--model", default=None, help="stereo.model (default: the config's)")
+    ap.add_argument("--levels", type=int, choices=(1, 2, 3), default=StereoConfig().levels,
+                    help="stereo.levels (2, 3: coarse-to-fine)")  # fmt: skip
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--max-disp", type=int, default=128)
@@ -195,7 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     lat = res["latency_ms_median"]
     print(
         f"auv-edge run, {args.width}x{args.height}x{args.max_disp}, cost {args.cost}, "
-        f"segment {not args.no_segment}, window {not args.no_window}, "
+        f"segment {not args.no_segment}, window {not args.no_window}, levels {args.levels}, "
         f"{res['frames']} frames in {res['wall_s']} s, load before {res['load_before']}"
     )
     print(f"  steady rate      {res['fps_steady']:.2f} frames/s")

@@ -25,17 +25,25 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from edge.stereo import SGMParams, StereoMatcher
 from edge.stereo.fused import FusedCost
 from edge.stereo.pyramid import coarse_range, coarse_shape, downsample, fine_ranges
 from edge.stereo.ranges import RangeBudget, fit_ranges
-from edge.stereo.window import Window
+from edge.stereo.window import TargetBand, Window
 
 if TYPE_CHECKING:
     from edge.infer import ModelFile
     from edge.pipeline import StereoPipeline
+
+
+# the nearest coherent surface (CoarseLevel.surface): a cluster of the coarse disparities
+# with at least this share of the valid ones (the rig's fish is 3-4 % of the frame, in front of
+# a background that holds most of it) and this many pixels
+SURFACE_SHARE = 0.02
+SURFACE_PIXELS = 100
 
 
 class CoarseLevel:
@@ -98,6 +106,17 @@ class CoarseLevel:
         if fine_features and self.extractor is not None and (H % s or W % s):
             F = self.extractor.feature_dim
             self._padded = np.zeros((2, F, -(-H // s), -(-W // s)), np.float32)
+        # the nearest coherent surface (``surface``): the coarse band's feedback object
+        # used once per frame (reset first), the surface's pixels, and at full size
+        self._surface_band = TargetBand(
+            (self.min_disp, self.max_disp - 1), margin=1, min_pixels=SURFACE_PIXELS,
+            min_share=SURFACE_SHARE, gap=max(2, 8 // s),  # the fine band's 8 px gap
+        )  # fmt: skip
+        self._all = np.ones((h, w), np.uint8)
+        self._surface = np.zeros((h, w), np.uint8)
+        self.surface_mask = np.zeros((H, W), np.uint8)
+        self._grown = np.zeros((H, W), np.uint8)
+        self._blocks = np.zeros((h * s, w * s), np.uint8)
         self.disp = self.matcher._disp  # overwritten by each match
         self.lo = np.zeros((H, W), np.int32)
         self.hi = np.zeros((H, W), np.int32)
@@ -153,6 +172,32 @@ class CoarseLevel:
             pad[v, :, h:, :w] = f[v][:, h - 1 : h, :]
             pad[v, :, :, w:] = pad[v, :, :, w - 1 : w]
         return pad[0], pad[1]
+
+    def surface(self, grow_px: int) -> tuple[np.ndarray, tuple[int, int]] | None:
+        """The nearest coherent surface of the last coarse disparity, for a frame whose
+        target mask is unsure: (uint8 (H, W) 1 on its blocks grown by ``grow_px``
+        full-size px, its band in full-size disparities), or None (too few valid
+        pixels). The surface: the nearest cluster of the coarse disparities holding
+        ``SURFACE_SHARE`` of them (``TargetBand``'s rule, over the whole frame), its
+        2..98 % quantiles widened by a coarse pixel."""
+        tb = self._surface_band
+        tb.reset()
+        band = tb.update(self.disp, self._all)
+        if band is None:
+            return None
+        lo, hi = band
+        d = self.disp
+        with np.errstate(invalid="ignore"):
+            np.logical_and(d >= lo, d <= hi, out=self._surface.view(bool))
+        h, w = self.shape
+        s = self.s
+        np.copyto(self._blocks.reshape(h, s, w, s), self._surface[:, None, :, None])
+        full = self._grown  # the rows / columns past the last whole block stay 0
+        full[: h * s, : w * s] = self._blocks
+        k = 2 * int(grow_px) + 1
+        cv2.dilate(full, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)),
+                   dst=self.surface_mask)  # fmt: skip
+        return self.surface_mask, (lo * s, hi * s + s - 1)
 
     def ranges(
         self,

@@ -418,16 +418,17 @@ class StereoPipeline:
         win = None
         target = None
         band = self.band.full
+        unsure = False
         if self.segmenter is not None and disp_range is None:
             self.last_mask = self.segmenter(gl)
             target = self.last_mask
             if self.window:
                 win = self._plan(self.last_mask)
                 if win is None:
-                    target = None  # an unsure mask: the whole frame at the full range
+                    target = None  # an unsure mask: the coarse level decides (below)
+                    unsure = True
                 else:
                     band = (win.d_lo, win.d_hi)
-        self.last_window = win
         t2 = time.perf_counter()
         t.segment = t2 - t1
         c = self.coarse
@@ -436,6 +437,14 @@ class StereoPipeline:
         t3 = time.perf_counter()
         t.features = t3 - t2
         c.match(cwin)
+        if unsure:  # the nearest coherent surface of the whole coarse frame is the window;
+            # none (a blank frame): the whole frame at the full range
+            found = c.surface(self.halo + MARGIN_PX)
+            if found is not None:
+                target, (lo, hi) = found
+                band = (max(lo, self.band.full[0]), min(hi, self.band.full[1]))
+                win = plan_window(target, band, halo=0, margin=0, min_area=0.0, max_area=1.0)
+        self.last_window = win
         t4 = time.perf_counter()
         t.coarse_match = t4 - t3
         if disp_range is None:
@@ -443,7 +452,7 @@ class StereoPipeline:
         t5 = time.perf_counter()
         t.ranges = t5 - t4
         disp = fine_compute(self, gl, gr, disp_range)
-        if win is not None and self.last_mask is not None:
+        if win is not None and self.last_mask is not None and not unsure:
             self.band.update(disp, self.last_mask)
         t6 = time.perf_counter()
         t.fine = t6 - t5

@@ -117,3 +117,28 @@ def test_the_coarse_settings_are_validated_with_the_key() -> None:
     assert st.levels == 2
     with pytest.raises(ValueError, match="levels"):
         StereoPipeline(SHAPE, 64, cost="census", levels=5)
+
+
+def test_an_unsure_mask_takes_the_nearest_coarse_surface_as_the_window() -> None:
+    """With two levels the whole-frame fallback is rarer: where the mask is unsure (here
+    empty), the coarse disparity's nearest coherent surface (the fish, 3-4 % of the frame,
+    in front of the background) gives the window and the band; a frame with no valid
+    coarse pixel still runs the whole frame."""
+    rig = SimRig(SHAPE, seed=1)
+    pipe = StereoPipeline(SHAPE, 64, cost="census", segment=True, median=5, levels=2)
+    empty = np.zeros(SHAPE, np.uint8)
+    pipe.segmenter = lambda grey: empty  # type: ignore[assignment]  # an unsure mask
+    f = rig.frame(2)
+    d = pipe.process(f.left, f.right)
+    win = pipe.last_window
+    assert win is not None and win.rows * win.cols < 0.5 * SHAPE[0] * SHAPE[1]
+    on = f.mask > 0
+    assert win.d_lo <= np.percentile(f.disparity[on], 5) <= win.d_hi
+    ok = on & np.isfinite(d)
+    assert ok.sum() > 0.8 * on.sum()
+    assert np.mean(np.abs(d[ok] - f.disparity[ok]) > 2) < 0.02
+    assert np.isnan(d[~pipe.coarse.surface_mask.astype(bool)]).all()  # type: ignore[union-attr]
+    assert pipe.band.band is None  # an unsure mask teaches the band nothing
+    noise = np.random.default_rng(0).integers(0, 256, SHAPE, dtype=np.uint8)
+    pipe.process(noise, np.random.default_rng(1).integers(0, 256, SHAPE, dtype=np.uint8))
+    assert pipe.last_window is None  # nothing coherent: the whole frame
