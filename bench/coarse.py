@@ -10,7 +10,8 @@ beside (``bubble``: bad-2 among pixels a bubble covers, disparity above the trut
         --variants 1 2:2:4 2:1:3 2:3:6
     .venv/bin/python bench/coarse.py --split validation --conditions 8 --variants 1 2:2:4
 
-A variant is ``LEVELS[:FINE_RADIUS[:EDGE_RADIUS[:FINE_COST[:MEAN_WIDTH]]]]`` (omitted or
+A variant is ``LEVELS[:FINE_RADIUS[:EDGE_RADIUS[:FINE_COST[:MEAN_WIDTH[:PENALTIES]]]]]``
+(omitted or
 empty: StereoConfig's).
 """
 
@@ -39,14 +40,16 @@ from edge.pipeline import StereoPipeline, default_params  # noqa: E402
 def variant(text: str, st: StereoConfig) -> dict[str, object]:
     parts = text.split(":")
     out: dict[str, object] = {"levels": int(parts[0])}
-    if len(parts) > 1:
+    if len(parts) > 1 and parts[1]:
         out["fine_radius"] = int(parts[1])
-    if len(parts) > 2:
+    if len(parts) > 2 and parts[2]:
         out["edge_radius"] = int(parts[2])
     if len(parts) > 3 and parts[3]:
         out["fine_cost"] = parts[3]
-    if len(parts) > 4:
+    if len(parts) > 4 and parts[4]:
         out["range_mean_width"] = int(parts[4])
+    if len(parts) > 5:
+        out["penalties"] = parts[5]
     return out
 
 
@@ -61,10 +64,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     st = StereoConfig()
     t0 = time.perf_counter()
     pairs = cases(args.split, args.scenes, args.conditions)
-    params = replace(default_params(st.cost, st.penalties), fill=True, fill_median=5)
     results = []
     for text in args.variants:
         kw = variant(text, st)
+        pen = str(kw.get("penalties", st.penalties))
+        params = replace(default_params(st.cost, pen), fill=True, fill_median=5)
         pipes: dict[tuple[tuple[int, int], int], StereoPipeline] = {}
         per: dict[str, list[tuple[float, float]]] = {"clean": [], "bubbles": []}
         tv = time.perf_counter()

@@ -438,12 +438,15 @@ class StereoPipeline:
         t.features = t3 - t2
         c.match(cwin)
         if unsure:  # the nearest coherent surface of the whole coarse frame is the window;
-            # none (a blank frame): the whole frame at the full range
+            # none: the whole frame at the full range
             found = c.surface(self.halo + MARGIN_PX)
             if found is not None:
                 target, (lo, hi) = found
                 band = (max(lo, self.band.full[0]), min(hi, self.band.full[1]))
-                win = plan_window(target, band, halo=0, margin=0, min_area=0.0, max_area=1.0)
+                # grown already; a "surface" filling the frame (a blank frame) is no target
+                win = plan_window(target, band, halo=0, margin=0)
+                if win is None:
+                    target, band = None, self.band.full
         self.last_window = win
         t4 = time.perf_counter()
         t.coarse_match = t4 - t3

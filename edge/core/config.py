@@ -153,8 +153,9 @@ class StereoConfig:
     # 3x faster (`--set stereo.cost=census` on a CPU that cannot keep up).
     cost: str = "fused"  # census | cnn | fused (census + the CNN, edge.stereo.fused)
     # SGM penalties: "uniform" (one P1, P2 per cost) or "guided" (MC-CNN's image-guided
-    # rule, ~1.3x the kernel's time); per-cost settings in edge.pipeline.default_params
-    penalties: str = "uniform"
+    # rule, ~1.3x the kernel's time); per-cost settings in edge.pipeline.default_params.
+    # Guided with two levels since issue 26 (``levels`` below has the figures)
+    penalties: str = "guided"
     model: str = DEFAULT_CNN  # a name in models/ or a path to an .onnx with its card
     segment: bool = True
     seg_model: str = DEFAULT_SEG
@@ -175,8 +176,12 @@ class StereoConfig:
     # --- coarse-to-fine (issue 26; edge.stereo.pyramid, edge.pipeline) ---
     # 1: one level at full resolution (the matcher above, as before); 2 or 3: the pair is
     # first matched at 1/2 or 1/4 of its size with ``cost`` (the learned features are
-    # computed there only), then each full-size pixel only near the surface found there
-    levels: int = 1
+    # computed there only), then each full-size pixel only near the surface found there.
+    # Validation scenes (bench/coarse.py --split validation --conditions 8; dense bad-2
+    # after the fill, clean / bubbles): two levels, guided, radii 2 / 12, mean width 32
+    # 5.32 / 10.24 %; the same uniform 5.71 / 10.80; one level fused uniform (the default
+    # before) 5.52 / 10.40, fused guided 5.23 / 10.69 (BENCHMARKS.md, issue 15)
+    levels: int = 2
     # the full-size level's cost: "census", or "fused" with the coarse level's features
     # sampled at its stride (nearest; needs cost = fused)
     fine_cost: str = "census"

@@ -34,7 +34,9 @@ def test_one_level_is_the_single_level_match_bit_for_bit(cones) -> None:
 
     sc, gl, gr = cones
     st = StereoConfig()
-    pipe = StereoPipeline(sc.shape, sc.max_disp, cost="fused", levels=1, tile_rows=None)
+    pipe = StereoPipeline(
+        sc.shape, sc.max_disp, cost="fused", penalties="uniform", levels=1, tile_rows=None
+    )
     assert pipe.coarse is None and pipe.timings.per_level() == {}
     got = pipe.process(gl, gr).copy()
     fx = FeatureExtractor(load_model(st.model), sc.shape, None, SessionConfig(threads=st.threads))
@@ -122,8 +124,8 @@ def test_the_coarse_settings_are_validated_with_the_key() -> None:
 def test_an_unsure_mask_takes_the_nearest_coarse_surface_as_the_window() -> None:
     """With two levels the whole-frame fallback is rarer: where the mask is unsure (here
     empty), the coarse disparity's nearest coherent surface (the fish, 3-4 % of the frame,
-    in front of the background) gives the window and the band; a frame with no valid
-    coarse pixel still runs the whole frame."""
+    in front of the background) gives the window and the band; a blank frame (one
+    "surface" filling it) still runs the whole frame."""
     rig = SimRig(SHAPE, seed=1)
     pipe = StereoPipeline(SHAPE, 64, cost="census", segment=True, median=5, levels=2)
     empty = np.zeros(SHAPE, np.uint8)
@@ -139,6 +141,21 @@ def test_an_unsure_mask_takes_the_nearest_coarse_surface_as_the_window() -> None
     assert np.mean(np.abs(d[ok] - f.disparity[ok]) > 2) < 0.02
     assert np.isnan(d[~pipe.coarse.surface_mask.astype(bool)]).all()  # type: ignore[union-attr]
     assert pipe.band.band is None  # an unsure mask teaches the band nothing
-    noise = np.random.default_rng(0).integers(0, 256, SHAPE, dtype=np.uint8)
-    pipe.process(noise, np.random.default_rng(1).integers(0, 256, SHAPE, dtype=np.uint8))
-    assert pipe.last_window is None  # nothing coherent: the whole frame
+    flat = np.full(SHAPE, 128, np.uint8)
+    pipe.process(flat, flat)
+    assert pipe.last_window is None  # no surface smaller than the frame: the whole frame
+
+
+def test_fine_ranges_of_the_whole_band_equal_one_level_bit_for_bit(cones) -> None:
+    """Radii and a budget that give every pixel the whole band: the two-level pipeline's
+    output is the single census level's, bit for bit (the coarse level then only decides
+    nothing; the ragged fine level over whole ranges is the full-range matcher)."""
+    sc, gl, gr = cones
+    D = sc.max_disp
+    one = StereoPipeline(sc.shape, D, cost="census", median=5, levels=1)
+    want = one.process(gl, gr).copy()
+    two = StereoPipeline(sc.shape, D, cost="census", median=5, levels=2, fine_radius=D,
+                         edge_radius=D, range_mean_width=D)  # fmt: skip
+    got = two.process(gl, gr)
+    assert two.coarse is not None and (two.coarse.hi - two.coarse.lo + 1 == D).all()
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))

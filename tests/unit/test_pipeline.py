@@ -40,7 +40,7 @@ def test_cnn_pipeline_runs_a_real_onnx_model(tmp_path: Path) -> None:
     export_onnx(net, torch.zeros(1, 1, 32, 32), path, {"architecture": arch},
                 output_names=("features",))  # fmt: skip
     left, right = _pair()
-    pipe = StereoPipeline((64, 120), 32, cost="cnn", model=path, threads=1, tile_rows=16)
+    pipe = StereoPipeline((64, 120), 32, cost="cnn", model=path, threads=1, tile_rows=16, levels=1)
     assert pipe.extractor is not None and pipe.matcher.feature_dim == 8
     buf = pipe.process(left, right)
     assert buf.shape == (64, 120) and buf.dtype == np.float32
@@ -76,7 +76,7 @@ def test_fused_pipeline_runs_a_real_onnx_model(tmp_path: Path) -> None:
     export_onnx(net, torch.zeros(1, 1, 32, 32), path, {"architecture": arch},
                 output_names=("features",))  # fmt: skip
     left, right = _pair()
-    pipe = StereoPipeline((64, 120), 32, cost="fused", penalties="guided", model=path,
+    pipe = StereoPipeline((64, 120), 32, cost="fused", penalties="guided", model=path, levels=1,
                           threads=1, tile_rows=16)  # fmt: skip
     assert pipe.matcher.fused is not None and pipe.matcher.params.penalties == "guided"
     disp = pipe.process(left, right)

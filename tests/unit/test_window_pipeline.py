@@ -19,7 +19,7 @@ SHAPE = (240, 320)
 @pytest.fixture(scope="module")
 def cnn() -> StereoPipeline:
     # 12 MB: several strips (seams to check) with one Numba thread or more (1: 3, 2: 8)
-    return StereoPipeline(SHAPE, 64, cost="cnn", median=5, workspace_mb=12, threads=1)
+    return StereoPipeline(SHAPE, 64, cost="cnn", median=5, workspace_mb=12, threads=1, levels=1)
 
 
 @pytest.mark.parametrize("penalties", ["uniform", "guided"])
@@ -59,7 +59,7 @@ def test_windowed_cnn_equals_the_whole_frame_inside_the_target(
 def test_the_pipeline_windows_a_target_and_falls_back_on_an_empty_mask() -> None:
     """A rendered fish: a window over a band learnt from the frame before, NaN outside; a
     blank frame (no target found): the whole frame at the full range."""
-    pipe = StereoPipeline(SHAPE, 64, cost="census", segment=True, median=5)
+    pipe = StereoPipeline(SHAPE, 64, cost="census", segment=True, median=5, levels=1)
     rig = SimRig(SHAPE, seed=1)
     for i in range(3):
         f = rig.frame(i)
@@ -73,7 +73,7 @@ def test_the_pipeline_windows_a_target_and_falls_back_on_an_empty_mask() -> None
     flat = np.full(SHAPE, 128, np.uint8)
     pipe.process(flat, flat)
     assert pipe.last_window is None and pipe.band.band is None
-    off = StereoPipeline(SHAPE, 64, cost="census", segment=True, window=False)
+    off = StereoPipeline(SHAPE, 64, cost="census", segment=True, window=False, levels=1)
     off.process(f.left, f.right)
     assert off.last_window is None
 
