@@ -26,7 +26,15 @@ from edge.core.memory import commit
 from edge.stereo.census import CENSUS_BLOCKS, census_transform
 from edge.stereo.fused import Q_SCALE, FusedCost
 from edge.stereo.postprocess import MedianFilter, fill_invalid, remove_speckles, to_grey_into
-from edge.stereo.ragged import RaggedSearch, n_vectors, ragged_strips, slot_length
+from edge.stereo.ragged import (
+    RaggedSearch,
+    feature_length,
+    guide_length,
+    n_vectors,
+    ragged_strips,
+    row_length,
+    slot_length,
+)
 from edge.stereo.ranges import RangeBudget, ragged_offsets
 from edge.stereo.sgm import (
     COST_CENSUS,
@@ -226,19 +234,22 @@ class StereoMatcher:
                 f"feature_stride must be 1, or 2 with ranges (ragged mode), got {feature_stride}"
             )
         if ranges is not None and ranges.max_width > D:
-            raise ValueError(
-                f"ranges.max_width {ranges.max_width} exceeds the disparity range {D}"
-            )
+            raise ValueError(f"ranges.max_width {ranges.max_width} exceeds the disparity range {D}")
         # --- ragged mode (``ranges``): a row of costs or sums is ``row`` flat entries, a
-        # path vector a slot of ``vec_len``; else (W, D) and D + 2, today's kernel ---
+        # path vector a slot of ``vec_len``, the penalty and feature rows ``gl``, ``fw``;
+        # else today's kernel: (W, D) and D + 2 ---
         self.ranges = ranges
         self.feature_stride = int(feature_stride)
+        gl = W + D + abs(int(min_disp))
+        fw = gl if feature_dim else 1
         if ranges is None:
             row: tuple[int, ...] = (W, D)
-            n_vec, vec_len = 6 * (W + 2) + 2, D + 2
+            n_vec, vec_len, t_row = 6 * (W + 2) + 2, D + 2, row
         else:
-            row = (ranges.row_capacity(W),)
-            n_vec, vec_len = n_vectors(W), slot_length(ranges.max_width)
+            row = (row_length(ranges.row_capacity(W)),)
+            n_vec, vec_len, t_row = n_vectors(W), slot_length(ranges.max_width), row
+            gl = guide_length(W, D, int(min_disp))
+            fw = feature_length(W, D, int(min_disp)) if feature_dim else 1
         row_n = math.prod(row)
         self.shape = (H, W)
         self.min_disp = int(min_disp)
@@ -251,14 +262,13 @@ class StereoMatcher:
         # disparities, depend on it (a replay elsewhere passes the recorded one)
         self.planned_workers = int(workers)
         # the budget covers every buffer: what is not S (per image and per worker) first
-        fw = W + D + abs(int(min_disp)) if feature_dim else 1
         per_image = H * W * (2 + 16 + 8 + 4 + 4 + 4 + 4 + 8)  # grey, census, range, disp x2,
         # labels, queue, confidence x2; and a window's grey, disparities and confidences
-        per_image += H * W * (2 + 4 + 4 + 8)
+        # (the ragged mode has no window: the row offsets instead)
+        per_image += H * W * (2 + 4 + 4 + 8) if ranges is None else H * (W + 1) * 4
         per_image += H * W * MedianFilter.BYTES_PER_PIXEL if self.params.median else 0
-        per_image += H * (W + 1) * 4 if ranges is not None else 0  # the row offsets
-        per_worker = row_n * 3 + n_vec * (vec_len + 2) * 2 + W * 4
-        per_worker += 17 * (W + D + abs(int(min_disp))) * 2  # guided penalty rows
+        per_worker = row_n + math.prod(t_row) * 2 + n_vec * (vec_len + 2) * 2 + W * 4
+        per_worker += 17 * gl * 2  # guided penalty rows
         per_worker += max(int(feature_dim), 1) * (fw + W) * 4
         fixed = per_image + workers * per_worker
         budget = int(workspace_mb * 2**20) - fixed
@@ -285,12 +295,12 @@ class StereoMatcher:
         self._S = np.empty((nw, rows, *row), np.int16)
         self._crow = np.empty((nw, *row), np.uint8)
         self._ccache = np.empty((nw, rows if self.cost_cache else 1, *row), np.uint8)
-        self._T = np.empty((nw, 1, *row), np.int16)
+        self._T = np.empty((nw, 1, *t_row), np.int16)
         self._P = np.empty((nw, n_vec, vec_len), np.int16)
         self._Mv = np.empty((nw, n_vec), np.int16)
         self._off = np.zeros((H if ranges is not None else 1, W + 1), np.int32)
         self._rcost = np.empty((nw, W), np.int32)
-        self._G = np.empty((nw, 17, W + D + abs(self.min_disp)), np.int16)
+        self._G = np.empty((nw, 17, gl), np.int16)
         self._grey = np.empty((2, H, W), np.uint8)
         self._census = np.empty((2, H, W), np.uint64)
         self._census_scratch = np.empty((CENSUS_BLOCKS, W), np.uint8)
@@ -314,11 +324,12 @@ class StereoMatcher:
         self.overlap = int(overlap)
         # a window's own grey crops and outputs (the full-frame ones stay whole for the
         # caller); the rest of a window's views are packed into the buffers above
-        self._wgrey = np.empty((2, H, W), np.uint8)
+        wh, ww = (H, W) if ranges is None else (1, 1)  # the ragged mode has no window
+        self._wgrey = np.empty((2, wh, ww), np.uint8)
         self._wstrips = np.empty_like(self.strips)
-        self._wdisp = np.empty((H, W), np.float32)
-        self._wdisp_r = np.empty((H, W), np.float32)
-        self._wconf = np.empty((2, H, W), np.float32)
+        self._wdisp = np.empty((wh, ww), np.float32)
+        self._wdisp_r = np.empty((wh, ww), np.float32)
+        self._wconf = np.empty((2, wh, ww), np.float32)
         self._full_views = _Views(
             Workspace(
                 self._S, self._T, self._crow, self._ccache, self.cost_cache, self._P, self._Mv,

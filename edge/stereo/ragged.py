@@ -50,7 +50,7 @@ from edge.stereo.sgm import (
     no_fusion,
     uniform_table,
 )
-from edge.stereo.wta import INVALID, _NONE
+from edge.stereo.wta import _NONE, INVALID
 
 
 class RaggedSearch(NamedTuple):
@@ -74,6 +74,21 @@ class RaggedSearch(NamedTuple):
 def slot_length(max_width: int) -> int:
     """Entries of one path vector's slot (see the module docstring)."""
     return 3 * max_width + 4
+
+
+def row_length(row_capacity: int) -> int:
+    """Entries of one row of costs or sums (the matcher's S, T, Crow, Ccache rows)."""
+    return row_capacity
+
+
+def guide_length(width: int, n_disp: int, min_disp: int) -> int:
+    """Entries of a row of guided penalties (``_guide_rows``: every right column)."""
+    return width + n_disp + abs(min_disp)
+
+
+def feature_length(width: int, n_disp: int, min_disp: int) -> int:
+    """Entries of the padded right feature row (frt, as ``feature_cost_row``'s)."""
+    return width + n_disp + abs(min_disp)
 
 
 def n_vectors(width: int) -> int:

@@ -97,7 +97,9 @@ def fit_ranges(lo: np.ndarray, hi: np.ndarray, max_width: int, row_capacity: int
 
 
 @njit(cache=True, boundscheck=False)
-def ragged_offsets(lo_in, hi_in, min_disp, max_disp, max_width, cap, lo, hi, off):  # pragma: no cover
+def ragged_offsets(
+    lo_in, hi_in, min_disp, max_disp, max_width, cap, lo, hi, off
+):  # pragma: no cover
     """Clip the ranges to [min_disp, max_disp - 1] into lo, hi int32 (H, W) and write the
     row offsets off int32 (H, W + 1) (off[y, W] the row's total).
 

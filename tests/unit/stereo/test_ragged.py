@@ -383,7 +383,7 @@ def test_fitted_ranges_are_accepted_and_unfitted_ones_refused() -> None:
         m.compute(img, img, disp_range=(lo, hi))
     narrow = np.full((H, W), 2, np.int32)
     narrow[5, 7] = 20  # clipped to 15: 16 wide
-    with pytest.raises(ValueError, match="row 5, column 7: a range of 16 .* max_width 8"):
+    with pytest.raises(ValueError, match=r"row 5, column 7: a range of 16 .* max_width 8"):
         m.compute(img, img, disp_range=(lo, narrow))
     assert fit_ranges(lo, hi, budget.max_width, budget.row_capacity(W)) == H * W
     disp = m.compute(img, img, disp_range=(lo, hi))
