@@ -311,6 +311,26 @@ def test_narrow_ranges_around_the_truth_find_it_and_allocate_nothing() -> None:
     assert peak - base < 256 * 1024 and current - base < 64 * 1024
 
 
+@pytest.mark.parametrize("penalties", ["uniform", "guided"])
+def test_the_result_does_not_depend_on_what_the_workspace_held(penalties: str) -> None:
+    """Every buffer filled with random bytes between two computes of the same frame and
+    ranges (narrow, random, some empty): the same bits. The kernel reads no path vector
+    entry, cost or sum it did not write this frame (the PAD margins are reset per pass)."""
+    H, W = 120, 160
+    f = SimRig((H, W), seed=3).frame(1)
+    lo, hi = random_ranges(H, W, 40, 3)
+    m = StereoMatcher((H, W), 48, params=SGMParams(penalties=penalties), n_workers=2,
+                      tile_rows=30, ranges=RangeBudget(max_width=8, mean_width=6))  # fmt: skip
+    first = m.compute(f.left, f.right, disp_range=(lo, hi)).copy()
+    conf = m.confidence.copy()
+    noise = np.random.default_rng(0)
+    for buf in m._buffers():
+        flat = buf.reshape(-1).view(np.uint8)
+        flat[:] = noise.integers(0, 256, flat.size, dtype=np.uint8)
+    np.testing.assert_array_equal(m.compute(f.left, f.right, disp_range=(lo, hi)), first)
+    np.testing.assert_array_equal(m.confidence, conf)
+
+
 def test_features_at_stride_two_are_sampled_nearest(cones) -> None:
     """Stride 2: the cost of (x, y, d) from fl[:, y // 2, x // 2] and fr[:, y // 2,
     (x - d) // 2]; equal to stride 1 on the features repeated to full size."""
