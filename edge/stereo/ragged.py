@@ -28,15 +28,15 @@ fr[:, y // s, xr // s] with xr = x - d clamped into the image (s = 1 is
 ``feature_cost_row``'s cost, bit for bit), alone or fused with census (``fuse_lut``).
 
 Speed notes (640x480 Adirondack, census, random ranges, one thread, the fastest of 9
-interleaved calls on the shared 2-core machine): the kernel takes 22 ms a frame at w = 1, 54 ms at w = 9, 68 ms at w = 33;
-without the update loops 20 ms at w = 9 (the per-pixel work: four predecessor look-ups,
-penalties, PAD tails, costs, winner-take-all). LLVM vectorises the update loop from 32
-entries on (16 lanes x 2), so a narrow range runs it scalar: about 2 ns per entry and
-direction. Tried and dropped (the same process, interleaved, w = 9): chunks of 16 with
-masked lanes, a constant trip count (LLVM unrolls it to scalar code first): 1.5x slower; a
-masked loop over the range rounded up to 16: 1.4x slower; the three reads of a direction
-rotated through registers: no change. With the sums also added into S in place (no row T)
-the chunks were 6x slower over the full band.
+interleaved calls on the shared 2-core machine): the kernel takes 22 ms a frame at w = 1,
+54 ms at w = 9, 68 ms at w = 33; without the update loops 20 ms at w = 9 (the per-pixel
+work: four predecessor look-ups, penalties, PAD tails, costs, winner-take-all). LLVM
+vectorises the update loop from 32 entries on (16 lanes x 2), so a narrow range runs it
+scalar: about 2 ns per entry and direction. Tried and dropped (the same process,
+interleaved, w = 9): chunks of 16 with masked lanes, a constant trip count (LLVM unrolls it
+to scalar code first): 1.5x slower; a masked loop over the range rounded up to 16: 1.4x
+slower; the three reads of a direction rotated through registers: no change. With the sums
+also added into S in place (no row T) the chunks were 6x slower over the full band.
 """
 
 from __future__ import annotations
