@@ -26,6 +26,17 @@ Costs: census (the right column clamped into the image as ``cost_row``), a dense
 (F, ceil(H/s), ceil(W/s)) sampled nearest, fl[:, y // s, x // s] against
 fr[:, y // s, xr // s] with xr = x - d clamped into the image (s = 1 is
 ``feature_cost_row``'s cost, bit for bit), alone or fused with census (``fuse_lut``).
+
+Speed notes (640x480 Adirondack, census, random ranges, one thread, the fastest of 9
+interleaved calls on the shared 2-core machine): the kernel takes 22 ms a frame at w = 1,
+54 ms at w = 9, 68 ms at w = 33; without the update loops 20 ms at w = 9 (the per-pixel
+work: four predecessor look-ups, penalties, PAD tails, costs, winner-take-all). LLVM
+vectorises the update loop from 32 entries on (16 lanes x 2), so a narrow range runs it
+scalar: about 2 ns per entry and direction. Tried and dropped (the same process,
+interleaved, w = 9): chunks of 16 with masked lanes, a constant trip count (LLVM unrolls it
+to scalar code first): 1.5x slower; a masked loop over the range rounded up to 16: 1.4x
+slower; the three reads of a direction rotated through registers: no change. With the sums
+also added into S in place (no row T) the chunks were 6x slower over the full band.
 """
 
 from __future__ import annotations
@@ -50,7 +61,7 @@ from edge.stereo.sgm import (
     no_fusion,
     uniform_table,
 )
-from edge.stereo.wta import INVALID, _NONE
+from edge.stereo.wta import _NONE, INVALID
 
 
 class RaggedSearch(NamedTuple):
@@ -74,6 +85,21 @@ class RaggedSearch(NamedTuple):
 def slot_length(max_width: int) -> int:
     """Entries of one path vector's slot (see the module docstring)."""
     return 3 * max_width + 4
+
+
+def row_length(row_capacity: int) -> int:
+    """Entries of one row of costs or sums (the matcher's S, T, Crow, Ccache rows)."""
+    return row_capacity
+
+
+def guide_length(width: int, n_disp: int, min_disp: int) -> int:
+    """Entries of a row of guided penalties (``_guide_rows``: every right column)."""
+    return width + n_disp + abs(min_disp)
+
+
+def feature_length(width: int, n_disp: int, min_disp: int) -> int:
+    """Entries of the padded right feature row (frt, as ``feature_cost_row``'s)."""
+    return width + n_disp + abs(min_disp)
 
 
 def n_vectors(width: int) -> int:
