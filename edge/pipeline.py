@@ -308,7 +308,7 @@ class StereoPipeline:
             median=params.median if self.median is None else self.median,
         )  # fmt: skip
         # the window's context: the fine census's, and the coarse features' (s x theirs), so
-        # the coarse level's window (its blocks) equals its whole frame inside the target
+        # the coarse features in the window's blocks equal the whole frame's on the target
         cw, ch = fine.census_window
         fx = self.coarse.extractor
         self.halo = max(cw // 2, ch // 2, self.coarse.s * (fx.halo if fx is not None else 4))

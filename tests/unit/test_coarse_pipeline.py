@@ -159,3 +159,27 @@ def test_fine_ranges_of_the_whole_band_equal_one_level_bit_for_bit(cones) -> Non
     got = two.process(gl, gr)
     assert two.coarse is not None and (two.coarse.hi - two.coarse.lo + 1 == D).all()
     assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+def test_the_default_windowed_levels_allocate_nothing_over_frames() -> None:
+    """The runtime's path (fused coarse level in the window's blocks, the U-Net, the
+    ragged fine level): after the first frames, a run of frames with changing windows
+    allocates nothing that lasts and nothing large."""
+    rig = SimRig(SHAPE, seed=2)
+    pipe = StereoPipeline(SHAPE, 64, segment=True, median=5, levels=2)
+    frames = [rig.frame(i) for i in range(6)]
+    for f in frames:
+        pipe.process(f.left, f.right)
+    assert pipe.last_window is not None and pipe.coarse is not None
+    assert pipe.coarse.extractor is not None
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    wins = set()
+    for f in frames:
+        pipe.process(f.left, f.right)
+        wins.add(pipe.last_window)
+    current, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert len(wins) >= 2  # the windows moved
+    assert peak - base < 1024 * 1024, f"peak {peak - base} bytes traced over 6 frames"
+    assert current - base < 64 * 1024
