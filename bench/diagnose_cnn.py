@@ -60,7 +60,7 @@ def _pairs(paths: Sequence[Path], n_bubbles: int) -> Any:
     for path in paths:
         sc = load_scene(path)
         yield "clean", to_grey(sc.left), to_grey(sc.right), sc
-        for _cond, _s, lb, rb, _cov in bubbled_pairs(sc, 0, n_bubbles):
+        for _cond, _s, lb, rb, _cov, _bd in bubbled_pairs(sc, 0, n_bubbles):
             yield "bubbles", to_grey(lb), to_grey(rb), sc
 
 

@@ -6,7 +6,11 @@ right view and the two confidences (``StereoMatcher.confidence``) are kept, and 
 of checks (left-right tolerance, uniqueness margin, winner's matching cost) and fills is
 applied to copies: the matcher's own kernels, in the matcher's order, so a grid point gives
 what ``SGMParams`` with those values gives. Scores per grid point: bad-2 with invalid counted
-as bad (unfilled), density, bad-2 among valid pixels, bad-2 after the fill.
+as bad (unfilled), density, bad-2 among valid pixels, bad-2 after the fill, and with bubbles
+"at bubble": of the GT-valid pixels a bubble covers (its own opacity > 0.5), the share the
+final map matched at that bubble's disparity (within 1 px of it, more than 2 px from the GT;
+``edge.eval.metrics.bubble_match_share``) and "covered", the share of GT-valid pixels a
+bubble covers (their product: the points of bad-2 matched at a bubble).
 
     .venv/bin/python bench/fill_checks.py --split train --scenes 5 --conditions 2
     .venv/bin/python bench/fill_checks.py --split validation --conditions 8 --grid shipped
@@ -36,10 +40,11 @@ import numpy as np  # noqa: E402
 from bench._common import DATA_DIR  # noqa: E402
 from bench._fill_variants import BoundedFill, fill_directions, occlusion_mask  # noqa: E402
 from edge.eval.datasets import load_scene  # noqa: E402
+from edge.eval.metrics import bubble_match_share  # noqa: E402
 from edge.eval.runner import condition_seed  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
 from edge.pipeline import DEFAULT_CNN, FEATURE_SCALE, FUSED_COST, default_params  # noqa: E402
-from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # noqa: E402
+from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles_with_disparity  # noqa: E402
 from edge.stereo import StereoMatcher  # noqa: E402
 from edge.stereo.postprocess import MedianFilter, fill_invalid, remove_speckles  # noqa: E402
 from edge.stereo.wta import lr_check  # noqa: E402
@@ -48,8 +53,9 @@ from models.stereo_data import VALIDATION, split_scenes  # noqa: E402
 METHODS = [(c, p) for c in ("census", "cnn", "fused") for p in ("uniform", "guided")]
 
 
-def cases(split: str, n_scenes: int, n_cond: int) -> list[tuple[Any, np.ndarray, np.ndarray]]:
-    """(scene, left, right) of every pair: the clean one, then ``n_cond`` bubble conditions."""
+def cases(split: str, n_scenes: int, n_cond: int) -> list[tuple[Any, ...]]:
+    """(scene, left, right, kind, bubble disparity) of every pair: the clean one (no bubble
+    map), then ``n_cond`` bubble conditions."""
     train, val = split_scenes(DATA_DIR)
     if split == "train":
         paths = train[:: max(1, len(train) // n_scenes)][:n_scenes]
@@ -59,14 +65,14 @@ def cases(split: str, n_scenes: int, n_cond: int) -> list[tuple[Any, np.ndarray,
     out = []
     for path in paths:
         sc = load_scene(path)
-        out.append((sc, sc.left, sc.right, "clean"))
+        out.append((sc, sc.left, sc.right, "clean", None))
         for k in range(n_cond):
             # training: tune_cnn.py's conditions; validation: the runner's (all 8, seed 0)
             j = (k * 3) % len(PAPER_CONDITIONS) if split == "train" else k
             cond = PAPER_CONDITIONS[j]
             s = condition_seed(0, sc.name, k if split == "train" else j)
-            lb, rb, _ = overlay_bubbles(sc.left, sc.right, cond, sc.gt_max, s)
-            out.append((sc, lb, rb, "bubbles"))
+            lb, rb, _, bd = overlay_bubbles_with_disparity(sc.left, sc.right, cond, sc.gt_max, s)
+            out.append((sc, lb, rb, "bubbles", bd))
     return out
 
 
@@ -107,7 +113,9 @@ def _fill(raw: dict[str, Any], lr: float, uniq: float, match: float, fill: str) 
     return d
 
 
-def scores(est: np.ndarray, checked: np.ndarray, gt: np.ndarray) -> tuple[float, ...]:
+def scores(
+    est: np.ndarray, checked: np.ndarray, gt: np.ndarray, bubble: np.ndarray | None = None
+) -> tuple[float, ...]:
     g = np.isfinite(gt)
     n = g.sum()
     v = g & np.isfinite(checked)
@@ -117,7 +125,11 @@ def scores(est: np.ndarray, checked: np.ndarray, gt: np.ndarray) -> tuple[float,
     ve = g & np.isfinite(est)
     err = np.abs(np.where(ve, est, 0) - gt)
     bad_fill = (g & (~ve | (err > 2))).sum() / n
-    return bad_raw, v.sum() / n, bad_valid, bad_fill, ve.sum() / n
+    at_bubble = cover = float("nan")
+    if bubble is not None:  # the share of covered pixels, and the covered share of GT-valid
+        at_bubble = bubble_match_share(est, gt, bubble)
+        cover = (g & np.isfinite(bubble)).sum() / n
+    return bad_raw, v.sum() / n, bad_valid, bad_fill, ve.sum() / n, at_bubble, cover
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -145,7 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         fx_model = load_model(args.model)
     feats: list[Any] = []
     extractors: dict[tuple[int, int], Any] = {}
-    for sc, lft, rgt, _ in pairs:
+    for sc, lft, rgt, _, _ in pairs:
         f = None
         if fx_model is not None:
             if sc.shape not in extractors:
@@ -158,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         base = default_params(cost, pen)
         params = replace(base, uniqueness=0, lr_max_diff=-1.0, speckle_size=0, fill=False)
         raws = []
-        for (sc, lft, rgt, kind), f in zip(pairs, feats, strict=True):
+        for (sc, lft, rgt, kind, bub), f in zip(pairs, feats, strict=True):
             m = StereoMatcher(
                 sc.shape, sc.max_disp, params=params,
                 feature_dim=0 if cost == "census" else f[0].shape[0],
@@ -167,20 +179,26 @@ def main(argv: Sequence[str] | None = None) -> int:
             feat = None if cost == "census" else (f[0], f[1])
             d = m.compute(to_grey(lft), to_grey(rgt), features=feat).copy()
             raws.append({"disp": d, "disp_r": m.right_disparity.copy(),
-                         "conf": m.confidence.copy(), "gt": sc.gt, "kind": kind})  # fmt: skip
+                         "conf": m.confidence.copy(), "gt": sc.gt, "kind": kind,
+                         "bubble": bub})  # fmt: skip
         grid = itertools.product(args.lr, args.uniq, args.match, args.fill, args.fill_median)
         for lr, uq, mt, fl, fm in grid:
             per: dict[str, list[tuple[float, ...]]] = {"clean": [], "bubbles": []}
             for raw in raws:
                 est = apply(raw, lr, uq, mt, fl, fm)
-                per[raw["kind"]].append(scores(est, raw["checked"], raw["gt"]))
+                per[raw["kind"]].append(scores(est, raw["checked"], raw["gt"], raw["bubble"]))
             row = {k: np.mean(v, axis=0).tolist() for k, v in per.items() if v}
-            allm = np.mean([s for v in per.values() for s in v], axis=0).tolist()
+            allm = np.nanmean([s for v in per.values() for s in v], axis=0).tolist()
             results.append({"method": f"{cost}-{pen}", "lr": lr, "uniq": uq, "match": mt,
                             "fill": fl, "fill_median": fm, **row, "all": allm})  # fmt: skip
             txt = "  ".join(
                 f"{k}: raw {100 * v[0]:5.2f} dens {100 * v[1]:5.2f} valid {100 * v[2]:5.2f} "
                 f"filled {100 * v[3]:5.2f}"
+                + (
+                    ""
+                    if k == "clean"
+                    else f" at bubble {100 * v[5]:5.2f} covered {100 * v[6]:5.2f}"
+                )
                 for k, v in row.items()
             )
             print(f"{cost}-{pen} lr {lr} uniq {uq} match {mt} fill {fl} median {fm}: {txt}  "

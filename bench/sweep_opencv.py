@@ -133,7 +133,9 @@ def _init_worker(paths: list[str], bubbles: bool = False, seed: int = 0) -> None
         if not bubbles:
             pairs = [(to_grey(sc.left), to_grey(sc.right))]
         else:  # exactly as edge.eval.runner.evaluate(..., bubbles=True)
-            pairs = [(to_grey(lb), to_grey(rb)) for _c, _s, lb, rb, _v in bubbled_pairs(sc, seed)]
+            pairs = [
+                (to_grey(lb), to_grey(rb)) for _c, _s, lb, rb, _v, _d in bubbled_pairs(sc, seed)
+            ]
         _SCENES.append((sc.name, pairs, sc.gt, sc.max_disp))
 
 

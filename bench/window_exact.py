@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> list[dict[str, object]]:
         band = (max(int(gtm.min()) - 4, 0), min(int(np.ceil(gtm.max())) + 4, sc.max_disp - 1))
         on = mask > 0
         pairs = [("clean", sc.left, sc.right)]
-        for j, (_cond, _s, lb, rb, _cov) in enumerate(bubbled_pairs(sc, 0, args.conditions)):
+        for j, (_cond, _s, lb, rb, _cov, _bd) in enumerate(bubbled_pairs(sc, 0, args.conditions)):
             pairs.append((f"bubbles{j}", lb, rb))
         for cond, left, right in pairs:
             gl = pipe.matcher.as_grey(left, 0).copy()

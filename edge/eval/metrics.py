@@ -53,6 +53,40 @@ def bad_fraction(
     return _count_bad(e[sel], g[sel], threshold) / n
 
 
+def bubble_match_share(
+    est: np.ndarray,
+    gt: np.ndarray,
+    bubble_disp: np.ndarray,
+    tol_px: float = 1.0,
+    off_gt_px: float = 2.0,
+) -> float:
+    """Share of the GT-valid pixels covered by a bubble that are matched at the bubble's own
+    disparity: ``|est - bubble| <= tol_px`` and ``|est - gt| > off_gt_px`` (an estimate that
+    is right because the bubble sits near the surface is not counted). In 0..1; NaN when no
+    GT-valid pixel is covered.
+
+    Args:
+        est: (H, W) float disparity in px, NaN/inf invalid (an invalid estimate is not
+            matched at the bubble).
+        gt: (H, W) float GT disparity in px, NaN/inf where unknown.
+        bubble_disp: (H, W) float, the bubble layer's disparity in px, NaN where no bubble
+            covers the pixel (``edge.sim.bubbles.overlay_bubbles_with_disparity``).
+    """
+    e, g = _check(est, gt)
+    b = np.asarray(bubble_disp, dtype=np.float64)
+    if b.shape != g.shape:
+        raise ShapeMismatchError("bubble disparity vs GT", b.shape, g.shape)
+    sel = np.isfinite(g) & np.isfinite(b)
+    n = int(np.count_nonzero(sel))
+    if n == 0:
+        return float("nan")
+    e, g, b = e[sel], g[sel], b[sel]
+    valid = np.isfinite(e)
+    e = np.where(valid, e, np.inf)  # inf: never within tol of a bubble
+    hit = valid & (np.abs(e - b) <= tol_px) & (np.abs(e - g) > off_gt_px)
+    return int(np.count_nonzero(hit)) / n
+
+
 def score(est: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> Scores:
     """Score ``est`` against ``gt``.
 

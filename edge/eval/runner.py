@@ -25,7 +25,7 @@ import numpy as np
 from edge.core.errors import ConfigError, InputError
 from edge.eval.baselines import Mode, opencv_disparity, tuned_params
 from edge.eval.datasets import Scene, find_scenes, load_scene, scene_name
-from edge.eval.metrics import bad_fraction, score
+from edge.eval.metrics import bad_fraction, bubble_match_share, score
 from edge.formats.images import to_grey
 
 DisparityFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -146,7 +146,9 @@ class Row:
     """Scores of one scene (or a mean). Fractions in 0..1, error in px, runtime in s.
 
     In bubble runs the scene's row is the mean over the conditions; ``coverage`` is then
-    the mean bubble coverage of the left image (fraction), else None.
+    the mean bubble coverage of the left image (fraction), else None, and ``at_bubble`` the
+    share of the GT-valid pixels a bubble covers that the final map matched at the bubble's
+    own disparity (``edge.eval.metrics.bubble_match_share``), else None.
     """
 
     name: str
@@ -164,6 +166,7 @@ class Row:
     bad_2_raw: float | None = None
     density_raw: float | None = None
     bad_2_valid: float | None = None
+    at_bubble: float | None = None
 
 
 @dataclass
@@ -206,16 +209,16 @@ def condition_seed(seed: int, scene: str, index: int) -> int:
 
 def bubbled_pairs(
     sc: Scene, seed: int = 0, count: int | None = None
-) -> Iterator[tuple[Any, int, np.ndarray, np.ndarray, np.ndarray]]:
+) -> Iterator[tuple[Any, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     """The evaluation's bubbled copies of ``sc`` (``auv-edge eval --bubbles``): for k in
     range(``count``, default all 8), the paper's condition k over the scene, seeded by
-    :func:`condition_seed` -> (condition, seed, left, right, bubble coverage)."""
-    from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # lazy, like "ours"
+    :func:`condition_seed` -> (condition, seed, left, right, bubble coverage, the bubble
+    layer's disparity: ``edge.sim.bubbles.overlay_bubbles_with_disparity``)."""
+    from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles_with_disparity  # lazy
 
     for k, cond in enumerate(PAPER_CONDITIONS[:count]):
         s = condition_seed(seed, sc.name, k)
-        lb, rb, cov = overlay_bubbles(sc.left, sc.right, cond, scene_max_disp=sc.gt_max, seed=s)
-        yield cond, s, lb, rb, cov
+        yield cond, s, *overlay_bubbles_with_disparity(sc.left, sc.right, cond, sc.gt_max, s)
 
 
 def evaluate(
@@ -250,8 +253,8 @@ def evaluate(
             row = run(sc, fn, sc.left, sc.right, sc.name)
         else:
             per: list[Row] = []
-            for cond, s, lb, rb, cov in bubbled_pairs(sc, seed):
-                per.append(run(sc, fn, lb, rb, sc.name, coverage=float(np.mean(cov))))
+            for cond, s, lb, rb, cov, bub in bubbled_pairs(sc, seed):
+                per.append(run(sc, fn, lb, rb, sc.name, float(np.mean(cov)), bubble=bub))
                 cells.append((str(cond.name), s, per[-1]))
             row = _mean_row(sc.name, per, max_disp=sc.max_disp, n_gt=per[0].n_gt)
         rows.append(row)
@@ -278,14 +281,15 @@ def render_table(report: EvalReport) -> str:
     """Plain-text table: one line per scene, then the mean (and per-condition means).
 
     Columns: bad-1/bad-2 (% of GT-valid pixels), bad-2 on non-occluded pixels, density (%),
-    mean abs error (px), matcher time (s) and, in bubble runs, mean bubble opacity (%).
+    mean abs error (px), matcher time (s) and, in bubble runs, mean bubble opacity (%) and
+    the share of bubble-covered pixels matched at the bubble's own disparity (%).
     """
     cov = report.bubbles
 
     def head(first: str) -> list[str]:
         h = (
             f"{first:<28} {'bad1%':>7} {'bad2%':>7} {'b2noc%':>7} {'dens%':>6} {'MAE':>6} "
-            f"{'s':>7}" + (f" {'bubl%':>6}" if cov else "")
+            f"{'s':>7}" + (f" {'bubl%':>6} {'atbub%':>7}" if cov else "")
         )
         return [h, "-" * len(h)]
 
@@ -309,6 +313,7 @@ def _run(
     fill: bool = False,
     max_run: int = 0,
     median: int = 0,
+    bubble: np.ndarray | None = None,
 ) -> Row:
     gl, gr = to_grey(left), to_grey(right)
     t0 = time.perf_counter()
@@ -339,6 +344,7 @@ def _run(
         max_disp=sc.max_disp,
         n_gt=s.n_gt,
         coverage=coverage,
+        at_bubble=None if bubble is None else bubble_match_share(disp, sc.gt, bubble),
         **raw,
     )
 
@@ -364,6 +370,7 @@ def _mean_row(
         bad_2_raw=avg("bad_2_raw"),
         density_raw=avg("density_raw"),
         bad_2_valid=avg("bad_2_valid"),
+        at_bubble=avg("at_bubble"),
     )
 
 
@@ -388,7 +395,7 @@ def _fmt(r: Row, cov: bool = False) -> str:
         f"{r.name:<28} {pct(r.bad_1):>7} {pct(r.bad_2):>7} {pct(r.bad_2_nonocc):>7} "
         f"{pct(r.density):>6} {mae:>6} {r.runtime_s:>7.3f}"
     )
-    return line + (f" {pct(r.coverage):>6}" if cov else "")
+    return line + (f" {pct(r.coverage):>6} {pct(r.at_bubble):>7}" if cov else "")
 
 
 def _denan(x: Any) -> Any:

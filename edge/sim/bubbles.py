@@ -250,8 +250,20 @@ def _sprites(src: np.ndarray, p: np.ndarray, size: int) -> np.ndarray:
     return spr.reshape(n, size, size, c + 1)
 
 
-def _render(image: np.ndarray, bubbles: Sequence[Bubble], view: View) -> tuple[np.ndarray, ...]:
-    """Composite on one view -> (uint8 image like ``image``, float32 (H, W) opacity in [0, 1])."""
+def _render(
+    image: np.ndarray,
+    bubbles: Sequence[Bubble],
+    view: View,
+    disparity: np.ndarray | None = None,
+    threshold: float = 0.5,
+) -> tuple[np.ndarray, ...]:
+    """Composite on one view -> (uint8 image like ``image``, float32 (H, W) opacity in [0, 1]).
+
+    ``disparity``: optional float32 (H, W) filled with NaN by the caller; each bubble writes
+    its disparity where its own (blurred, anti-aliased) opacity exceeds ``threshold``, in
+    painter's order, so the nearest such bubble wins where they overlap. It only reads the
+    sprites: the image and opacity are the same with or without it.
+    """
     h, w = image.shape[:2]
     c = 1 if image.ndim == 2 else 3
     zero = np.zeros((h, w, 1), np.uint8)  # colour channels + bubble-layer opacity:
@@ -289,30 +301,70 @@ def _render(image: np.ndarray, bubbles: Sequence[Bubble], view: View) -> tuple[n
         store[k] = (1.0 - spr[..., c:], spr)
     lo_x, hi_x = np.clip(x0, 0, w), np.clip(x0 + 2 * key + 2, 0, w)
     lo_y, hi_y = np.clip(y0, 0, h), np.clip(y0 + 2 * key + 2, 0, h)
-    rows = (key, slot, lo_x, hi_x, lo_y, hi_y, lo_x - x0, lo_y - y0)
-    for k, j, xa, xb, ya, yb, sx, sy in zip(*(v.tolist() for v in rows), strict=True):
+    rows = (key, slot, lo_x, hi_x, lo_y, hi_y, lo_x - x0, lo_y - y0, d[keep])
+    for k, j, xa, xb, ya, yb, sx, sy, dk in zip(*(v.tolist() for v in rows), strict=True):
         if xa < xb and ya < yb:
             inv, spr = store[k]
             sp = (j, slice(sy, sy + yb - ya), slice(sx, sx + xb - xa))
             o = buf[ya:yb, xa:xb]
             o *= inv[sp]
             o += spr[sp]
+            if disparity is not None:  # this bubble's own opacity, not the composite's
+                disparity[ya:yb, xa:xb][spr[sp][..., c] > threshold] = dk
     out = np.ascontiguousarray(cv2.convertScaleAbs(buf)[..., :c]).reshape(image.shape)
     return out, np.clip(buf[..., c], 0.0, 1.0)  # convertScaleAbs: round and saturate
 
 
-def render_bubbles(image: np.ndarray, bubbles: Sequence[Bubble], *, view: View) -> np.ndarray:
+def render_bubbles(
+    image: np.ndarray,
+    bubbles: Sequence[Bubble],
+    *,
+    view: View,
+    disparity: np.ndarray | None = None,
+    threshold: float = 0.5,
+) -> np.ndarray:
     """Draw ``bubbles`` on a uint8 (H, W) or (H, W, 3) image -> new image of the same shape/dtype.
 
     Bubble coordinates are left-image pixels; with ``view="right"`` each one is drawn at
     x - disparity. Drawn far to near (ascending disparity).
+
+    ``disparity``: optional float32 (H, W) output, written in place where a bubble covers
+    the view: the disparity (px) of the nearest bubble whose own opacity there exceeds
+    ``threshold`` (in [0, 1)); other pixels keep their value (fill it with NaN first). The
+    image is the same with or without it.
     """
     _check_image(image, "image")
     if view not in ("left", "right"):
         raise ValueError(f"view must be 'left' or 'right', got {view!r}")
     if not all(isinstance(b, Bubble) for b in bubbles):
         raise ValueError("bubbles must be a sequence of Bubble")
-    return _render(image, bubbles, view)[0]
+    _check_disparity_out(disparity, image.shape[:2], threshold)
+    return _render(image, bubbles, view, disparity, float(threshold))[0]
+
+
+def _check_disparity_out(out: object, shape: tuple[int, ...], threshold: object) -> None:
+    if out is not None and not (
+        isinstance(out, np.ndarray) and out.dtype == np.float32 and out.shape == shape
+    ):
+        what = f"{out.dtype} {out.shape}" if isinstance(out, np.ndarray) else type(out).__name__
+        raise ValueError(f"disparity: expected a float32 array of shape {shape}, got {what}")
+    if not (isinstance(threshold, numbers.Real) and 0 <= threshold < 1):
+        raise ValueError(f"threshold must be in [0, 1), got {threshold!r}")
+
+
+def _pair_bubbles(
+    left: np.ndarray, right: np.ndarray, condition: BubbleCondition, d_max: float, seed: int
+) -> list[Bubble]:
+    """Validate a pair and its arguments; -> the bubbles of ``condition`` drawn for ``seed``."""
+    _check_image(left, "left")
+    _check_image(right, "right")
+    if left.shape != right.shape:
+        raise ValueError(f"left and right shapes differ: {left.shape} vs {right.shape}")
+    _check_args(condition, d_max)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
+    rng = np.random.default_rng(int(seed))
+    return sample_bubbles((left.shape[0], left.shape[1]), condition, d_max, rng)
 
 
 def overlay_bubbles(
@@ -328,14 +380,28 @@ def overlay_bubbles(
     right_with_bubbles, coverage_left): images of the input shape and dtype, and float32 (H, W)
     in [0, 1], the bubble layer's opacity over each left pixel. Deterministic for a ``seed``.
     """
-    _check_image(left, "left")
-    _check_image(right, "right")
-    if left.shape != right.shape:
-        raise ValueError(f"left and right shapes differ: {left.shape} vs {right.shape}")
-    _check_args(condition, scene_max_disp)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
-    rng = np.random.default_rng(int(seed))
-    bubbles = sample_bubbles((left.shape[0], left.shape[1]), condition, scene_max_disp, rng)
+    bubbles = _pair_bubbles(left, right, condition, scene_max_disp, seed)
     out_l, coverage = _render(left, bubbles, "left")
     return out_l, _render(right, bubbles, "right")[0], coverage
+
+
+def overlay_bubbles_with_disparity(
+    left: np.ndarray,
+    right: np.ndarray,
+    condition: BubbleCondition,
+    scene_max_disp: float,
+    seed: int,
+    threshold: float = 0.5,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`overlay_bubbles` (the same images and coverage, bit for bit) and the bubble
+    layer's own disparity over the left view: float32 (H, W) px, the disparity of the nearest
+    bubble whose own opacity there exceeds ``threshold`` (in [0, 1)), NaN where none does.
+
+    The map is what a matcher that locks onto a bubble finds (left pixel (x, y) matched at
+    the bubble's disparity); :func:`edge.eval.metrics.bubble_match_share` scores it.
+    """
+    bubbles = _pair_bubbles(left, right, condition, scene_max_disp, seed)
+    disp = np.full(left.shape[:2], np.nan, np.float32)
+    _check_disparity_out(disp, left.shape[:2], threshold)
+    out_l, coverage = _render(left, bubbles, "left", disp, float(threshold))
+    return out_l, _render(right, bubbles, "right")[0], coverage, disp

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from edge.core.errors import ShapeMismatchError
-from edge.eval.metrics import bad_fraction, score
+from edge.eval.metrics import bad_fraction, bubble_match_share, score
 
 NAN, INF = np.nan, np.inf
 # 7 GT-valid pixels; (1, 2) is GT-unknown and must be ignored whatever the estimate.
@@ -61,3 +61,19 @@ def test_shape_mismatch() -> None:
         score(np.zeros((2, 3)), GT)
     with pytest.raises(ShapeMismatchError):
         score(EST, GT, np.ones((3, 3), bool))
+
+
+def test_bubble_match_share_counts_pixels_at_the_bubbles_disparity_away_from_the_gt() -> None:
+    gt = np.array([[10, 10, 10, 10, 10], [10, 10, 10, NAN, 10]], np.float32)
+    bub = np.array([[30, 30, 30, 30, NAN], [11, 30, 30, 30, NAN]], np.float32)
+    # covered and GT-valid: (0,0..3), (1,0..2) -> 7; (1,3) has no GT, (.,4) no bubble
+    est = np.array([[30, 29.2, 31.5, NAN], [11.5, 10, INF, 30]], np.float32)
+    est = np.concatenate([est, np.array([[30], [30]], np.float32)], axis=1)
+    # hits: (0,0) |0| and (0,1) |0.8| within 1 of the bubble and > 2 from the GT;
+    # (0,2) 1.5 from the bubble, (0,3) NaN, (1,0) at its bubble but 1.5 from the GT,
+    # (1,1) right, (1,2) inf; (1,3) GT unknown and (x,4) uncovered are not scored
+    assert bubble_match_share(est, gt, bub) == pytest.approx(2 / 7)
+    assert bubble_match_share(est, gt, bub, tol_px=2.0) == pytest.approx(3 / 7)
+    assert math.isnan(bubble_match_share(est, gt, np.full_like(gt, NAN)))
+    with pytest.raises(ShapeMismatchError):
+        bubble_match_share(est, gt, bub[:, :3])

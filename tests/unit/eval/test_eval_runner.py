@@ -78,15 +78,16 @@ def test_bubbles_use_every_condition_with_stable_seeds(
 ) -> None:
     seen: list[tuple[str, int, float]] = []
 
-    def overlay_bubbles(left, right, condition, scene_max_disp: float, seed: int):
+    def overlay_bubbles_with_disparity(left, right, condition, scene_max_disp: float, seed: int):
         seen.append((condition.name, seed, scene_max_disp))
         cov = np.zeros(left.shape[:2], bool)
         cov[:4] = True
-        return left.copy(), right.copy(), cov
+        bub = np.where(cov, np.float32(7.0), np.float32(np.nan))  # at the GT: never "at bubble"
+        return left.copy(), right.copy(), cov, bub
 
     fake = types.ModuleType("edge.sim.bubbles")
     fake.PAPER_CONDITIONS = [_Cond("small-far-low"), _Cond("large-near-high")]  # type: ignore[attr-defined]
-    fake.overlay_bubbles = overlay_bubbles  # type: ignore[attr-defined]
+    fake.overlay_bubbles_with_disparity = overlay_bubbles_with_disparity  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "edge.sim.bubbles", fake)
 
     data = png8_scene.parents[1]
@@ -100,6 +101,7 @@ def test_bubbles_use_every_condition_with_stable_seeds(
     assert rep.rows[0].bad_2 == pytest.approx(clean.rows[0].bad_2)
     assert rep.conditions[1].bad_2 == pytest.approx(clean.rows[0].bad_2)
     assert rep.rows[0].coverage == pytest.approx(4 / 64)
+    assert rep.rows[0].at_bubble == 0.0 and clean.rows[0].at_bubble is None
     assert len(rep.to_json()["cells"]) == 2
     assert "large-near-high" in render_table(rep)
 

@@ -12,6 +12,7 @@ from edge.sim.bubbles import (
     Bubble,
     BubbleCondition,
     overlay_bubbles,
+    overlay_bubbles_with_disparity,
     render_bubbles,
     sample_bubbles,
 )
@@ -270,3 +271,49 @@ def test_bubble_rejects_bad_fields(kwargs: dict[str, float]) -> None:
     fields = {"x": 1.0, "y": 1.0, "radius": 2.0, "disparity": 3.0, "alpha": 0.5, **kwargs}
     with pytest.raises(ValueError, match="Bubble"):
         Bubble(**fields)
+
+
+# --- the bubble layer's own disparity (issue 26 item 1) ------------------------------------
+
+
+def test_the_disparity_map_of_hand_built_bubbles_is_the_nearest_ones_inside_their_discs() -> None:
+    img = _texture(3, rgb=False)
+    far = Bubble(x=120.0, y=90.0, radius=14.0, disparity=30.0, alpha=0.9)
+    near = Bubble(x=134.0, y=90.0, radius=8.0, disparity=45.0, alpha=0.8)
+    disp = np.full((H, W), np.nan, np.float32)
+    out = render_bubbles(img, [near, far], view="left", disparity=disp)  # any input order
+    assert np.array_equal(out, render_bubbles(img, [far, near], view="left"))  # image unchanged
+    yy, xx = np.mgrid[:H, :W]
+    r_far, r_near = np.hypot(xx - far.x, yy - far.y), np.hypot(xx - near.x, yy - near.y)
+    # inside a disc (1 px in from the anti-aliased edge) the nearest covering bubble's value
+    assert np.all(disp[r_near < near.radius - 1] == 45.0)
+    assert np.all(disp[(r_far < far.radius - 1) & (r_near > near.radius + 1)] == 30.0)
+    # beyond both discs' rims nothing; only the two bubbles' values anywhere
+    assert np.all(np.isnan(disp[(r_far > far.radius + 1) & (r_near > near.radius + 1)]))
+    assert set(np.unique(disp[np.isfinite(disp)]).tolist()) == {30.0, 45.0}
+    # a bubble fainter than the threshold leaves no mark
+    faint = np.full((H, W), np.nan, np.float32)
+    render_bubbles(img, [Bubble(60.0, 60.0, 10.0, 20.0, alpha=0.4)], view="left", disparity=faint)
+    assert np.isnan(faint).all()
+    with pytest.raises(ValueError, match="disparity"):
+        render_bubbles(img, [far], view="left", disparity=np.zeros((H, W), np.float64))
+    with pytest.raises(ValueError, match="threshold"):
+        render_bubbles(img, [far], view="left", disparity=disp, threshold=1.0)
+
+
+@pytest.mark.parametrize("name", ["small-far-low", "large-near-high"])
+def test_the_overlay_with_disparity_draws_the_same_images_and_a_map_inside_the_coverage(
+    name: str,
+) -> None:
+    left, right = _texture(0), _texture(1)
+    base = overlay_bubbles(left, right, _cond(name), SCENE_MAX, 11)
+    lb, rb, cov, disp = overlay_bubbles_with_disparity(left, right, _cond(name), SCENE_MAX, 11)
+    for a, b in zip((lb, rb, cov), base, strict=True):
+        assert np.array_equal(a, b)  # bit for bit: existing results depend on the images
+    assert disp.dtype == np.float32 and disp.shape == (H, W)
+    on = np.isfinite(disp)
+    assert 0.01 < on.mean() < 0.3  # the density band's pixels, roughly
+    # a bubble's own opacity over 0.5 puts the composite over 0.5
+    assert np.all(cov[on] > 0.5 - 1e-6)
+    drawn = {float(np.float32(b.disparity)) for b in _sample(name, 11)}  # the same draw
+    assert set(np.unique(disp[on]).tolist()) <= drawn
