@@ -52,7 +52,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -588,13 +588,12 @@ class Runtime:
             if self.texture is not None:
                 self._restore(slot, slot.colour, left)
         t2 = time.perf_counter()
+        # every field of the pipeline's StageTimes (its levels' parts too) between the runtime's
+        # own stages: a time the pipeline adds reaches the stats and the benchmark unedited
         tm = pipe.timings
         timings = {
             "rectify": t_rect,
-            "grey": tm.grey,
-            "segment": tm.segment,
-            "features": tm.features,
-            "match": tm.match,
+            **{f.name: getattr(tm, f.name) for f in fields(tm)},
             "points": t2 - t1,
             "total": t2 - t0,
         }
@@ -640,7 +639,7 @@ class Runtime:
         }
         with self._stats_lock:
             for k, v in timings.items():
-                self._lat[k].append(v)
+                self._lat.setdefault(k, deque(maxlen=4096)).append(v)
             self._recent.append((time.monotonic(), target_m, valid_ratio))
 
     def _compute_loop(self, stop: threading.Event) -> None:
