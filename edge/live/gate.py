@@ -3,11 +3,12 @@
 The Foxglove server (edge.live.server) listens on loopback only; the gate listens on
 ``[live] host:port`` and relays each accepted connection to it byte for byte, except that it
 splits the server's WebSocket stream into frames (RFC 6455: server frames are unmasked) and
-keeps at most ``buffer_bytes`` unsent per client: beyond that the oldest whole Message Data
-frames (binary, opcode byte 0x01 of the Foxglove protocol) are dropped and counted, so a
-client that stops reading costs a bounded buffer and loses old data, never the runtime's
-memory. Control messages (text: advertise, status; pings) are never dropped; a client whose
-unsent control messages alone pass the bound is disconnected. Connections beyond
+keeps at most ``buffer_bytes`` unsent per client besides the frame in flight and the newest
+one: beyond that the oldest whole Message Data frames (binary, opcode byte 0x01 of the
+Foxglove protocol) are dropped and counted, so a client that stops reading costs a bounded
+buffer and loses old data, never the runtime's memory. Control messages (text: advertise,
+status; pings) are never dropped; a client whose unsent control messages alone pass twice
+the bound is disconnected. Connections beyond
 ``max_clients`` get ``HTTP 503`` and are closed before the WebSocket handshake.
 
 One thread, one selector; it only moves bytes.
@@ -224,10 +225,12 @@ class Gate:
             conn.handshake = False
         for frame, droppable in split_frames(buf):
             self._queue(conn, frame, droppable)
-        # the oldest data first; never the frame being sent (out[0] once started)
+        # the oldest data first; never the frame being sent (out[0] once started), nor the
+        # newest: one message larger than the bound alone (a 16-bit disparity of a 1280x960
+        # camera) still reaches a client that keeps up, and a slow one gets the latest
         i = 1 if conn.sent else 0
         dropped = 0
-        while conn.out_bytes > self.buffer_bytes and i < len(conn.out):
+        while conn.out_bytes > self.buffer_bytes and i < len(conn.out) - 1:
             if conn.out[i][1]:
                 conn.out_bytes -= len(conn.out.pop(i)[0])
                 dropped += 1
@@ -235,7 +238,7 @@ class Gate:
                 i += 1
         if dropped:
             self._count("dropped", dropped)
-        if conn.out_bytes > 2 * self.buffer_bytes:
+        if sum(len(f) for f, droppable in conn.out if not droppable) > 2 * self.buffer_bytes:
             self._count("disconnected_slow")
             raise OSError("slow client: control messages alone exceed the buffer")
 
