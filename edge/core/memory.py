@@ -22,6 +22,17 @@ still in use (the sim renderer's thousands of small OpenCV and NumPy blocks a fr
 RssAnon rose 8-16 MB over 270 frames, all of it given back by ``malloc_trim(0)``).
 :func:`trim` hands them back; a process that makes such garbage every frame calls it once a
 frame.
+
+Library pages. The shared libraries' code and read-only data are file-backed and clean, but
+count in the RSS (and its peak, VmHWM) for as long as they stay mapped in: importing Numba
+alone makes 70-100 MB of libllvmlite resident (its static initialisers and the loader's
+read-ahead), and loading the cached kernels another ~55 MB, none of it touched again once
+the kernels run. :func:`release_library_pages` asks the kernel to reclaim the read-only
+pages of every mapped shared library (``madvise(MADV_PAGEOUT)``, Linux >= 5.4): what is
+used again faults back from the page cache (a minor fault, no disk read while the file is
+cached), so the RSS that remains is the libraries' working set. It never changes what a
+page holds (pages shared with another process, and dirty or anonymous ones without swap,
+stay), so calling it at any time is safe; it costs ~10 ms.
 """
 
 from __future__ import annotations
@@ -36,6 +47,7 @@ import numpy as np
 M_TRIM_THRESHOLD = -1
 M_MMAP_THRESHOLD = -3
 M_ARENA_MAX = -8
+MADV_PAGEOUT = 21  # linux/mman.h, since 5.4
 _done = False
 
 
@@ -80,6 +92,29 @@ def trim() -> bool:
     return True
 
 
+def release_library_pages(maps: str = "/proc/self/maps") -> int:
+    """Ask the kernel to reclaim the resident pages of the read-only mappings of shared
+    libraries (``*.so*`` files: code, read-only data) of this process (module docstring).
+    Returns the number of mappings advised; 0 where unsupported (no /proc, no glibc, a
+    kernel before 5.4), which changes nothing else."""
+    madvise = _glibc("madvise", ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
+    if madvise is None:
+        return 0
+    try:
+        with open(maps) as fh:
+            lines = fh.readlines()
+    except OSError:
+        return 0
+    n = 0
+    for line in lines:
+        parts = line.split(maxsplit=5)
+        if len(parts) < 6 or "w" in parts[1] or ".so" not in parts[5].rsplit("/", 1)[-1]:
+            continue  # writable (a relocated or private copy) or not a library's file
+        lo, hi = (int(x, 16) for x in parts[0].split("-"))
+        n += madvise(lo, hi - lo, MADV_PAGEOUT) == 0  # EINVAL before 5.4: nothing done
+    return n
+
+
 def commit(*arrays: np.ndarray) -> None:
     """Write zeros into every element of each array now, so that all its pages are resident
     from here on (the arrays' contents become zeros). For buffers allocated at start-up and
@@ -88,4 +123,4 @@ def commit(*arrays: np.ndarray) -> None:
         a.fill(0)
 
 
-__all__ = ["commit", "pin_malloc", "trim"]
+__all__ = ["commit", "pin_malloc", "release_library_pages", "trim"]

@@ -61,7 +61,7 @@ import numpy as np
 from edge.camera import EndOfStream, FrameError, PinholeRig, SourceError, StereoSource
 from edge.control.backend import PhotoResult
 from edge.core.config import Config, to_dict
-from edge.core.memory import trim
+from edge.core.memory import release_library_pages, trim
 from edge.runtime.channels import (
     WARNING,
     HealthBoard,
@@ -267,6 +267,9 @@ class Runtime:
                 f"the {self.source.name} source; set stereo.max_disp <= {W + st.min_disp}",
             )
         if pipeline is None:
+            # Numba's import made 70-100 MB of LLVM resident: its clean pages go before the
+            # buffers come (what the first frame needs faults back; edge.core.memory)
+            release_library_pages()
             pipeline = build_pipeline(cfg.stereo, (H, W))
         elif tuple(pipeline.shape) != (H, W):
             raise ShapeMismatchError("the given pipeline vs the source", pipeline.shape, (H, W))
@@ -657,6 +660,10 @@ class Runtime:
                 for cb in self.on_frame:
                     cb(slot)
                 self.summary.frames_processed += 1
+                if self.summary.frames_processed == 1:
+                    # the first frame loaded the kernels and planned the sessions: LLVM's
+                    # pages (~55 MB the loading faulted back) are not used again (~10 ms once)
+                    release_library_pages()
                 while not self.record_q.put(slot, timeout_s=0.5):
                     # the recorder drains (its own stamp says if it hangs); a live run
                     # drops its oldest instead

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge.core.memory import commit, pin_malloc, trim
+from edge.core.memory import commit, pin_malloc, release_library_pages, trim
 
 
 def _rss_anon_kib() -> int:
@@ -44,3 +44,43 @@ def test_trim_returns_free_pages_stranded_under_a_live_block() -> None:
     after = _rss_anon_kib()
     assert keeper[0] == ord("k")
     assert freed - after > 32 * 1024, (before, freed, after)
+
+
+def _lib_rss_kib(name: str) -> int:
+    """Resident KiB of this process's mappings of the shared library ``name``."""
+    total, cur = 0, False
+    with open("/proc/self/smaps") as fh:
+        for line in fh:
+            head = line.split()
+            if "-" in head[0] and not head[0].endswith(":"):
+                cur = len(head) > 5 and name in head[5]
+            elif cur and head[0] == "Rss:":
+                total += int(head[1])
+    return total
+
+
+@pytest.mark.skipif(not Path("/proc/self/smaps").exists(), reason="needs Linux /proc")
+def test_released_library_pages_leave_the_rss_and_the_code_still_runs() -> None:
+    """Issue 26 item 4: libllvmlite's clean pages (70-100 MB after importing Numba and
+    loading kernels) stayed resident for the whole run. Released, they leave the RSS; a
+    kernel already loaded runs without them, and a new compile faults back what it needs."""
+    import numba
+
+    @numba.njit(cache=False)
+    def _twice(a: np.ndarray) -> np.ndarray:
+        return a * 2
+
+    x = np.arange(5.0)
+    assert np.array_equal(_twice(x), 2 * x)  # LLVM compiled it: its pages are resident
+    before = _lib_rss_kib("libllvmlite")
+    assert before > 10 * 1024, f"libllvmlite: only {before} KiB resident to begin with"
+    assert release_library_pages() > 0
+    after = _lib_rss_kib("libllvmlite")
+    assert after < before / 4, f"libllvmlite resident {before} -> {after} KiB"
+    assert np.array_equal(_twice(x), 2 * x)
+
+    @numba.njit(cache=False)
+    def _thrice(a: np.ndarray) -> np.ndarray:
+        return a * 3
+
+    assert np.array_equal(_thrice(x), 3 * x)  # the compiler works after the release
