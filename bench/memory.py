@@ -15,14 +15,17 @@ above the pre-call level, and net growth), Numba NRT allocations inside the kern
 calls (``/proc/self/status`` VmRSS).
 
     .venv/bin/python bench/memory.py [--json bench/results/memory.json]
-    .venv/bin/python bench/memory.py --components [--json bench/results/memory_components.json]
+    .venv/bin/python bench/memory.py --components [--variants arena] [--set K=V]
+                                     [--json bench/results/memory_components.json]
 
 ``--components`` (issue 16): the runtime's parts at its size (640x480x128, the default
-config), one fresh process per ORT setting, VmRSS after each step: imports, the U-Net
-session and 3 runs, the feature net's session and 3 whole-frame runs (the arena), the target
-window's fixed tile shapes warmed up, the matcher (workspace) and 3 CNN computes, the slot
-pool, and the recorder writing 20 frames; the ORT settings are the arena on / off and the
-memory pattern on / off.
+config; ``--set camera.width=1280 --set camera.height=960 --set stereo.max_disp=256`` for
+another), one fresh process per ORT setting (``--variants``), VmRSS (and its anonymous and
+file-backed parts) after each step: imports, the U-Net session and 3 runs, the feature
+net's session and 3 whole-frame runs (the arena), the target window's fixed tile shapes
+warmed up, the matcher built (workspace), its first compute (the Numba kernels loaded) and
+2 more, the slot pool, and the recorder writing 20 frames; the ORT settings are the arena
+on / off and the memory pattern on / off.
 
 ``--run`` (issue 25): ``auv-edge run --frames N -o F`` as the CLI runs it (the plain defaults:
 the live renderer in its own process, paced at ``camera.fps``, recording on), with
@@ -179,17 +182,19 @@ def _alloc(run: Any) -> dict[str, Any]:
 COMPONENT_VARIANTS = ("arena+pattern", "arena", "pattern", "plain")
 
 
-def _components(variant: str) -> dict[str, Any]:
-    """One process: VmRSS after each part of the runtime is built and run (module docstring)."""
-    steps: list[tuple[str, int, int]] = []
+def _components(variant: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One process: VmRSS after each part of the runtime is built and run (module docstring);
+    ``overrides``: config keys (``camera.width`` ...), as the CLI's --set."""
+    steps: list[tuple[str, int, int, int, int]] = []
 
     def mark(name: str) -> None:
-        steps.append((name, _rss_now(), _hwm()))
+        st = _status()
+        steps.append((name, st["VmRSS"], st["VmHWM"], st["RssAnon"], st["RssFile"]))
 
     mark("python")
     import numpy as np
 
-    from edge.core.config import Config
+    from edge.core.config import Config, with_overrides
     from edge.infer import FeatureExtractor, SessionConfig, load_model
     from edge.infer.segment import Segmenter
     from edge.pipeline import FEATURE_SCALE, default_params
@@ -198,13 +203,14 @@ def _components(variant: str) -> dict[str, Any]:
     from edge.sim.rig import SimRig
     from edge.stereo import StereoMatcher
 
-    cfg = Config()
+    cfg = with_overrides(Config(), overrides or {})
     st = cfg.stereo
     h, w = cfg.camera.height, cfg.camera.width
+    mark("imports")
     rig = SimRig((h, w), seed=0)
     f = rig.frame(0)
     left, right = (v if v.ndim == 2 else np.ascontiguousarray(v[..., 1]) for v in (f.left, f.right))
-    mark("imports + one rendered frame")
+    mark("one rendered frame (the sim worker's)")
     sc = SessionConfig(st.threads, arena="arena" in variant, mem_pattern="pattern" in variant)
     seg = Segmenter(load_model(st.seg_model), (h, w), sc)
     for _ in range(3):
@@ -223,9 +229,13 @@ def _components(variant: str) -> dict[str, Any]:
         (h, w), st.max_disp, st.min_disp, params=default_params(st.cost, st.penalties),
         workspace_mb=st.workspace_mb, feature_dim=ext.feature_dim, feature_scale=FEATURE_SCALE,
     )  # fmt: skip
-    for _ in range(3):
+    mark("matcher built (workspace committed)")
+    feats = ext(left, right)
+    m.compute(left, right, features=feats)
+    mark("matcher: first compute (Numba kernels)")
+    for _ in range(2):
         m.compute(left, right, features=ext(left, right))
-    mark("matcher workspace + 3 CNN computes")
+    mark("matcher: 2 more computes")
     rt = cfg.runtime
     pool = SlotPool(rt.queue_frames + rt.record_queue_frames + 2, (h, w), (h // 2) * (w // 2))
     mark("slot pool")
@@ -244,7 +254,8 @@ def _components(variant: str) -> dict[str, Any]:
     tmp.cleanup()
     return {
         "variant": variant,
-        "steps": [{"step": n, "rss": r, "hwm": p} for n, r, p in steps],
+        "size": [h, w, st.max_disp],
+        "steps": [{"step": n, "rss": r, "hwm": p, "anon": a, "file": f} for n, r, p, a, f in steps],
         "matcher_workspace_bytes": m.workspace_bytes,
         "extractor_buffer_bytes": ext.buffer_bytes,
         "tile_shapes": ext.tile_shapes,
@@ -285,6 +296,30 @@ def _smaps(pid: int | str = "self") -> dict[str, dict[str, int]]:
             elif head[0] in ("Rss:", "Anonymous:"):
                 cur[head[0][:-1]] = int(head[1]) * 1024
     return maps
+
+
+def _rollup(pid: int | str = "self") -> dict[str, int]:
+    """``/proc/PID/smaps_rollup``'s totals (Rss, Pss, Anonymous, ...), bytes."""
+    out = {}
+    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()[1:]:
+        key, _, rest = line.partition(":")
+        if rest.strip().endswith("kB"):
+            out[key] = int(rest.split()[0]) * 1024
+    return out
+
+
+def _largest(maps: dict[str, dict[str, int]], min_bytes: int) -> list[list[Any]]:
+    """The mappings of ``_smaps`` with at least ``min_bytes`` resident, largest first:
+    [mapping, rss, anonymous]; the file-backed ones summed per file (a library's text, data
+    and relro segments are one item)."""
+    rows: dict[str, list[Any]] = {}
+    for key, v in maps.items():
+        name = key.split(" ", 1)[1]
+        k = name if name.startswith("/") else key  # anonymous ones stay apart
+        row = rows.setdefault(k, [k, 0, 0])
+        row[1] += v["Rss"]
+        row[2] += v["Anonymous"]
+    return sorted((r for r in rows.values() if r[1] >= min_bytes), key=lambda r: -r[1])
 
 
 def _smaps_growth(a: dict[str, dict[str, int]], b: dict[str, dict[str, int]]) -> list[Any]:
@@ -338,11 +373,16 @@ def _named_buffers(root: Any, depth: int = 4) -> dict[str, tuple[int, int]]:
 def _label(rows: list[Any], bufs: dict[str, tuple[int, int]]) -> None:
     """Append to each smaps row the buffers that lie in its mapping."""
     for row in rows:
+        if row[0].startswith("/"):  # a file's mappings summed: no buffers of ours
+            row.append([])
+            continue
         lo, hi = (int(x, 16) for x in row[0].split()[0].split("-"))
         row.append([n for n, (a, b) in bufs.items() if lo <= a < hi or lo < a + b <= hi])
 
 
-def _run_child(frames: int, overrides: dict[str, Any], trace: bool, maps: bool) -> dict[str, Any]:
+def _run_child(
+    frames: int, overrides: dict[str, Any], trace: bool, maps: bool, largest_mb: float = 0.0
+) -> dict[str, Any]:
     """``auv-edge run --frames N -o F`` through the CLI's own path, measured (``--run``)."""
     import multiprocessing as mp
     import tracemalloc
@@ -377,6 +417,9 @@ def _run_child(frames: int, overrides: dict[str, Any], trace: bool, maps: bool) 
         # after the marks: reading smaps, and tracemalloc, cost the process memory themselves
         # (MB of transient Python objects), so they are off for the figures of record
         end = "30" if n == 30 else "" if n == frames else None  # a live run ends at N
+        if largest_mb and n == frames:  # where the memory is, at the end (``--largest``)
+            snaps["largest"] = _largest(_smaps(), int(largest_mb * MB))
+            snaps["rollup"] = _rollup()
         if maps and end is not None:
             snaps[f"main{end}"] = _smaps()
             if state["sim"] > 0:
@@ -398,7 +441,9 @@ def _run_child(frames: int, overrides: dict[str, Any], trace: bool, maps: bool) 
     for who in ("main", "renderer"):
         if f"{who}30" in snaps and who in snaps:
             growth[who] = _smaps_growth(snaps[f"{who}30"], snaps[who])
-    _label(growth.get("main", []), _named_buffers(rt))
+    bufs = _named_buffers(rt)
+    _label(growth.get("main", []), bufs)
+    _label(snaps.get("largest", []), bufs)
     traced = []
     if "trace" in snaps:
         stats = snaps["trace"].statistics("traceback")
@@ -417,6 +462,8 @@ def _run_child(frames: int, overrides: dict[str, Any], trace: bool, maps: bool) 
         "peak_rss_mb_summary": summary.peak_rss_mb,
         "marks": marks,
         "smaps_growth_from_30": growth,
+        "largest_at_end": snaps.get("largest", []),
+        "rollup_at_end": snaps.get("rollup", {}),
         "traced_growth_from_30": traced,
     }
 
@@ -453,7 +500,13 @@ def run_case(case: str) -> dict[str, Any]:
 
 
 def _run(
-    frames: int, burners: int, sets: list[str], trace: bool, maps: bool, path: Path | None
+    frames: int,
+    burners: int,
+    sets: list[str],
+    trace: bool,
+    maps: bool,
+    path: Path | None,
+    largest_mb: float = 0.0,
 ) -> int:
     """``--run``: CPU burners beside one measured child (module docstring); they end with it."""
     from bench._common import load_average, machine, write_json
@@ -462,6 +515,7 @@ def _run(
     overrides = _overrides(sets)  # as the CLI's --set
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, __file__, "--child-run", str(frames), json.dumps(overrides)]
+    cmd += ["--largest", str(largest_mb)]
     busy = [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(burners)]
     try:
         load0 = load_average()
@@ -500,6 +554,14 @@ def _run(
         for row in r["smaps_growth_from_30"].get(who, [])[:8]:
             names = f": {', '.join(row[4])}" if len(row) > 4 and row[4] else ""
             print(f"    {(row[2] - row[1]) / 1024:+8.0f} KiB {row[0][:60]}{names[:200]}")
+    if r["rollup_at_end"]:
+        ru = r["rollup_at_end"]
+        print("main at the end (smaps_rollup, MB): " + "  ".join(
+            f"{k} {ru[k] / MB:.1f}" for k in ("Rss", "Anonymous", "Shared_Clean", "Private_Clean",
+                                              "Private_Dirty") if k in ru))  # fmt: skip
+        for row in r["largest_at_end"]:
+            names = f": {', '.join(row[3])}" if len(row) > 3 and row[3] else ""
+            print(f"  {row[1] / MB:7.1f} MB (anon {row[2] / MB:6.1f}) {row[0][:70]}{names[:160]}")
     for t in r["traced_growth_from_30"][:5]:
         print(f"  traced {t['bytes']:,} B in {t['count']}: " + " <- ".join(t["traceback"][-3:]))
     out = write_json("memory_run", doc, path)
@@ -507,14 +569,17 @@ def _run(
     return 0
 
 
-def _run_components(path: Path | None) -> int:
+def _run_components(path: Path | None, variants: Sequence[str], sets: list[str]) -> int:
     from bench._common import load_average, machine, write_json
+    from edge.commands.runtime import _overrides
 
+    over = _overrides(sets)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     doc: dict[str, Any] = {"machine": machine(), "load_before": load_average(), "variants": {}}
-    for v in COMPONENT_VARIANTS:
+    doc["overrides"] = over
+    for v in variants:
         proc = subprocess.run(
-            [sys.executable, __file__, "--child-components", v],
+            [sys.executable, __file__, "--child-components", v, "--overrides", json.dumps(over)],
             capture_output=True, text=True, env=env, cwd=REPO, check=False,
         )  # fmt: skip
         if proc.returncode:
@@ -523,10 +588,12 @@ def _run_components(path: Path | None) -> int:
         doc["variants"][v] = r
         prev = 0
         print(f"ORT {v}:")
+        prev_a = prev_f = 0
         for s in r["steps"]:
-            print(f"  {s['step']:<40} {s['rss'] / MB:7.1f} MB ({(s['rss'] - prev) / MB:+6.1f}),"
-                  f" peak {s['hwm'] / MB:7.1f}")  # fmt: skip
-            prev = s["rss"]
+            da, df = (s["anon"] - prev_a) / MB, (s["file"] - prev_f) / MB
+            print(f"  {s['step']:<40} {s['rss'] / MB:7.1f} MB ({(s['rss'] - prev) / MB:+6.1f}:"
+                  f" anon {da:+6.1f}, file {df:+6.1f}), peak {s['hwm'] / MB:7.1f}")  # fmt: skip
+            prev, prev_a, prev_f = s["rss"], s["anon"], s["file"]
     out = write_json("memory_components", doc, path)
     print(f"wrote {out}")
     return 0
@@ -586,14 +653,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--child", choices=CASES, help=argparse.SUPPRESS)
     ap.add_argument("--child-components", choices=COMPONENT_VARIANTS, help=argparse.SUPPRESS)
+    ap.add_argument("--overrides", default="{}", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        choices=COMPONENT_VARIANTS,
+        default=list(COMPONENT_VARIANTS),
+        help="--components: ORT settings",
+    )
     ap.add_argument("--components", action="store_true", help="the runtime's parts (issue 16)")
     ap.add_argument("--child-run", nargs=2, help=argparse.SUPPRESS)
     ap.add_argument("--run", action="store_true", help="auv-edge run's RSS at 30 / N (issue 25)")
     ap.add_argument("--frames", type=int, default=300, help="--run: frames (default 300)")
     ap.add_argument("--burners", type=int, default=2, help="--run: CPU-bound processes beside")
-    ap.add_argument("--set", action="append", default=[], metavar="K=V", help="--run: override")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="K=V",
+        help="--run, --components: a config override (camera.width=1280 ...)",
+    )
     ap.add_argument("--trace", action="store_true", help="--run: tracemalloc from frame 30")
     ap.add_argument("--smaps", action="store_true", help="--run: smaps growth from frame 30")
+    ap.add_argument("--largest", type=float, default=0.0, metavar="MB",
+                    help="--run: the main process's mappings of >= MB at the end")  # fmt: skip
     ap.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     ap.add_argument("--json", type=Path, default=None, help="default bench/results/memory.json")
     args = ap.parse_args(argv)
@@ -601,16 +684,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(_child(args.child)))
         return 0
     if args.child_components:
-        print(json.dumps(_components(args.child_components)))
+        print(json.dumps(_components(args.child_components, json.loads(args.overrides))))
         return 0
     if args.child_run:
         frames, over = args.child_run
-        print(json.dumps(_run_child(int(frames), json.loads(over), args.trace, args.smaps)))
+        doc = _run_child(int(frames), json.loads(over), args.trace, args.smaps, args.largest)
+        print(json.dumps(doc))
         return 0
     if args.components:
-        return _run_components(args.json)
+        return _run_components(args.json, args.variants, args.set)
     if args.run:
-        return _run(args.frames, args.burners, args.set, args.trace, args.smaps, args.json)
+        return _run(
+            args.frames, args.burners, args.set, args.trace, args.smaps, args.json, args.largest
+        )
 
     from bench._common import machine, write_json
 

@@ -3,13 +3,16 @@
     .venv/bin/python bench/runtime.py [--frames 300] [--cost cnn] [--model msnet1_trans]
                                        [--width 640 --height 480 --max-disp 128]
                                        [--clip 60] [--opencv-frames 20]
-                                       [--realtime] [--json OUT]
+                                       [--realtime] [--set K=V ...] [--json OUT]
 
 Runs the real runtime in this process (sim source, the configured pipeline, the MCAP
 recorder into a temporary folder) and reports: frames per second over the steady state
 (after the first 10 frames, which include JIT and ONNX warm-up), the median latency of each
-stage, the peak RSS (VmHWM) after 30 frames and after the last one (the fixed-memory claim:
-they should agree within a few MB), and the recorder's bytes per frame. By default the sim
+stage (the runtime's own and every field of the pipeline's ``StageTimes``, so a level's parts
+show as the pipeline adds them), the peak RSS (VmHWM) after 30 frames and after the last one
+(the fixed-memory claim: they should agree within a few MB), the recorder's bytes per frame,
+and how many steady frames ran on the target window or the whole frame. ``--set K=V`` is
+any config override, as the CLI's (``--set stereo.workspace_mb=800``). By default the sim
 is pulled as fast as the pipeline takes frames (``realtime = false``), so the rate is the
 pipeline's; ``--realtime`` paces the camera at ``--fps`` as on a vehicle. The sim plays a
 pre-rendered clip of ``--clip`` frames in a loop (``camera.sim.clip``; 0 renders every frame
@@ -31,6 +34,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +47,7 @@ from bench._common import RESULTS, load_average, machine  # noqa: E402
 from edge.core.config import Config, StereoConfig, with_overrides  # noqa: E402
 from edge.runtime.app import Runtime  # noqa: E402
 from edge.runtime.health import rss_mb  # noqa: E402
+from edge.runtime.pool import FrameSlot  # noqa: E402
 from edge.runtime.sink import open_sink  # noqa: E402
 
 
@@ -61,16 +66,23 @@ def measure(args: argparse.Namespace) -> dict:
     }
     if args.model:
         over["stereo.model"] = args.model
+    from edge.commands.runtime import _overrides
+
+    over |= _overrides(args.set)  # as the CLI's --set (e.g. stereo.workspace_mb=800)
     cfg = with_overrides(Config(), over)
     tmp = Path(tempfile.mkdtemp(prefix="auv-edge-bench-"))
     sink = open_sink(cfg, tmp / "bench.mcap")
     rt = Runtime(cfg, sink=sink, frames=args.frames)
     marks: dict[int, float] = {}
     times: list[float] = []
+    windows: dict[str, int] = {}
 
-    def on_frame(slot: object) -> None:
+    def on_frame(slot: FrameSlot) -> None:
         n = rt.summary.frames_processed + 1
         times.append(time.monotonic())
+        if n > 10:  # the steady state's frames: target window or whole frame
+            w = str(slot.stats.get("window"))
+            windows[w] = windows.get(w, 0) + 1
         if n in (10, 30, 100, args.frames):
             marks[n] = rss_mb()[1] or 0.0
 
@@ -83,10 +95,14 @@ def measure(args: argparse.Namespace) -> dict:
     cv_times += opencv_hh(cfg, args, args.opencv_frames)
     steady = times[10:]
     fps = (len(steady) - 1) / (steady[-1] - steady[0]) if len(steady) > 2 else 0.0
+    # every stage the runtime timed: its own, then each field of the pipeline's StageTimes
+    # (per level with coarse-to-fine) in their order, whatever fields it has
+    order = ["rectify", *(f.name for f in fields(rt.pipeline.timings)), "points", "total"]
+    order += [k for k in rt._lat if k not in order]
     lat = {
         k: round(1e3 * statistics.median(list(v)[10:] or list(v)), 1)
-        for k, v in rt._lat.items()
-        if v
+        for k in order
+        if (v := rt._lat.get(k))
     }
     st = sink.status()
     cv_s = statistics.median(cv_times) if cv_times else 0.0
@@ -98,6 +114,8 @@ def measure(args: argparse.Namespace) -> dict:
         "wall_s": round(wall, 1),
         "fps_steady": round(fps, 3),
         "latency_ms_median": lat,
+        "stages": [k for k in order if k in lat],
+        "windows_steady": windows,
         "peak_rss_mb_at": {str(k): round(v, 1) for k, v in sorted(marks.items())},
         "bytes_per_frame": round(st["bytes"] / max(1, s.frames_recorded)),
         "faults": s.faults,
@@ -184,6 +202,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--clip", type=int, default=60, help="camera.sim.clip (0: render live)")
     ap.add_argument("--opencv-frames", type=int, default=20,
                     help="OpenCV MODE_HH frames before and after the run (0: none)")  # fmt: skip
+    ap.add_argument("--set", action="append", default=[], metavar="K=V",
+                    help="a config override, as the CLI's (repeatable)")  # fmt: skip
     ap.add_argument("--json", type=Path, default=RESULTS / "runtime.json")
     args = ap.parse_args(argv)
     load = load_average()
@@ -198,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"segment {not args.no_segment}, window {not args.no_window}, "
         f"{res['frames']} frames in {res['wall_s']} s, load before {res['load_before']}"
     )
-    print(f"  steady rate      {res['fps_steady']:.2f} frames/s")
+    print(f"  steady rate      {res['fps_steady']:.2f} frames/s (windows {res['windows_steady']})")
     print("  latency (median) " + ", ".join(f"{k} {v} ms" for k, v in lat.items()))
     print(f"  peak RSS         {res['peak_rss_mb_at']} MB (after N frames)")
     print(f"  recorded         {res['bytes_per_frame'] / 1e6:.2f} MB per frame")
