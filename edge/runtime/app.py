@@ -195,6 +195,17 @@ def build_pipeline(
     )
 
 
+def warm_kernels(st: StereoConfig) -> None:
+    """Load (or compile) the Numba kernels of ``[stereo]``'s pipeline and run its ONNX
+    sessions once, on a small random pair of the same range: a kernel is compiled per type,
+    not per size, so the runtime's own pipeline finds them loaded. Its buffers are freed on
+    return."""
+    h, w = 64, 64 * -(-(st.max_disp - st.min_disp + 64) // 64)  # room for the whole range
+    pipe = build_pipeline(st, (h, w))
+    left = np.random.default_rng(0).integers(0, 256, (h, w), np.uint8)
+    pipe.process(left, np.ascontiguousarray(np.roll(left, -8, axis=1)))
+
+
 # the recorder's stop states in a few words (STATUSTEXT); health keeps the full reason
 _STOPPED = {"stopped_low_disk": "disk full", "stopped_error": "write error",
             "closed": "recording closed"}  # fmt: skip
@@ -267,8 +278,10 @@ class Runtime:
                 f"the {self.source.name} source; set stereo.max_disp <= {W + st.min_disp}",
             )
         if pipeline is None:
-            # Numba's import made 70-100 MB of LLVM resident: its clean pages go before the
-            # buffers come (what the first frame needs faults back; edge.core.memory)
+            # the kernels loaded before the buffers exist, and LLVM's pages (70-100 MB from
+            # Numba's import, ~55 more from loading them) released: the start-up peak is the
+            # buffers', not the buffers' plus the compiler's (edge.core.memory)
+            warm_kernels(cfg.stereo)
             release_library_pages()
             pipeline = build_pipeline(cfg.stereo, (H, W))
         elif tuple(pipeline.shape) != (H, W):
@@ -932,4 +945,12 @@ class Runtime:
         return s
 
 
-__all__ = ["STAGES", "FrameSink", "RunSummary", "Runtime", "build_pipeline", "open_source"]
+__all__ = [
+    "STAGES",
+    "FrameSink",
+    "RunSummary",
+    "Runtime",
+    "build_pipeline",
+    "open_source",
+    "warm_kernels",
+]

@@ -20,15 +20,15 @@ SMALL = {
 }  # fmt: skip
 
 
-def _lib_rss_kib(name: str) -> int:
+def _lib_private_kib(name: str) -> int:
     total, cur = 0, False
     with open("/proc/self/smaps") as fh:
         for line in fh:
             head = line.split()
             if "-" in head[0] and not head[0].endswith(":"):
                 cur = len(head) > 5 and name in head[5]
-            elif cur and head[0] == "Rss:":
-                total += int(head[1])
+            elif cur and head[0] in ("Private_Clean:", "Private_Dirty:"):
+                total += int(head[1])  # pages no other process maps: the ones it can release
     return total
 
 
@@ -41,13 +41,14 @@ def test_after_the_first_frame_llvms_pages_are_not_resident() -> None:
         return float(a.sum())
 
     _touch(np.ones(3))  # a compile: LLVM's pages resident, as after any start-up
-    resident = _lib_rss_kib("libllvmlite")
-    assert resident > 10 * 1024, f"libllvmlite: {resident} KiB resident before the run"
+    resident = _lib_private_kib("libllvmlite")
+    if resident < 10 * 1024:
+        pytest.skip(f"libllvmlite: {resident} KiB private (another process shares its pages)")
     seen: list[int] = []
     rt = Runtime(with_overrides(Config(), SMALL), frames=4)
-    rt.on_frame.append(lambda slot: seen.append(_lib_rss_kib("libllvmlite")))
+    rt.on_frame.append(lambda slot: seen.append(_lib_private_kib("libllvmlite")))
     s = rt.run(threading.Event())
     assert s.frames_processed == 4 and not s.faults
-    after = _lib_rss_kib("libllvmlite")
+    after = _lib_private_kib("libllvmlite")
     # on_frame runs before the release of frame 1: the kernels' loading shows there
     assert after < max(4 * 1024, resident / 8), (resident, seen, after)

@@ -46,16 +46,17 @@ def test_trim_returns_free_pages_stranded_under_a_live_block() -> None:
     assert freed - after > 32 * 1024, (before, freed, after)
 
 
-def _lib_rss_kib(name: str) -> int:
-    """Resident KiB of this process's mappings of the shared library ``name``."""
+def _lib_private_kib(name: str) -> int:
+    """Resident KiB of the shared library ``name`` that no other process maps (another
+    process of the same venv shares the pages it has resident too, and those stay)."""
     total, cur = 0, False
     with open("/proc/self/smaps") as fh:
         for line in fh:
             head = line.split()
             if "-" in head[0] and not head[0].endswith(":"):
                 cur = len(head) > 5 and name in head[5]
-            elif cur and head[0] == "Rss:":
-                total += int(head[1])
+            elif cur and head[0] in ("Private_Clean:", "Private_Dirty:"):
+                total += int(head[1])  # pages no other process maps: the ones it can release
     return total
 
 
@@ -72,10 +73,11 @@ def test_released_library_pages_leave_the_rss_and_the_code_still_runs() -> None:
 
     x = np.arange(5.0)
     assert np.array_equal(_twice(x), 2 * x)  # LLVM compiled it: its pages are resident
-    before = _lib_rss_kib("libllvmlite")
-    assert before > 10 * 1024, f"libllvmlite: only {before} KiB resident to begin with"
+    before = _lib_private_kib("libllvmlite")
+    if before < 10 * 1024:
+        pytest.skip(f"libllvmlite: {before} KiB private (another process shares its pages)")
     assert release_library_pages() > 0
-    after = _lib_rss_kib("libllvmlite")
+    after = _lib_private_kib("libllvmlite")
     assert after < before / 4, f"libllvmlite resident {before} -> {after} KiB"
     assert np.array_equal(_twice(x), 2 * x)
 
