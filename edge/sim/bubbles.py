@@ -348,7 +348,8 @@ def _check_disparity_out(out: object, shape: tuple[int, ...], threshold: object)
     ):
         what = f"{out.dtype} {out.shape}" if isinstance(out, np.ndarray) else type(out).__name__
         raise ValueError(f"disparity: expected a float32 array of shape {shape}, got {what}")
-    if not (isinstance(threshold, numbers.Real) and 0 <= threshold < 1):
+    real = isinstance(threshold, numbers.Real) and not isinstance(threshold, bool)
+    if not (real and 0.0 <= float(threshold) < 1.0):  # type: ignore[arg-type]
         raise ValueError(f"threshold must be in [0, 1), got {threshold!r}")
 
 
