@@ -281,9 +281,12 @@ class Runtime:
             # the kernels loaded before the buffers exist, and LLVM's pages (70-100 MB from
             # Numba's import, ~55 more from loading them) released: the start-up peak is the
             # buffers', not the buffers' plus the compiler's (edge.core.memory)
-            warm_kernels(cfg.stereo)
-            release_library_pages()
-            pipeline = build_pipeline(cfg.stereo, (H, W))
+            try:
+                warm_kernels(cfg.stereo)
+                release_library_pages()
+                pipeline = build_pipeline(cfg.stereo, (H, W))
+            except ValueError as exc:  # the kernels' own check (a workspace too small): say so
+                raise ConfigError("stereo", f"cannot match {W}x{H} frames: {exc}") from exc
         elif tuple(pipeline.shape) != (H, W):
             raise ShapeMismatchError("the given pipeline vs the source", pipeline.shape, (H, W))
         pipeline.reset_feedback()  # a kept pipeline (a fleet worker's) starts as a new one

@@ -52,3 +52,15 @@ def test_after_the_first_frame_llvms_pages_are_not_resident() -> None:
     after = _lib_private_kib("libllvmlite")
     # on_frame runs before the release of frame 1: the kernels' loading shows there
     assert after < max(4 * 1024, resident / 8), (resident, seen, after)
+
+
+def test_a_workspace_too_small_for_the_frames_is_a_config_error_not_a_traceback() -> None:
+    """Issue 26 item 2: at a size the workspace cannot hold, the matcher's ValueError went
+    up through `auv-edge run` as a traceback; now a ConfigError names the section and the
+    frames (the CLI prints it as one line)."""
+    from edge.core.errors import ConfigError
+
+    over = {**SMALL, "camera.width": 640, "camera.height": 480, "stereo.max_disp": 256,
+            "stereo.workspace_mb": 8.0}  # fmt: skip
+    with pytest.raises(ConfigError, match=r"stereo: cannot match 640x480 frames: .*workspace"):
+        Runtime(with_overrides(Config(), over), frames=1)
