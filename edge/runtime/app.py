@@ -52,7 +52,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -61,7 +61,7 @@ import numpy as np
 from edge.camera import EndOfStream, FrameError, PinholeRig, SourceError, StereoSource
 from edge.control.backend import PhotoResult
 from edge.core.config import Config, to_dict
-from edge.core.memory import trim
+from edge.core.memory import release_library_pages, trim
 from edge.runtime.channels import (
     WARNING,
     HealthBoard,
@@ -203,6 +203,17 @@ def build_pipeline(
     )
 
 
+def warm_kernels(st: StereoConfig) -> None:
+    """Load (or compile) the Numba kernels of ``[stereo]``'s pipeline and run its ONNX
+    sessions once, on a small random pair of the same range: a kernel is compiled per type,
+    not per size, so the runtime's own pipeline finds them loaded. Its buffers are freed on
+    return."""
+    h, w = 64, 64 * -(-(st.max_disp - st.min_disp + 64) // 64)  # room for the whole range
+    pipe = build_pipeline(st, (h, w))
+    left = np.random.default_rng(0).integers(0, 256, (h, w), np.uint8)
+    pipe.process(left, np.ascontiguousarray(np.roll(left, -8, axis=1)))
+
+
 # the recorder's stop states in a few words (STATUSTEXT); health keeps the full reason
 _STOPPED = {"stopped_low_disk": "disk full", "stopped_error": "write error",
             "closed": "recording closed"}  # fmt: skip
@@ -275,7 +286,15 @@ class Runtime:
                 f"the {self.source.name} source; set stereo.max_disp <= {W + st.min_disp}",
             )
         if pipeline is None:
-            pipeline = build_pipeline(cfg.stereo, (H, W))
+            # the kernels loaded before the buffers exist, and LLVM's pages (70-100 MB from
+            # Numba's import, ~55 more from loading them) released: the start-up peak is the
+            # buffers', not the buffers' plus the compiler's (edge.core.memory)
+            try:
+                warm_kernels(cfg.stereo)
+                release_library_pages()
+                pipeline = build_pipeline(cfg.stereo, (H, W))
+            except ValueError as exc:  # the kernels' own check (a workspace too small): say so
+                raise ConfigError("stereo", f"cannot match {W}x{H} frames: {exc}") from exc
         elif tuple(pipeline.shape) != (H, W):
             raise ShapeMismatchError("the given pipeline vs the source", pipeline.shape, (H, W))
         pipeline.reset_feedback()  # a kept pipeline (a fleet worker's) starts as a new one
@@ -596,14 +615,12 @@ class Runtime:
             if self.texture is not None:
                 self._restore(slot, slot.colour, left)
         t2 = time.perf_counter()
+        # every field of the pipeline's StageTimes (its levels' parts too) between the runtime's
+        # own stages: a time the pipeline adds reaches the stats and the benchmark unedited
         tm = pipe.timings
         timings = {
             "rectify": t_rect,
-            "grey": tm.grey,
-            "segment": tm.segment,
-            "features": tm.features,
-            "match": tm.match,
-            **tm.per_level(),  # levels >= 2: the coarse match, the ranges, the fine match
+            **{f.name: getattr(tm, f.name) for f in fields(tm)},
             "points": t2 - t1,
             "total": t2 - t0,
         }
@@ -649,7 +666,7 @@ class Runtime:
         }
         with self._stats_lock:
             for k, v in timings.items():
-                self._lat[k].append(v)
+                self._lat.setdefault(k, deque(maxlen=4096)).append(v)
             self._recent.append((time.monotonic(), target_m, valid_ratio))
 
     def _compute_loop(self, stop: threading.Event) -> None:
@@ -667,6 +684,10 @@ class Runtime:
                 for cb in self.on_frame:
                     cb(slot)
                 self.summary.frames_processed += 1
+                if self.summary.frames_processed == 1:
+                    # the first frame loaded the kernels and planned the sessions: LLVM's
+                    # pages (~55 MB the loading faulted back) are not used again (~10 ms once)
+                    release_library_pages()
                 while not self.record_q.put(slot, timeout_s=0.5):
                     # the recorder drains (its own stamp says if it hangs); a live run
                     # drops its oldest instead
@@ -935,4 +956,12 @@ class Runtime:
         return s
 
 
-__all__ = ["STAGES", "FrameSink", "RunSummary", "Runtime", "build_pipeline", "open_source"]
+__all__ = [
+    "STAGES",
+    "FrameSink",
+    "RunSummary",
+    "Runtime",
+    "build_pipeline",
+    "open_source",
+    "warm_kernels",
+]
