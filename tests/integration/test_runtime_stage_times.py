@@ -1,5 +1,5 @@
 """The runtime reports every field of the pipeline's StageTimes (issue 26 item 3): a stage
-time the pipeline adds (a pyramid level's) reaches the latency stats, the frame's stats and
+time the pipeline adds (as a pyramid level's were) reaches the latency stats, the frame's stats and
 the run summary that bench/runtime.py prints, with no edit to the runtime."""
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ SMALL = {
 
 @dataclass
 class _LevelTimes(StageTimes):
-    """StageTimes with a part the runtime has never heard of (as a coarse level adds)."""
+    """StageTimes with a part the runtime has never heard of (as a coarse level's were)."""
 
-    coarse_match: float = 0.25
+    new_stage: float = 0.25
 
 
 def test_a_stage_time_the_pipeline_adds_reaches_the_runtimes_stats() -> None:
@@ -36,9 +36,9 @@ def test_a_stage_time_the_pipeline_adds_reaches_the_runtimes_stats() -> None:
     s = rt.run(threading.Event())
     assert s.frames_processed == 3
     names = [f.name for f in fields(_LevelTimes)]
-    assert "coarse_match" in names
+    assert "new_stage" in names
     for k in ("rectify", *names, "points", "total"):
         assert k in s.latency_ms, f"{k} missing from the run's latencies {s.latency_ms}"
-    assert s.latency_ms["coarse_match"] == 250.0  # the pipeline's own figure, in ms
+    assert s.latency_ms["new_stage"] == 250.0  # the pipeline's own figure, in ms
     assert s.latency_ms["match"] > 0  # the pipeline's real stages still timed
-    assert [t["coarse_match"] for t in stats] == [250.0] * 3
+    assert [t["new_stage"] for t in stats] == [250.0] * 3
