@@ -4,7 +4,9 @@ Every (scene, bubble condition) pair of ``bench/fill_checks.py``'s split is matc
 ``StereoPipeline`` per variant (levels, fine radii, fine cost) with the fill and its
 median on (the runtime's checks), and scored as fill_checks' "filled" column; the share of
 the bubbles' own pixels matched nearer than the truth (at a bubble's disparity) is shown
-beside (``bubble``: bad-2 among pixels a bubble covers, disparity above the truth).
+beside ("nearer": the share of GT-valid pixels matched more than 2 px nearer than the truth;
+"at a bubble": ``edge.eval.metrics.bubble_match_share``, the share of the bubble-covered
+GT-valid pixels matched within 1 px of the bubble's own disparity and > 2 px off the truth).
 
     .venv/bin/python bench/coarse.py --split train --scenes 5 --conditions 2 \
         --variants 1 2:2:4 2:1:3 2:3:6
@@ -33,6 +35,7 @@ import numpy as np  # noqa: E402
 
 from bench.fill_checks import cases  # noqa: E402
 from edge.core.config import StereoConfig  # noqa: E402
+from edge.eval.metrics import bubble_match_share  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
 from edge.pipeline import StereoPipeline, default_params  # noqa: E402
 
@@ -70,9 +73,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         pen = str(kw.get("penalties", st.penalties))
         params = replace(default_params(st.cost, pen), fill=True, fill_median=5)
         pipes: dict[tuple[tuple[int, int], int], StereoPipeline] = {}
-        per: dict[str, list[tuple[float, float]]] = {"clean": [], "bubbles": []}
+        per: dict[str, list[tuple[float, ...]]] = {"clean": [], "bubbles": []}
         tv = time.perf_counter()
-        for sc, lft, rgt, kind in pairs:
+        for sc, lft, rgt, kind, bubble in pairs:
             key = (sc.shape, sc.max_disp)
             if key not in pipes:
                 pipes[key] = StereoPipeline(
@@ -85,10 +88,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             err = np.abs(np.where(ve, d, 0) - np.where(g, sc.gt, 0))
             bad = (g & (~ve | (err > 2))).sum() / g.sum()
             near = (ve & (d - np.where(g, sc.gt, 0) > 2)).sum() / g.sum()  # matched nearer
-            per[kind].append((float(bad), float(near)))
-        row = {k: np.mean(v, axis=0).tolist() for k, v in per.items() if v}
+            at_bubble = bubble_match_share(d, sc.gt, bubble) if bubble is not None else np.nan
+            per[kind].append((float(bad), float(near), float(at_bubble)))
+        row = {k: np.nanmean(np.array(v), axis=0).tolist() for k, v in per.items() if v}
         results.append({"variant": text, **kw, **row})
-        txt = "  ".join(f"{k} {100 * v[0]:5.2f} (nearer {100 * v[1]:5.2f})" for k, v in row.items())
+        txt = "  ".join(
+            f"{k} {100 * v[0]:5.2f} (nearer {100 * v[1]:5.2f}"
+            + (f", at a bubble {100 * v[2]:5.2f})" if k == "bubbles" else ")")
+            for k, v in row.items()
+        )
         print(f"{text:16s} {txt}  {time.perf_counter() - tv:.0f}s", flush=True)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))

@@ -133,16 +133,16 @@ def measure(args: argparse.Namespace) -> dict:
 
 def reset_peak_rss() -> None:
     """OpenCV's freed heap back to the system (glibc's malloc_trim: its SGBM buffers would
-    stay in the RSS otherwise), then VmHWM back to the current RSS (Linux's clear_refs "5");
-    nothing where unsupported."""
-    import ctypes
+    stay in the RSS otherwise) and the library pages the bench's own renderer and OpenCV
+    faulted in released as the runtime releases its own (edge.core.memory), then VmHWM back to
+    the current RSS (Linux's clear_refs "5"); nothing where unsupported."""
     import gc
 
+    from edge.core.memory import release_library_pages, trim
+
     gc.collect()
-    try:
-        ctypes.CDLL("libc.so.6").malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
+    trim()
+    release_library_pages()
     try:
         with open("/proc/self/clear_refs", "w") as fh:
             fh.write("5")
