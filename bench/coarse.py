@@ -23,6 +23,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -63,8 +64,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--conditions", type=int, default=2)
     ap.add_argument("--variants", nargs="+", default=["1", "2"])
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--cost", choices=("census", "cnn", "fused"), default=StereoConfig().cost,
+                    help="stereo.cost: the coarse level's (one level: the only) cost")  # fmt: skip
     args = ap.parse_args(argv)
-    st = StereoConfig()
+    st = replace(StereoConfig(), cost=args.cost)
     t0 = time.perf_counter()
     pairs = cases(args.split, args.scenes, args.conditions)
     results = []
@@ -90,7 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             near = (ve & (d - np.where(g, sc.gt, 0) > 2)).sum() / g.sum()  # matched nearer
             at_bubble = bubble_match_share(d, sc.gt, bubble) if bubble is not None else np.nan
             per[kind].append((float(bad), float(near), float(at_bubble)))
-        row = {k: np.nanmean(np.array(v), axis=0).tolist() for k, v in per.items() if v}
+        with warnings.catch_warnings():  # clean pairs have no bubble share (NaN)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            row = {k: np.nanmean(np.array(v), axis=0).tolist() for k, v in per.items() if v}
         results.append({"variant": text, **kw, **row})
         txt = "  ".join(
             f"{k} {100 * v[0]:5.2f} (nearer {100 * v[1]:5.2f}"
