@@ -528,6 +528,26 @@ def from_dict(data: dict[str, Any]) -> Config:
     return cfg
 
 
+# Keys added after recordings were first made, with the value the runtime ran as before each
+# existed (a recording's /run/config holds every key of its day, so a key it lacks is one
+# added since): a recording replays as it was made, not with a newer default.
+BEFORE_ADDED: dict[str, Any] = {
+    "stereo.levels": 1,  # issue 26: two levels became the default; before, one
+}
+
+
+def from_recorded(data: dict[str, Any]) -> Config:
+    """The Config of a recording's ``/run/config`` dict: :func:`from_dict` with each key of
+    :data:`BEFORE_ADDED` the recording lacks set to its value from before it existed."""
+    tree = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for key, value in BEFORE_ADDED.items():
+        section, name = key.split(".", 1)
+        sub = tree.get(section)
+        if isinstance(sub, dict) and name not in sub:
+            sub[name] = value
+    return from_dict(tree)
+
+
 def load_config(path: str | Path | None = None) -> Config:
     """Read ``path`` (TOML); None gives the defaults. ConfigError on any problem."""
     if path is None:
@@ -573,6 +593,7 @@ def with_overrides(cfg: Config, overrides: dict[str, Any]) -> Config:
 
 
 __all__ = [
+    "BEFORE_ADDED",
     "DEFAULT_CNN",
     "DEFAULT_SEG",
     "DEFAULT_TEXTURE",
@@ -593,6 +614,7 @@ __all__ = [
     "StereoConfig",
     "TextureConfig",
     "from_dict",
+    "from_recorded",
     "load_config",
     "to_dict",
     "with_overrides",

@@ -1,10 +1,11 @@
 """The replay path shared by ``auv-edge replay`` and fleet workers (edge.fleet).
 
 ``replay_config(src, path, output, user)`` is the config a replay runs with: the recording's
-``/run/config`` made offline (:data:`OFFLINE`), then the user's ``--set``, then the source's
-frame size. ``DisparityCheck`` is the runtime's ``on_frame`` listener that counts the frames
-whose new disparity equals the recorded one bit for bit, and keeps each frame's figures
-(valid ratio, target range in m) for summaries.
+``/run/config`` (a key added since it was made at its value from before,
+``edge.core.config.from_recorded``) made offline (:data:`OFFLINE`), then the user's
+``--set``, then the source's frame size. ``DisparityCheck`` is the runtime's ``on_frame``
+listener that counts the frames whose new disparity equals the recorded one bit for bit,
+and keeps each frame's figures (valid ratio, target range in m) for summaries.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from edge.core.config import Config, from_dict, with_overrides
+from edge.core.config import Config, from_recorded, with_overrides
 from edge.core.errors import ConfigError, FormatError
 
 # what a replay sets before the user's --set: no vehicle link, no serial line, no image
@@ -40,7 +41,7 @@ def replay_config(src: Any, path: Path, output: Path, user: dict[str, Any]) -> C
     over["camera.source"] = "mcap"
     over["camera.path"] = str(path)
     over["camera.width"], over["camera.height"] = src.size[1], src.size[0]
-    cfg = with_overrides(from_dict(recorded), over)
+    cfg = with_overrides(from_recorded(recorded), over)
     cal = cfg.calibration.file
     if cal and not Path(cal).is_file():
         # the recording holds the raw frames and only each band's rectified pinhole: the

@@ -152,3 +152,31 @@ def test_missing_calibration_file_is_named(
     assert "calibration.file" in err and "--set calibration.file=" in err
     assert "/etc/auv-edge-nowhere/calibration.toml" in err
     assert not list(tmp_path.glob("o*.mcap"))
+
+
+def test_a_recording_made_before_a_key_existed_replays_as_it_was_made(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A /run/config from before issue 26 has no stereo.levels: it ran one level, so its
+    replay runs one level (edge.core.config.BEFORE_ADDED), not today's default of two, and
+    every frame reproduces bit for bit; the replay's own /run/config says levels 1."""
+    from edge.runtime.app import Runtime
+    from edge.runtime.sink import open_sink
+
+    cfg = with_overrides(Config(), {**SMALL, "stereo.levels": 1})
+    assert Config().stereo.levels == 2  # the default the old recording must not take
+    old = to_dict(cfg)
+    del old["stereo"]["levels"]  # as written before the key existed
+    for key in ("fine_cost", "fine_radius", "edge_radius", "range_max_width", "range_mean_width"):
+        del old["stereo"][key]
+    path = tmp_path / "old.mcap"
+    sink = VehicleConfigSink(open_sink(cfg, path), old)
+    summary = Runtime(cfg, sink=sink, frames=FRAMES).run(threading.Event())
+    (src,) = summary.files
+    rec = open_recording(src)
+    assert rec.config is not None and "levels" not in rec.config["stereo"]
+    code, s, err = _replay([str(src), "-o", str(tmp_path / "out.mcap")], capsys)
+    assert code == 0, err
+    assert s["replay_counts"] == {"identical": FRAMES, "different": 0, "no_recorded": 0}
+    out = open_recording(s["files"][0])
+    assert out.config is not None and out.config["stereo"]["levels"] == 1
