@@ -220,12 +220,24 @@ class StereoPipeline:
             raise ValueError(f"cost must be one of {COSTS}, got {self.cost!r}")
         if self.levels not in (1, 2, 3):
             raise ValueError(f"levels must be 1, 2 or 3, got {self.levels!r}")
+        H, W = self.shape
+        # both paths: the target's mask (the segmenter) and the window's feedback
+        self.segmenter = None
+        self.last_mask: np.ndarray | None = None  # the target mask of the last frame
+        if self.segment:
+            from edge.infer import SessionConfig
+            from edge.infer.segment import Segmenter
+
+            seg = _verified(self.seg_model or DEFAULT_SEG)
+            self.segmenter = Segmenter(seg, (H, W), SessionConfig(threads=self.threads))
+        full = self.target_disp or (self.min_disp, self.max_disp - 1)
+        self.band = TargetBand(full, MARGIN_PX)  # the per-frame feedback, in one place
+        self.last_window: Window | None = None  # the last frame's window (None: whole frame)
         self.coarse: CoarseLevel | None = None  # levels >= 2: the coarse level
         if self.levels > 1:
             self._init_levels()
             return
         params = self.params or default_params(self.cost, self.penalties)
-        H, W = self.shape
         self.extractor = None
         feature_dim = 0
         if self.cost in ("cnn", "fused"):
@@ -236,20 +248,12 @@ class StereoPipeline:
                 model, (H, W), self.tile_rows, SessionConfig(threads=self.threads)
             )
             feature_dim = self.extractor.feature_dim
-        self.segmenter = None
-        self.last_mask: np.ndarray | None = None  # the target mask of the last frame
         if self.segment:
-            from edge.infer import SessionConfig
-            from edge.infer.segment import Segmenter, range_from_mask
+            from edge.infer.segment import range_from_mask
 
             self._range_from_mask = range_from_mask
-            seg = _verified(self.seg_model or DEFAULT_SEG)
-            self.segmenter = Segmenter(seg, (H, W), SessionConfig(threads=self.threads))
             self._range = (np.empty((H, W), np.int32), np.empty((H, W), np.int32))
         self._has_range = np.empty((H, W), bool)  # scratch: rows that need features
-        full = self.target_disp or (self.min_disp, self.max_disp - 1)
-        self.band = TargetBand(full, MARGIN_PX)  # the per-frame feedback, in one place
-        self.last_window: Window | None = None  # the last frame's window (None: whole frame)
         cw, ch = params.census_window if self.cost != "cnn" else (1, 1)
         self.halo = max(cw // 2, ch // 2, self.extractor.halo if self.extractor else 0)
         if self.extractor is not None and self.segment and self.window:
@@ -271,25 +275,14 @@ class StereoPipeline:
         )
 
     def _init_levels(self) -> None:
-        """levels >= 2: the segmenter and the window's feedback as with one level, the
-        coarse level (features, matcher) and the fine matcher."""
+        """levels >= 2 (after the segmenter and the window's feedback): the coarse level
+        (features, matcher) and the fine matcher."""
         from edge.coarse import CoarseLevel, fine_matcher
 
         H, W = self.shape
         if self.fine_cost == "fused" and self.cost != "fused":
             raise ValueError("fine_cost fused needs cost fused")
         self.extractor = None  # the coarse level owns its features
-        self.segmenter = None
-        self.last_mask = None
-        if self.segment:
-            from edge.infer import SessionConfig
-            from edge.infer.segment import Segmenter
-
-            seg = _verified(self.seg_model or DEFAULT_SEG)
-            self.segmenter = Segmenter(seg, (H, W), SessionConfig(threads=self.threads))
-        full = self.target_disp or (self.min_disp, self.max_disp - 1)
-        self.band = TargetBand(full, MARGIN_PX)
-        self.last_window = None
         params = self.params or default_params(self.cost, self.penalties)
         self.coarse = CoarseLevel(
             (H, W), 2 ** (self.levels - 1), self.max_disp, self.min_disp, self.cost,
@@ -312,8 +305,6 @@ class StereoPipeline:
         cw, ch = fine.census_window
         fx = self.coarse.extractor
         self.halo = max(cw // 2, ch // 2, self.coarse.s * (fx.halo if fx is not None else 4))
-        self._rows = np.empty(H, bool)
-        self._has_range = np.empty((H, W), bool)
         self.matcher = fine_matcher(self, fine)
 
     def feedback(self) -> tuple[int, int] | None:

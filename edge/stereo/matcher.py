@@ -557,15 +557,34 @@ class StereoMatcher:
     ) -> np.ndarray:
         """Cost, SGM, checks and filters on one set of views -> the disparity view."""
         p = self.params
+        src, pen = self._inputs(gl, gr, v.census, v.census_scratch, features)
+        opt = Search(
+            v.min_disp, self.paths == 8, p.uniqueness, p.subpixel, use_range, v.lo, v.hi,
+            self._cost_out, False,
+        )  # fmt: skip
+        sgm_strips(src, pen, opt, v.ws, v.strips, v.disp, v.disp_r, v.conf)
+        return self._checks(v)
+
+    def _inputs(
+        self,
+        gl: np.ndarray,
+        gr: np.ndarray,
+        census: np.ndarray,
+        scratch: np.ndarray,
+        features: tuple[np.ndarray, np.ndarray] | None,
+    ) -> tuple[CostSource, Penalties]:
+        """The kernel's cost source and penalties for one pair (both kernels): the census
+        rows computed into ``census`` (2, h, w) unless the cost is the features alone."""
+        p = self.params
         mode = COST_CENSUS
         fl = fr = self._no_features
-        cl, cr = v.census[0], v.census[1]
+        cl, cr = census[0], census[1]
         if features is not None:
             fl, fr = features
             mode = COST_FEATURES if self.fused is None else COST_FUSED
         if mode != COST_FEATURES:
-            census_transform(gl, self.params.census_window, cl, v.census_scratch)
-            census_transform(gr, self.params.census_window, cr, v.census_scratch)
+            census_transform(gl, p.census_window, cl, scratch)
+            census_transform(gr, p.census_window, cr, scratch)
         scale = Q_SCALE if mode == COST_FUSED else self.feature_scale
         guided = p.penalties == "guided"
         src = CostSource(mode, cl, cr, self._no_volume, fl, fr, np.float32(scale), self._fuse_lut)
@@ -573,12 +592,7 @@ class StereoMatcher:
             gl, gr, np.int16(p.p1), self._p2lut, guided, np.int32(p.guide_thresh),
             self._guided_table if guided else self._uniform_table,
         )  # fmt: skip
-        opt = Search(
-            v.min_disp, self.paths == 8, p.uniqueness, p.subpixel, use_range, v.lo, v.hi,
-            self._cost_out, False,
-        )  # fmt: skip
-        sgm_strips(src, pen, opt, v.ws, v.strips, v.disp, v.disp_r, v.conf)
-        return self._checks(v)
+        return src, pen
 
     def _checks(self, v: _Views) -> np.ndarray:
         """The checks and filters after the kernel, on one set of views -> the disparity."""
@@ -643,22 +657,7 @@ class StereoMatcher:
         s = self.feature_stride
         self._check_features(features, (self.feature_dim, -(-H // s), -(-W // s)))
         p = self.params
-        mode = COST_CENSUS
-        fl = fr = self._no_features
-        cl, cr = self._census[0], self._census[1]
-        if features is not None:
-            fl, fr = features
-            mode = COST_FEATURES if self.fused is None else COST_FUSED
-        if mode != COST_FEATURES:
-            census_transform(gl, p.census_window, cl, self._census_scratch)
-            census_transform(gr, p.census_window, cr, self._census_scratch)
-        scale = Q_SCALE if mode == COST_FUSED else self.feature_scale
-        guided = p.penalties == "guided"
-        src = CostSource(mode, cl, cr, self._no_volume, fl, fr, np.float32(scale), self._fuse_lut)
-        pen = Penalties(
-            gl, gr, np.int16(p.p1), self._p2lut, guided, np.int32(p.guide_thresh),
-            self._guided_table if guided else self._uniform_table,
-        )  # fmt: skip
+        src, pen = self._inputs(gl, gr, self._census, self._census_scratch, features)
         opt = RaggedSearch(
             self.min_disp, self.paths == 8, p.uniqueness, p.subpixel, lo, self._off, K, s,
             self._cost_out, False,
