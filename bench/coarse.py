@@ -11,6 +11,12 @@ GT-valid pixels matched within 1 px of the bubble's own disparity and > 2 px off
     .venv/bin/python bench/coarse.py --split train --scenes 5 --conditions 2 \
         --variants 1 2:2:4 2:1:3 2:3:6
     .venv/bin/python bench/coarse.py --split validation --conditions 8 --variants 1 2:2:4
+    .venv/bin/python bench/coarse.py --split validation --conditions 8 --upscale 2 --variants 2 3
+
+``--upscale K``: every pair (bubbles included) enlarged K times (cv2.INTER_CUBIC), its truth
+and bubble disparities by nearest neighbour and times K, the range times K: a stand-in for
+a camera of K times the resolution (the shared scenes are 400-740 px wide); bad-2 is then
+in the enlarged pixels.
 
 A variant is ``LEVELS[:FINE_RADIUS[:EDGE_RADIUS[:FINE_COST[:MEAN_WIDTH[:PENALTIES]]]]]``
 (omitted or
@@ -25,6 +31,7 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from typing import Any
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,6 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench.fill_checks import cases  # noqa: E402
@@ -64,12 +72,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--conditions", type=int, default=2)
     ap.add_argument("--variants", nargs="+", default=["1", "2"])
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--upscale", type=int, default=1,
+                    help="enlarge every pair and its truth K times (module docstring)")  # fmt: skip
     ap.add_argument("--cost", choices=("census", "cnn", "fused"), default=StereoConfig().cost,
                     help="stereo.cost: the coarse level's (one level: the only) cost")  # fmt: skip
     args = ap.parse_args(argv)
     st = replace(StereoConfig(), cost=args.cost)
     t0 = time.perf_counter()
-    pairs = cases(args.split, args.scenes, args.conditions)
+    pairs = [_enlarged(c, args.upscale) for c in cases(args.split, args.scenes, args.conditions)]
     results = []
     for text in args.variants:
         kw = variant(text, st)
@@ -78,20 +88,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         pipes: dict[tuple[tuple[int, int], int], StereoPipeline] = {}
         per: dict[str, list[tuple[float, ...]]] = {"clean": [], "bubbles": []}
         tv = time.perf_counter()
-        for sc, lft, rgt, kind, bubble in pairs:
-            key = (sc.shape, sc.max_disp)
+        for sc, gt, max_disp, lft, rgt, kind, bubble in pairs:
+            key = (gt.shape, max_disp)
             if key not in pipes:
                 pipes[key] = StereoPipeline(
-                    sc.shape, sc.max_disp, cost=st.cost, params=params, model=st.model,
+                    gt.shape, max_disp, cost=st.cost, params=params, model=st.model,
                     tile_rows=None, **kw,  # type: ignore[arg-type]
                 )  # fmt: skip
             d = pipes[key].process(to_grey(lft), to_grey(rgt))
-            g = np.isfinite(sc.gt)
+            g = np.isfinite(gt)
             ve = g & np.isfinite(d)
-            err = np.abs(np.where(ve, d, 0) - np.where(g, sc.gt, 0))
+            err = np.abs(np.where(ve, d, 0) - np.where(g, gt, 0))
             bad = (g & (~ve | (err > 2))).sum() / g.sum()
-            near = (ve & (d - np.where(g, sc.gt, 0) > 2)).sum() / g.sum()  # matched nearer
-            at_bubble = bubble_match_share(d, sc.gt, bubble) if bubble is not None else np.nan
+            near = (ve & (d - np.where(g, gt, 0) > 2)).sum() / g.sum()  # matched nearer
+            at_bubble = bubble_match_share(d, gt, bubble) if bubble is not None else np.nan
             per[kind].append((float(bad), float(near), float(at_bubble)))
         with warnings.catch_warnings():  # clean pairs have no bubble share (NaN)
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -107,6 +117,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.json.write_text(json.dumps(results, indent=1))
     print(f"wall {time.perf_counter() - t0:.0f}s")
     return 0
+
+
+def _enlarged(case: tuple[Any, ...], k: int) -> tuple[Any, ...]:
+    """(scene, gt, max_disp, left, right, kind, bubble disparity) of a ``cases()`` pair,
+    enlarged ``k`` times (module docstring; k = 1: as stored)."""
+    sc, lft, rgt, kind, bubble = case
+    if k == 1:
+        return sc, sc.gt, sc.max_disp, lft, rgt, kind, bubble
+    H, W = sc.gt.shape
+
+    def big(a: np.ndarray, how: int) -> np.ndarray:
+        return cv2.resize(a, (W * k, H * k), interpolation=how)
+
+    bd = None if bubble is None else big(bubble, cv2.INTER_NEAREST) * k
+    return (sc, big(sc.gt, cv2.INTER_NEAREST) * k, sc.max_disp * k,
+            big(lft, cv2.INTER_CUBIC), big(rgt, cv2.INTER_CUBIC), kind, bd)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -196,8 +196,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-segment", action="store_true")
     ap.add_argument("--no-window", action="store_true", help="stereo.window = false")
     ap.add_argument("--model", default=None, help="stereo.model (default: the config's)")
-    ap.add_argument("--levels", type=int, choices=(1, 2, 3), default=StereoConfig().levels,
-                    help="stereo.levels (2, 3: coarse-to-fine)")  # fmt: skip
+    ap.add_argument("--levels", type=int, choices=(0, 1, 2, 3), default=StereoConfig().levels,
+                    help="stereo.levels (2, 3: coarse-to-fine; 0: by the frame)")  # fmt: skip
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--max-disp", type=int, default=128)

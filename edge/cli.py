@@ -99,8 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="memory bound of the matcher (MB)",
     )  # fmt: skip
     s.add_argument(
-        "--levels", type=int, choices=(1, 2, 3), default=_STEREO.levels,
-        help="1: one level; 2 or 3: coarse-to-fine from 1/2 or 1/4 of the size (stereo.levels)",
+        "--levels", type=int, choices=(0, 1, 2, 3), default=_STEREO.levels,
+        help="1: one level; 2 or 3: coarse-to-fine from 1/2 or 1/4 of the size; 0: by the "
+        "frame (stereo.levels)",
     )  # fmt: skip
 
     e = sub.add_parser("eval", help="score a method on scene folders (shared/data/stereo)")
@@ -140,7 +141,7 @@ def _cmd_stereo(args: argparse.Namespace) -> int:
     if args.segment and args.cost == "census":
         raise _usage("--segment needs --cost cnn or fused")
     t0 = time.perf_counter()
-    if args.cost != "census" or args.levels > 1:
+    if args.cost != "census" or args.levels != 1:
         from edge.pipeline import DEFAULT_CNN, StereoPipeline
 
         params = default_params(args.cost, args.penalties)

@@ -206,7 +206,8 @@ class StereoPipeline:
     strips: int | None = None
     # coarse-to-fine (StereoConfig has the meaning of each): 1 level, or the pair matched
     # first at 1 / 2 ** (levels - 1) of its size with ``cost``, then the full-size pixels
-    # with ``fine_cost`` in their own ranges (edge.stereo.pyramid)
+    # with ``fine_cost`` in their own ranges (edge.stereo.pyramid); 0: by the frame, resolved
+    # to 2 or 3 at construction (edge.stereo.pyramid.auto_levels; ``levels`` then says which)
     levels: int = _RUN.levels
     fine_cost: str = _RUN.fine_cost
     fine_radius: int = _RUN.fine_radius
@@ -218,9 +219,14 @@ class StereoPipeline:
     def __post_init__(self) -> None:
         if self.cost not in COSTS:
             raise ValueError(f"cost must be one of {COSTS}, got {self.cost!r}")
-        if self.levels not in (1, 2, 3):
-            raise ValueError(f"levels must be 1, 2 or 3, got {self.levels!r}")
+        if self.levels not in (0, 1, 2, 3):
+            raise ValueError(f"levels must be 0 (by the frame), 1, 2 or 3, got {self.levels!r}")
         H, W = self.shape
+        if self.levels == 0:
+            from edge.stereo.pyramid import auto_levels
+
+            D = self.max_disp - self.min_disp
+            self.levels = auto_levels((H, W), D, fine_fused=self.fine_cost == "fused")
         # both paths: the target's mask (the segmenter) and the window's feedback
         self.segmenter = None
         self.last_mask: np.ndarray | None = None  # the target mask of the last frame

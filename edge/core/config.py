@@ -176,16 +176,20 @@ class StereoConfig:
     # --- coarse-to-fine (issue 26; edge.stereo.pyramid, edge.pipeline) ---
     # 1: one level at full resolution (the matcher above, as before); 2 or 3: the pair is
     # first matched at 1/2 or 1/4 of its size with ``cost`` (the learned features are
-    # computed there only), then each full-size pixel only near the surface found there.
+    # computed there only), then each full-size pixel only near the surface found there;
+    # 0: by the frame (edge.stereo.pyramid.auto_levels): 2 for the rig's 640x480x128 and
+    # every shared scene, 3 for 1280x960x256 (at 2: 717 MB, 3.0 frames/s; at 3: 497 MB,
+    # 5.3; 2x enlarged validation scenes 6.66 / 14.67 % against 7.29 / 14.90 %).
     # Validation scenes (bench/coarse.py --split validation --conditions 8; dense bad-2
     # after the fill, clean / bubbles): two levels, guided, radii 2 / 12, mean width 32
     # 5.32 / 10.24 %; the same uniform 5.71 / 10.80; one level fused uniform (the default
     # before) 5.52 / 10.40, fused guided 5.23 / 10.69 (BENCHMARKS.md, issue 15)
-    levels: int = 2
+    levels: int = 0
     # the full-size level's cost: "census", or "fused" with the coarse level's features
     # sampled at its stride (nearest; needs cost = fused)
     fine_cost: str = "census"
-    # fine half-widths (full-size px): +- fine_radius around s x the coarse disparity where
+    # fine half-widths (full-size px at levels 2, times 2 at levels 3, where the coarse
+    # disparity is twice as coarse): +- fine_radius around s x the coarse disparity where
     # the coarse match is valid (LR-consistent, unique) and its 3x3 neighbours agree;
     # +- edge_radius around the min..max of the valid neighbours at a depth edge or next
     # to an invalid coarse pixel; the whole band where no neighbour is valid
@@ -209,12 +213,13 @@ class StereoConfig:
         _range("stereo.tile_rows", self.tile_rows, 16, 4096)
         _range("stereo.workspace_mb", self.workspace_mb, 8.0, 65536.0)
         _range("stereo.strips", self.strips, 0, 1024)
-        _check("stereo.levels", self.levels in (1, 2, 3), f"must be 1, 2 or 3; got {self.levels!r}")
+        _check("stereo.levels", self.levels in (0, 1, 2, 3),
+               f"must be 0 (by the frame), 1, 2 or 3; got {self.levels!r}")  # fmt: skip
         _choice("stereo.fine_cost", self.fine_cost, ("census", "fused"))
         _check("stereo.fine_cost", self.fine_cost == "census" or self.cost == "fused",
                f"fused needs stereo.cost = fused; got {self.cost!r}")  # fmt: skip
         _check("stereo.fine_cost", self.fine_cost == "census" or self.levels != 3,
-               "fused reads the coarse features at stride 2: levels 1 or 2")  # fmt: skip
+               "fused reads the coarse features at stride 2: levels 0, 1 or 2")  # fmt: skip
         _range("stereo.fine_radius", self.fine_radius, 0, 64)
         _range("stereo.edge_radius", self.edge_radius, self.fine_radius, 128)
         _range("stereo.range_mean_width", self.range_mean_width, 1, 1024)

@@ -298,6 +298,9 @@ class Runtime:
         elif tuple(pipeline.shape) != (H, W):
             raise ShapeMismatchError("the given pipeline vs the source", pipeline.shape, (H, W))
         pipeline.reset_feedback()  # a kept pipeline (a fleet worker's) starts as a new one
+        if st.levels == 0:
+            log.info("stereo: %d levels for %dx%d x %d (stereo.levels = 0: by the frame)",
+                     pipeline.levels, W, H, st.max_disp - st.min_disp)  # fmt: skip
         self.pipeline = pipeline
         self.last_health: dict[str, Any] = {}
         self.health_board = HealthBoard()

@@ -43,6 +43,25 @@ REACH = 1
 _NO_TARGET = np.zeros((0, 0), np.uint8)
 
 
+# stereo.levels = 0 (by the frame, ``auto_levels``): the fewest levels, 2 or 3, whose coarse
+# level has at most this many pixel-disparities, twice the rig's (640 x 480 x 128 at 1/2 is
+# 320 x 240 x 64). The rig and every shared scene (<= 941 x 497, <= 160 disparities) take two;
+# 1280 x 960 x 256 takes three: at two its coarse level alone (640 x 480 x 128) is the whole
+# rig's frame, 727 MB for the process, at three 497 MB (BENCHMARKS.md, issue 26)
+AUTO_COARSE_CELLS = 2 * 320 * 240 * 64
+
+
+def auto_levels(shape: tuple[int, int], n_disp: int, fine_fused: bool = False) -> int:
+    """The levels ``stereo.levels = 0`` takes for a (H, W) frame searching ``n_disp``
+    disparities: 2, or 3 where the coarse level at 1/2 would hold more than
+    ``AUTO_COARSE_CELLS`` pixel-disparities (and a frame large enough for 1/4). A fused fine
+    cost reads the features at stride 2: always 2."""
+    H, W = int(shape[0]), int(shape[1])
+    if fine_fused or H < 4 or W < 8:
+        return 2
+    return 2 if (H // 2) * (W // 2) * -(-int(n_disp) // 2) <= AUTO_COARSE_CELLS else 3
+
+
 def coarse_shape(shape: tuple[int, int], s: int) -> tuple[int, int]:
     """(H // s, W // s): the whole s x s blocks of a (H, W) frame."""
     H, W = int(shape[0]), int(shape[1])
@@ -155,4 +174,7 @@ def fine_ranges(
     return lo, hi
 
 
-__all__ = ["AGREE_PX", "coarse_range", "coarse_shape", "downsample", "fine_ranges"]
+__all__ = [
+    "AGREE_PX", "AUTO_COARSE_CELLS", "auto_levels", "coarse_range", "coarse_shape",
+    "downsample", "fine_ranges",
+]

@@ -158,13 +158,13 @@ def test_a_recording_made_before_a_key_existed_replays_as_it_was_made(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """A /run/config from before issue 26 has no stereo.levels: it ran one level, so its
-    replay runs one level (edge.core.config.BEFORE_ADDED), not today's default of two, and
+    replay runs one level (edge.core.config.BEFORE_ADDED), not today's default (by the frame), and
     every frame reproduces bit for bit; the replay's own /run/config says levels 1."""
     from edge.runtime.app import Runtime
     from edge.runtime.sink import open_sink
 
     cfg = with_overrides(Config(), {**SMALL, "stereo.levels": 1})
-    assert Config().stereo.levels == 2  # the default the old recording must not take
+    assert Config().stereo.levels != 1  # the default the old recording must not take
     old = to_dict(cfg)
     del old["stereo"]["levels"]  # as written before the key existed
     for key in ("fine_cost", "fine_radius", "edge_radius", "range_max_width", "range_mean_width"):

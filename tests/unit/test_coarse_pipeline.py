@@ -102,10 +102,43 @@ def test_two_levels_replay_a_frame_from_its_hint() -> None:
     assert np.mean(np.abs(got[ok] - f3.disparity[ok]) > 2) < 0.05
 
 
+def test_levels_by_the_frame_are_two_levels_bit_for_bit_here(cones) -> None:
+    """levels = 0 (the default) on a shared scene resolves to two levels and matches as an
+    explicit two, bit for bit."""
+    sc, gl, gr = cones
+    got = {}
+    for levels in (0, 2):
+        pipe = StereoPipeline(sc.shape, sc.max_disp, cost="census", levels=levels)
+        assert pipe.levels == 2 and pipe.coarse is not None and pipe.coarse.s == 2
+        got[levels] = pipe.process(gl, gr).copy()
+    assert StereoConfig().levels == 0
+    assert np.array_equal(got[0].view(np.uint32), got[2].view(np.uint32))
+
+
+def test_three_levels_take_the_radii_twice(cones) -> None:
+    """At 1/4 a coarse pixel spans twice the disparity of 1/2: the fine ranges of three
+    levels are those of fine_ranges with the radii doubled."""
+    from edge.stereo.pyramid import fine_ranges
+
+    sc, gl, gr = cones
+    pipe = StereoPipeline(sc.shape, sc.max_disp, cost="census", levels=3)
+    c = pipe.coarse
+    assert c is not None and c.s == 4
+    pipe.process(gl, gr)
+    band = (0, sc.max_disp - 1)
+    lo, hi = (a.copy() for a in c.ranges(band, 2, 12, None))
+    want_lo, want_hi = np.zeros_like(lo), np.zeros_like(hi)
+    fine_ranges(c.disp, 4, band, 4, 24, want_lo, want_hi)
+    assert np.array_equal(lo, want_lo) and np.array_equal(hi, want_hi)
+    narrow = np.isfinite(c.disp).mean()
+    assert narrow > 0.3  # the coarse level found a surface: the narrow ranges are tested
+    assert ((hi - lo) == 8).any()  # +- 4 around a smooth surface
+
+
 def test_the_coarse_settings_are_validated_with_the_key() -> None:
     for kw, key in (
         ({"levels": 4}, "stereo.levels"),
-        ({"levels": 0}, "stereo.levels"),
+        ({"levels": -1}, "stereo.levels"),
         ({"fine_cost": "sad"}, "stereo.fine_cost"),
         ({"fine_cost": "fused", "cost": "census"}, "stereo.fine_cost"),
         ({"fine_radius": -1}, "stereo.fine_radius"),

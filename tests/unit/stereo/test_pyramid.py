@@ -8,6 +8,8 @@ import pytest
 
 from edge.stereo.pyramid import (
     AGREE_PX,
+    AUTO_COARSE_CELLS,
+    auto_levels,
     coarse_range,
     coarse_shape,
     downsample,
@@ -130,3 +132,18 @@ def test_coarse_range_and_shape() -> None:
     assert coarse_shape((481, 641), 2) == (240, 320)
     with pytest.raises(ValueError, match="scale"):
         coarse_shape((480, 640), 3)
+
+
+def test_levels_by_the_frame() -> None:
+    """stereo.levels = 0: two levels for the rig and the shared scenes' sizes, three where
+    the coarse level at 1/2 would pass AUTO_COARSE_CELLS (1280x960x256), two again with a
+    fused fine cost (stride 2)."""
+    assert auto_levels((480, 640), 128) == 2
+    assert auto_levels((497, 941), 160) == 2  # the largest shared scene, a wide range
+    assert auto_levels((960, 1280), 256) == 3
+    assert auto_levels((960, 1280), 256, fine_fused=True) == 2
+    assert auto_levels((3, 640), 128) == 2  # too small for 1/4
+    # the boundary: exactly AUTO_COARSE_CELLS at 1/2 stays two, one disparity more is three
+    h, w = 480, 640
+    d = 2 * AUTO_COARSE_CELLS // ((h // 2) * (w // 2))
+    assert auto_levels((h, w), d) == 2 and auto_levels((h, w), d + 2) == 3
