@@ -207,13 +207,11 @@ class CoarseLevel:
         target: np.ndarray | None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The full-size ranges around the last coarse disparity, in ``lo``, ``hi``
-        (``edge.stereo.pyramid.fine_ranges``); the radii are those of s = 2, times s / 2
-        (a coarse pixel of s = 4 spans twice the disparity: on 2x enlarged validation
-        scenes, bench/coarse.py --upscale 2, 3 levels at radii 2 / 12 score 8.27 / 15.27 %
-        clean / bubbles, at 4 / 24 7.29 / 14.90)."""
-        k = max(self.s // 2, 1)
+        (``edge.stereo.pyramid.fine_ranges``); the radii in full-size px at any s (doubled
+        at s = 4 they scored the same on 2x enlarged scenes: BENCHMARKS.md, issue 26,
+        levels by the frame)."""
         return fine_ranges(
-            self.disp, self.s, band, k * fine_radius, k * edge_radius, self.lo, self.hi, target
+            self.disp, self.s, band, fine_radius, edge_radius, self.lo, self.hi, target
         )
 
     @property

@@ -178,8 +178,9 @@ class StereoConfig:
     # first matched at 1/2 or 1/4 of its size with ``cost`` (the learned features are
     # computed there only), then each full-size pixel only near the surface found there;
     # 0: by the frame (edge.stereo.pyramid.auto_levels): 2 for the rig's 640x480x128 and
-    # every shared scene, 3 for 1280x960x256 (at 2: 717 MB, 3.0 frames/s; at 3: 497 MB,
-    # 5.3; 2x enlarged validation scenes 6.66 / 14.67 % against 7.29 / 14.90 %).
+    # every shared scene, 3 for 1280x960x256 (at 2: 717 MB, 3.0 frames/s; at 3: 498 MB,
+    # 5.2; on 2x enlarged scenes 3 levels are worse than 2: validation 8.27 / 15.27 % against
+    # 6.66 / 14.67, training 21.28 / 28.00 against 17.24 / 26.31; BENCHMARKS.md, issue 26).
     # Validation scenes (bench/coarse.py --split validation --conditions 8; dense bad-2
     # after the fill, clean / bubbles): two levels, guided, radii 2 / 12, mean width 32
     # 5.32 / 10.24 %; the same uniform 5.71 / 10.80; one level fused uniform (the default
@@ -188,8 +189,7 @@ class StereoConfig:
     # the full-size level's cost: "census", or "fused" with the coarse level's features
     # sampled at its stride (nearest; needs cost = fused)
     fine_cost: str = "census"
-    # fine half-widths (full-size px at levels 2, times 2 at levels 3, where the coarse
-    # disparity is twice as coarse): +- fine_radius around s x the coarse disparity where
+    # fine half-widths (full-size px): +- fine_radius around s x the coarse disparity where
     # the coarse match is valid (LR-consistent, unique) and its 3x3 neighbours agree;
     # +- edge_radius around the min..max of the valid neighbours at a depth edge or next
     # to an invalid coarse pixel; the whole band where no neighbour is valid

@@ -115,26 +115,6 @@ def test_levels_by_the_frame_are_two_levels_bit_for_bit_here(cones) -> None:
     assert np.array_equal(got[0].view(np.uint32), got[2].view(np.uint32))
 
 
-def test_three_levels_take_the_radii_twice(cones) -> None:
-    """At 1/4 a coarse pixel spans twice the disparity of 1/2: the fine ranges of three
-    levels are those of fine_ranges with the radii doubled."""
-    from edge.stereo.pyramid import fine_ranges
-
-    sc, gl, gr = cones
-    pipe = StereoPipeline(sc.shape, sc.max_disp, cost="census", levels=3)
-    c = pipe.coarse
-    assert c is not None and c.s == 4
-    pipe.process(gl, gr)
-    band = (0, sc.max_disp - 1)
-    lo, hi = (a.copy() for a in c.ranges(band, 2, 12, None))
-    want_lo, want_hi = np.zeros_like(lo), np.zeros_like(hi)
-    fine_ranges(c.disp, 4, band, 4, 24, want_lo, want_hi)
-    assert np.array_equal(lo, want_lo) and np.array_equal(hi, want_hi)
-    narrow = np.isfinite(c.disp).mean()
-    assert narrow > 0.3  # the coarse level found a surface: the narrow ranges are tested
-    assert ((hi - lo) == 8).any()  # +- 4 around a smooth surface
-
-
 def test_the_coarse_settings_are_validated_with_the_key() -> None:
     for kw, key in (
         ({"levels": 4}, "stereo.levels"),
