@@ -14,37 +14,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from auv_common.rate import TokenBucket
+
 
 @dataclass
 class TopicStats:
     sent: int = 0
     bytes: int = 0
     dropped: int = 0  # due, with data, but the budget was spent
-
-
-class TokenBucket:
-    """Bytes per second ``rate_Bps`` with room for ``burst_s`` seconds; may go into debt."""
-
-    def __init__(self, rate_Bps: float, burst_s: float = 1.0) -> None:
-        if not rate_Bps > 0 or not burst_s > 0:
-            raise ValueError(f"rate and burst must be > 0, got {rate_Bps}, {burst_s}")
-        self.rate_Bps = float(rate_Bps)
-        self.capacity = self.rate_Bps * burst_s
-        self.tokens = 0.0
-        self._t: float | None = None
-
-    def refill(self, now_s: float) -> None:
-        if self._t is not None and now_s > self._t:
-            self.tokens = min(self.capacity, self.tokens + (now_s - self._t) * self.rate_Bps)
-        if self._t is None or now_s > self._t:
-            self._t = now_s
-
-    def ready(self, now_s: float) -> bool:
-        self.refill(now_s)
-        return self.tokens >= 0.0
-
-    def spend(self, nbytes: int) -> None:
-        self.tokens -= nbytes
 
 
 @dataclass
@@ -61,7 +38,8 @@ class Budget:
         for topic, hz in self.rates_hz.items():
             if not hz >= 0:
                 raise ValueError(f"{topic}: rate must be >= 0 Hz, got {hz}")
-        self._bucket = TokenBucket(self.max_kbps * 1000.0 / 8.0)
+        rate_Bps = self.max_kbps * 1000.0 / 8.0
+        self._bucket = TokenBucket(rate_Bps, capacity=rate_Bps, tokens=0.0)  # 1 s, empty
         self.topics = {t: TopicStats() for t in self.rates_hz}
         self._next = dict.fromkeys(self.rates_hz, float("-inf"))
 
@@ -94,4 +72,4 @@ class Budget:
         return sum(t.bytes for t in self.topics.values())
 
 
-__all__ = ["Budget", "TokenBucket", "TopicStats"]
+__all__ = ["Budget", "TopicStats"]

@@ -10,33 +10,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from auv_common.rate import TokenBucket
 from firmware_interface.mavlink.messages import CommandLong
 
 REFUSED_SENDER = "sender"
 REFUSED_UNSIGNED = "unsigned"
 REFUSED_RATE = "rate"
 MAX_SENDERS = 64
-
-
-class TokenBucket:
-    """``rate_hz`` tokens a second, at most ``burst`` saved up."""
-
-    def __init__(self, rate_hz: float, burst: int) -> None:
-        if rate_hz <= 0 or burst < 1:
-            raise ValueError(f"rate_hz must be > 0 and burst >= 1, got {rate_hz}, {burst}")
-        self.rate_hz = rate_hz
-        self.burst = burst
-        self._tokens = float(burst)
-        self._t: float | None = None
-
-    def take(self, now_s: float) -> bool:
-        if self._t is not None:
-            self._tokens = min(self.burst, self._tokens + (now_s - self._t) * self.rate_hz)
-        self._t = now_s
-        if self._tokens >= 1.0:
-            self._tokens -= 1.0
-            return True
-        return False
 
 
 @dataclass(slots=True)
@@ -66,7 +46,8 @@ class CommandGuard:
         self.require_signed = require_signed
         self.rate_hz = rate_hz
         self.burst = burst
-        TokenBucket(rate_hz, burst)  # validate once
+        if rate_hz <= 0 or burst < 1:
+            raise ValueError(f"rate_hz must be > 0 and burst >= 1, got {rate_hz}, {burst}")
         # one bucket per sender, so a flood from one cannot starve another; bounded
         self._buckets: dict[tuple[int, int], TokenBucket] = {}
         self.counters = GuardCounters()
@@ -77,7 +58,7 @@ class CommandGuard:
         if b is None:
             if len(self._buckets) >= MAX_SENDERS:
                 self._buckets.clear()  # forget them all rather than grow without bound
-            b = self._buckets[key] = TokenBucket(self.rate_hz, self.burst)
+            b = self._buckets[key] = TokenBucket(self.rate_hz, self.burst)  # starts full
         return b
 
     def check(self, cmd: CommandLong, now_s: float, own_sysid: int) -> str | None:

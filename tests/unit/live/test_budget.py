@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from edge.live.budget import Budget, TokenBucket
+from edge.live.budget import Budget
 
 
 def test_bytes_sent_stay_within_rate_times_time_plus_one_message() -> None:
@@ -37,18 +37,8 @@ def test_each_topic_at_its_own_rate_when_the_budget_allows() -> None:
     assert b.topics["b"].dropped == 1 and b.dropped == 1 and b.bytes == 2400
 
 
-def test_bucket_refuses_only_in_debt_and_refills() -> None:
-    k = TokenBucket(1000.0)
-    assert k.ready(0.0)
-    k.spend(1500)
-    assert not k.ready(0.5)  # -1000 after 0.5 s
-    assert k.ready(1.5)
-    k.refill(100.0)
-    assert k.tokens == 1000.0  # at most one second's worth
-
-
 def test_bad_rates_are_refused() -> None:
     with pytest.raises(ValueError, match="rate"):
         Budget(max_kbps=10, rates_hz={"x": -1.0})
     with pytest.raises(ValueError, match="rate"):
-        TokenBucket(0.0)
+        Budget(max_kbps=0.0, rates_hz={"x": 1.0})  # the bucket: tests/unit/common

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from firmware_interface.mavlink import messages as M
-from firmware_interface.mavlink.guard import CommandGuard, TokenBucket
+from firmware_interface.mavlink.guard import CommandGuard
 
 
 def c(sysid: int, signed: bool = False) -> M.CommandLong:
@@ -35,5 +35,7 @@ def test_rate_limit_refills() -> None:
     assert got.count(None) == 5 and got.count("rate") == 3
     assert g.check(c(255), 0.05, 1) == "rate"  # half a token
     assert g.check(c(255), 0.11, 1) is None
-    with pytest.raises(ValueError):
-        TokenBucket(0, 1)
+    with pytest.raises(ValueError, match="rate_hz must be > 0 and burst >= 1"):
+        CommandGuard(rate_hz=0, burst=1)
+    with pytest.raises(ValueError, match="rate_hz must be > 0 and burst >= 1"):
+        CommandGuard(rate_hz=1, burst=0)
