@@ -34,7 +34,6 @@ import os
 import platform
 import shlex
 import sys
-import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -49,6 +48,7 @@ if str(REPO) not in sys.path:  # run as a plain script from anywhere
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from auv_common.files import atomic_text  # noqa: E402
 from edge.eval.baselines import (  # noqa: E402
     PARAMS_FILE,
     Mode,
@@ -287,12 +287,9 @@ def write_json(
             sub = doc.get(section, {})
             merged = {**sub.get("modes", {}), **modes}
             doc = {**doc, section: {**sub, **common, "modes": merged}}
-        fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".opencv_params.", suffix=".tmp")
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+        with atomic_text(out) as f:
             json.dump(doc, f, indent=1)
             f.write("\n")
-        os.chmod(tmp, 0o644)  # mkstemp makes it 0600
-        os.replace(tmp, out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
+from auv_common.files import atomic_text
 from edge.control.backend import CameraBackend, PhotoResult
 from edge.control.policy import CapturePolicy, CapturePolicyConfig, Decision, PolicyInputs
 from edge.core.config import MavlinkConfig
@@ -216,12 +217,8 @@ class ImageIndexStore:
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)  # "recordings/" may not exist yet
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w") as f:
+        with atomic_text(self.path) as f:
             json.dump({"next_image_index": int(next_index)}, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
 
 
 @dataclass(slots=True)

@@ -8,19 +8,17 @@ writes the manifest, after every range, so an interrupted job resumes where it s
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
-import os
 import shutil
 import statistics
 import time
-import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from auv_common.files import write_text_atomic
 from edge.core.errors import ConfigError, FleetError
 from edge.fleet.manifest import Manifest
 from edge.fleet.plan import Range, config_digest, scan_run
@@ -230,16 +228,7 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     w = csv.DictWriter(buf, SUMMARY_FIELDS, lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "x", encoding="utf-8") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+    write_text_atomic(path, buf.getvalue())
 
 
 class Rate:

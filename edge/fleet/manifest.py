@@ -9,20 +9,18 @@
 
 A range is done when its entry has the range's input and config digests and its output
 folder exists; anything else is redone. Only the job's driver writes it, after each range:
-to a temporary file, fsynced, renamed over the old one, the folder fsynced, so a crash leaves
-the old manifest or the new one, never half of one.
+to a temporary file, fsynced, renamed over the old one, the folder fsynced
+(``auv_common.files``), so a crash leaves the old manifest or the new one, never half of one.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import uuid
 from pathlib import Path
 from typing import Any
 
+from auv_common.files import atomic_text
 from edge.core.errors import FormatError
-from edge.log.merge import fsync_dir
 
 VERSION = 1
 
@@ -59,16 +57,8 @@ class Manifest:
         return e if e.get("output") and out.exists() else None
 
     def save(self) -> None:
-        tmp = self.path.with_name(f".{self.path.name}.{uuid.uuid4().hex[:8]}.tmp")
-        try:
-            with open(tmp, "x", encoding="utf-8") as f:
-                json.dump(self.data, f, indent=1, sort_keys=True)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-            fsync_dir(self.path.parent)
-        finally:
-            tmp.unlink(missing_ok=True)
+        with atomic_text(self.path) as f:
+            json.dump(self.data, f, indent=1, sort_keys=True)
 
 
 __all__ = ["VERSION", "Manifest"]

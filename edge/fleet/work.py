@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from auv_common.files import fsync_dir
 from edge.core.errors import FleetError
 from edge.fleet.plan import Range
 
@@ -132,8 +133,6 @@ class RangeWorker:
             if not final.is_dir():
                 raise
             shutil.rmtree(tmp, ignore_errors=True)
-        from edge.log.merge import fsync_dir
-
         fsync_dir(parts)
         return RangeResult(
             key=rng.key,

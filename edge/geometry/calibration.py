@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from auv_common.files import write_text_atomic
 from edge.core.errors import FormatError
 
 if sys.version_info >= (3, 11):
@@ -230,11 +231,9 @@ def dumps_calibration(cal: CalibrationSet) -> str:
 
 
 def write_calibration(path: str | os.PathLike[str], cal: CalibrationSet) -> None:
-    """Write ``cal`` to ``path`` as TOML (atomically: a temporary file, then rename)."""
-    p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(dumps_calibration(cal), encoding="utf-8")
-    os.replace(tmp, p)
+    """Write ``cal`` to ``path`` as TOML, atomically (``auv_common.files``: the old file or the
+    complete new one, also after a power cut)."""
+    write_text_atomic(path, dumps_calibration(cal))
 
 
 # ------------------------------------------------------------------ reading

@@ -6,24 +6,23 @@ renumbered from the part's first frame in the whole recording, so the result rea
 run (seq 0 .. N-1, the numbering of a sequential replay). Messages are copied as they are
 (no decode, no re-encode: bit for bit); ``/run/config`` is kept once, from the first part.
 
-Atomic: written to a hidden temporary name in the target's folder, fsynced, then renamed over
-``out`` and the folder fsynced, so ``out`` is either the old file or the complete new one.
+Atomic (``auv_common.files``): written to a hidden temporary name in the target's folder,
+fsynced, then renamed over ``out`` and the folder fsynced, so ``out`` is either the old file or
+the complete new one.
 """
 
 from __future__ import annotations
 
-import os
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 
 from mcap.reader import SeekingReader
 from mcap.writer import CompressionType, Writer
 
+from auv_common.files import atomic_binary
 from edge.core.errors import FormatError
 from edge.log import _scan
 from edge.log.reader import recording_paths
-from edge.log.recorder import fsync_dir
 from edge.log.schemas import FRAME_TOPICS, LIBRARY, PROFILE, RUN_CONFIG, TF
 
 _RENUMBERED = frozenset((*FRAME_TOPICS, TF))
@@ -34,26 +33,17 @@ def merge_parts(parts: Sequence[tuple[Path, int]], out: Path) -> int:
     """Write ``out`` from ``parts`` (a part's folder or file, and its first frame's number in
     the recording), in order. Returns the number of frames (left images) written.
     FormatError when a part is not a finished recording."""
-    out = Path(out)
-    tmp = out.with_name(f".{out.stem}.{uuid.uuid4().hex[:8]}.tmp.mcap")
     frames = 0
-    try:
-        with open(tmp, "xb") as f:
-            w = Writer(f, chunk_size=_CHUNK_BYTES, compression=CompressionType.ZSTD)
-            w.start(profile=PROFILE, library=LIBRARY)
-            schemas: dict[tuple[str, str, bytes], int] = {}
-            channels: dict[tuple[str, str, int], int] = {}
-            seen = {"config": False}
-            for part, first in parts:
-                for path in recording_paths(Path(part)):
-                    frames += _copy(w, path, first, schemas, channels, seen)
-            w.finish()
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, out)
-        fsync_dir(out.parent)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_binary(out) as f:
+        w = Writer(f, chunk_size=_CHUNK_BYTES, compression=CompressionType.ZSTD)
+        w.start(profile=PROFILE, library=LIBRARY)
+        schemas: dict[tuple[str, str, bytes], int] = {}
+        channels: dict[tuple[str, str, int], int] = {}
+        seen = {"config": False}
+        for part, first in parts:
+            for path in recording_paths(Path(part)):
+                frames += _copy(w, path, first, schemas, channels, seen)
+        w.finish()
     return frames
 
 
@@ -106,4 +96,4 @@ def _copy(
     return frames
 
 
-__all__ = ["fsync_dir", "merge_parts"]
+__all__ = ["merge_parts"]

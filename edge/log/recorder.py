@@ -45,6 +45,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from auv_common.files import fsync_dir
 from edge.core.config import RecorderConfig
 from edge.log import codec
 from edge.log.records import FrameRecord
@@ -112,20 +113,6 @@ def free_bytes(directory: Path) -> int:
 def file_name(stem: str, index: int) -> str:
     """The ``index``-th file of a recording: ``STEM.mcap``, then ``STEM-0001.mcap``, ..."""
     return f"{stem}.mcap" if index == 0 else f"{stem}-{index:04d}.mcap"
-
-
-def fsync_dir(directory: str | os.PathLike[str], fsync: Callable[[int], None] = os.fsync) -> None:
-    """fsync(2) a folder, so that a new name in it survives a power cut. A file system that
-    refuses fsync on a folder (EINVAL, ENOTSUP) is tolerated; any other error (EIO) raises:
-    what was renamed there must not be reported durable."""
-    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    try:
-        fsync(fd)
-    except OSError as exc:
-        if exc.errno not in (errno.EINVAL, errno.ENOTSUP):
-            raise
-    finally:
-        os.close(fd)
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,7 +2,9 @@
 
 Reads every complete record of the input in stream mode, stops at the first broken one, and
 writes schemas, channels and messages (log time, publish time, sequence and bytes unchanged)
-into a new file with chunk and message indexes. The input is only read.
+into a new file with chunk and message indexes. The input is only read. The output is written
+atomically (``auv_common.files``): a temporary file beside it, fsynced, renamed over it, the
+folder fsynced, so a power cut during a recovery leaves the old output or the complete new one.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import BinaryIO
 from mcap.records import Channel, Schema
 from mcap.writer import CompressionType, Writer
 
+from auv_common.files import atomic_binary
 from edge.core.errors import ConfigError, FormatError
 from edge.log import _scan
 from edge.log.schemas import LIBRARY, PROFILE
@@ -50,7 +53,7 @@ def recover(in_path: Path | str, out_path: Path | str) -> RecoverReport:
     """Rewrite ``in_path`` into ``out_path`` (created or replaced), indexed. See module doc.
 
     Raises FormatError if the input is not a file or not MCAP, ConfigError if ``out_path``
-    is the input. The output is written to ``OUT.partial`` and renamed when complete.
+    is the input. The output is written to a temporary file and renamed when complete.
     """
     src, dst = Path(in_path), Path(out_path)
     if not src.is_file():
@@ -58,18 +61,11 @@ def recover(in_path: Path | str, out_path: Path | str) -> RecoverReport:
     if dst.exists() and os.path.samefile(src, dst):
         raise ConfigError("-o", f"{dst} is the input file; choose another output")
     size = src.stat().st_size
-    tmp = dst.with_name(dst.name + ".partial")
     with open(src, "rb") as f:
         if not _scan.has_magic(f):
             raise FormatError(str(src), "not an MCAP file (bad magic)")
-        try:
-            with open(tmp, "wb") as out:
-                report = _rewrite(f, size, out, src, dst)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-    os.replace(tmp, dst)
-    return report
+        with atomic_binary(dst) as out:
+            return _rewrite(f, size, out, src, dst)
 
 
 def _rewrite(f: BinaryIO, size: int, out: BinaryIO, src: Path, dst: Path) -> RecoverReport:

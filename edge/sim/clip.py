@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from auv_common.files import atomic_path
+
 if TYPE_CHECKING:
     from edge.sim.rig import SimRig
 
@@ -84,8 +86,7 @@ class Clip:
         if clip is not None:
             return clip
         root.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
+        with atomic_path(path) as tmp:  # two runs rendering the same clip: the last one wins
             images = np.lib.format.open_memmap(tmp, "w+", np.uint8, (frames, 2, h, w))
             for i in range(frames):
                 f = rig.frame(i)
@@ -93,9 +94,6 @@ class Clip:
                 images[i, 1] = f.right
             images.flush()
             del images
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
         loaded = cls._load(path, (frames, 2, h, w), depth)
         if loaded is None:
             raise OSError(f"{path}: the clip just written does not load")

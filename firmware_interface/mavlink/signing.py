@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from auv_common.files import write_text_atomic
 from firmware_interface.mavlink.errors import SigningKeyError
 
 KEY_BYTES = 32
@@ -70,12 +71,7 @@ class TimestampStore:
             return None
 
     def save(self, timestamp: int) -> None:
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w") as f:
-            f.write(f"{int(timestamp)}\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
+        write_text_atomic(self.path, f"{int(timestamp)}\n")
 
     def initial(self, wall_clock: Callable[[], float] = time.time) -> int:
         """Where to start after a restart: never behind what was sent before."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 import pytest
@@ -38,7 +40,27 @@ def test_recover_a_cut_file(tmp_path: Path, recording: Path, fraction: float) ->
     fixed = open_recording(tmp_path / "fixed.mcap")
     assert fixed.indexed and sum(fixed.message_counts().values()) == streamed
     assert cut.read_bytes() == data[: int(len(data) * fraction)]  # input untouched
-    assert not (tmp_path / "fixed.mcap.partial").exists()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # no litter
+
+
+def test_recover_fsyncs_the_output_and_its_folder(
+    tmp_path: Path, recording: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the tool run after a power cut must not lose its own output to the next one
+    synced: list[tuple[bool, int, int]] = []
+    real = os.fsync
+
+    def spy(fd: int) -> None:
+        st = os.fstat(fd)
+        synced.append((stat.S_ISDIR(st.st_mode), st.st_dev, st.st_ino))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", spy)
+    out = tmp_path / "out" / "fixed.mcap"
+    out.parent.mkdir()
+    recover(recording, out)
+    f, d = out.stat(), out.parent.stat()
+    assert synced == [(False, f.st_dev, f.st_ino), (True, d.st_dev, d.st_ino)]
 
 
 def test_recover_keeps_every_message_of_a_complete_file(tmp_path: Path, recording: Path) -> None:
