@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -42,26 +41,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 class _Progress:
-    """ranges and frames done, frames/s across the cluster, on stderr."""
+    """ranges and frames done, frames/s across the cluster: the progress line on stderr
+    (edge.commands.progress), at every range."""
 
     def __init__(self, quiet: bool) -> None:
+        from edge.commands.progress import ProgressLine
         from edge.fleet.job import Rate
 
-        self.quiet, self.rate = quiet, Rate()
-        self.tty = sys.stderr.isatty()
+        self.rate = Rate()
+        self.line = ProgressLine(quiet=quiet)
 
     def __call__(self, ranges_done: int, ranges: int, frames_done: int, frames: int) -> None:
         fps = self.rate(frames_done)
-        if self.quiet:
-            return
         frac = frames_done / frames if frames else 1.0
-        k = int(30 * frac)
-        line = (
-            f"[{'#' * k}{'.' * (30 - k)}] {100 * frac:3.0f}%  ranges {ranges_done}/{ranges}  "
-            f"frames {frames_done}/{frames}  {fps:.2f} frames/s"
-        )
-        sys.stderr.write(line + ("\r" if self.tty else "\n"))
-        sys.stderr.flush()
+        text = f"ranges {ranges_done}/{ranges}  frames {frames_done}/{frames}  {fps:.2f} frames/s"
+        self.line.update(frac, " " + text)  # two spaces after the percentage, as always
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
@@ -86,8 +80,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         args.inputs, args.output, overrides, executor,
         min_frames=args.range_frames, progress=progress,
     )  # fmt: skip
-    if progress.tty and not args.quiet:
-        sys.stderr.write("\n")
+    progress.line.close()
     report = write_batch_report(rows, args.output)
     frames = sum(int(r["frames"]) for r in rows)
     for r in rows:

@@ -125,46 +125,35 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 
 class _Progress:
-    """A one-line progress bar on stderr (a line every 10 s when stderr is not a terminal)."""
+    """The run's progress line on stderr (edge.commands.progress: a line every 10 s when
+    stderr is not a terminal): the bar by ``total`` frames or ``duration`` s, if given."""
 
     def __init__(self, total: int | None, duration: float | None, quiet: bool) -> None:
-        self.total, self.duration, self.quiet = total, duration, quiet
-        self.tty = sys.stderr.isatty()
+        from edge.commands.progress import ProgressLine
+
+        self.total, self.duration = total, duration
         self.t0 = time.monotonic()
-        self.last = 0.0
+        self.line = ProgressLine(quiet=quiet, every_s=10.0, width=160)
 
     def __call__(self, summary: Any, health: dict[str, Any]) -> None:
-        if self.quiet:
-            return
-        now = time.monotonic()
-        if not self.tty and now - self.last < 10.0:
-            return
-        self.last = now
         n = summary.frames_processed
         frac = None
         if self.total:
             frac = min(1.0, n / self.total)
         elif self.duration:
-            frac = min(1.0, (now - self.t0) / self.duration)
-        bar = ""
-        if frac is not None:
-            k = int(30 * frac)
-            bar = "[" + "#" * k + "." * (30 - k) + f"] {100 * frac:3.0f}% "
+            frac = min(1.0, (time.monotonic() - self.t0) / self.duration)
         lat = (health.get("latency_ms") or {}).get("total")
         faults = health.get("faults") or {}
-        line = (
-            f"{bar}{n} frames  {health.get('fps', 0):.2f} fps  "
+        text = (
+            f"{n} frames  {health.get('fps', 0):.2f} fps  "
             f"{'-' if lat is None else f'{lat:.0f} ms'}  "
             f"rss {health.get('rss_mb') or 0:.0f} MB"
             + (f"  FAULT {'; '.join(f'{k}: {v}' for k, v in faults.items())}" if faults else "")
         )
-        end = "\r" if self.tty else "\n"
-        sys.stderr.write(line.ljust(100)[:160] + end)
-        sys.stderr.flush()
+        self.line.update(frac, text)
 
     def done(self) -> None:
-        if not self.quiet and self.tty:
-            sys.stderr.write("\n")
+        self.line.close()
 
 
 def _print_summary(summary: Any, as_json: bool, extra: dict[str, Any] | None = None) -> None:
