@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from auv_common import files
 from auv_common.files import (
     atomic_binary,
     atomic_path,
@@ -48,23 +47,15 @@ class Spy:
         self.events.append(("replace", st.st_dev, st.st_ino))
         REAL_REPLACE(src, dst)
 
-    def kinds_of(self, path: Path) -> list[str]:
-        st = os.stat(path)
-        return [k for k, dev, ino in self.events if (dev, ino) == (st.st_dev, st.st_ino)]
-
     def durable(self, path: Path) -> bool:
-        """The file was fsynced, then renamed into place, then its folder was fsynced."""
-        mine = [e for e in self.events if e[1:] == (os.stat(path).st_dev, os.stat(path).st_ino)]
-        folder = os.stat(path.parent)
-        try:
-            i = [k for k, *_ in mine].index("replace")
-        except ValueError:
+        """``path``'s file was fsynced, then renamed into place, then its folder fsynced."""
+        st, folder = os.stat(path), os.stat(path.parent)
+        file_ = ("fsync-file", st.st_dev, st.st_ino)
+        moved = ("replace", st.st_dev, st.st_ino)
+        if file_ not in self.events or moved not in self.events:
             return False
-        at = self.events.index(mine[i])
-        after = self.events[at + 1 :]
-        return "fsync-file" in [k for k, *_ in mine[:i]] and (
-            ("fsync-dir", folder.st_dev, folder.st_ino) in after
-        )
+        i, j = self.events.index(file_), self.events.index(moved)
+        return i < j and ("fsync-dir", folder.st_dev, folder.st_ino) in self.events[j + 1 :]
 
 
 def litter(folder: Path) -> list[str]:
@@ -247,4 +238,3 @@ def test_no_hand_written_atomic_write_is_left() -> None:
                 found.add(src.relative_to(REPO).as_posix())
     assert found <= allowed, sorted(found - allowed)
     assert "auv_common/files.py" in found
-    assert files.__name__ == "auv_common.files"
