@@ -31,9 +31,9 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
-from typing import Any
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -88,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         pipes: dict[tuple[tuple[int, int], int], StereoPipeline] = {}
         per: dict[str, list[tuple[float, ...]]] = {"clean": [], "bubbles": []}
         tv = time.perf_counter()
-        for sc, gt, max_disp, lft, rgt, kind, bubble in pairs:
+        for _sc, gt, max_disp, lft, rgt, kind, bubble in pairs:
             key = (gt.shape, max_disp)
             if key not in pipes:
                 pipes[key] = StereoPipeline(

@@ -175,6 +175,11 @@ def fine_ranges(
 
 
 __all__ = [
-    "AGREE_PX", "AUTO_COARSE_CELLS", "auto_levels", "coarse_range", "coarse_shape",
-    "downsample", "fine_ranges",
+    "AGREE_PX",
+    "AUTO_COARSE_CELLS",
+    "auto_levels",
+    "coarse_range",
+    "coarse_shape",
+    "downsample",
+    "fine_ranges",
 ]
