@@ -28,7 +28,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
-	$(VENV)/bin/vermin --target=3.10- --no-tips --violations edge firmware_interface models auv_common
+	$(VENV)/bin/vermin --target=3.10- --no-tips --violations edge firmware_interface models
 
 bench: $(STAMP)
 	$(PY) bench/run.py

@@ -48,7 +48,6 @@ if str(REPO) not in sys.path:  # run as a plain script from anywhere
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from auv_common.files import atomic_text  # noqa: E402
 from edge.eval.baselines import (  # noqa: E402
     PARAMS_FILE,
     Mode,
@@ -60,6 +59,7 @@ from edge.eval.datasets import find_scenes, load_scene, scene_name  # noqa: E402
 from edge.eval.metrics import score  # noqa: E402
 from edge.eval.runner import bubbled_pairs  # noqa: E402
 from edge.formats.images import to_grey  # noqa: E402
+from firmware_interface.common.files import atomic_text  # noqa: E402
 
 START = OpenCVParams(
     block_size=5,

@@ -37,11 +37,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
-from auv_common.files import atomic_text
 from edge.control.backend import CameraBackend, PhotoResult
 from edge.control.policy import CapturePolicy, CapturePolicyConfig, Decision, PolicyInputs
 from edge.core.config import MavlinkConfig
 from edge.core.errors import ConfigError, FormatError, LinkError
+from firmware_interface.common.files import atomic_text
 from firmware_interface.mavlink.camera import (
     CameraConfig,
     CameraProtocol,

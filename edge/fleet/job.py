@@ -18,11 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from auv_common.files import write_text_atomic
 from edge.core.errors import ConfigError, FleetError
 from edge.fleet.manifest import Manifest
 from edge.fleet.plan import Range, config_digest, scan_run
 from edge.fleet.work import RangeResult, RangeTask
+from firmware_interface.common.files import write_text_atomic
 
 SUMMARY_FIELDS = (
     "recording", "frames", "ranges", "reproduced", "identical", "valid_ratio",

@@ -10,7 +10,8 @@
 A range is done when its entry has the range's input and config digests and its output
 folder exists; anything else is redone. Only the job's driver writes it, after each range:
 to a temporary file, fsynced, renamed over the old one, the folder fsynced
-(``auv_common.files``), so a crash leaves the old manifest or the new one, never half of one.
+(``firmware_interface.common.files``), so a crash leaves the old manifest or the new one, never
+half of one.
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from auv_common.files import atomic_text
 from edge.core.errors import FormatError
+from firmware_interface.common.files import atomic_text
 
 VERSION = 1
 

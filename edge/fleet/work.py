@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from auv_common.files import fsync_dir
 from edge.core.errors import FleetError
 from edge.fleet.plan import Range
+from firmware_interface.common.files import fsync_dir
 
 
 @dataclass(frozen=True, slots=True)

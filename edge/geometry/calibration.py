@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from auv_common.files import write_text_atomic
 from edge.core.errors import FormatError
+from firmware_interface.common.files import write_text_atomic
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -231,7 +231,8 @@ def dumps_calibration(cal: CalibrationSet) -> str:
 
 
 def write_calibration(path: str | os.PathLike[str], cal: CalibrationSet) -> None:
-    """Write ``cal`` to ``path`` as TOML, atomically (``auv_common.files``: the old file or the
+    """Write ``cal`` to ``path`` as TOML, atomically (``firmware_interface.common.files``: the old
+    file or the
     complete new one, also after a power cut)."""
     write_text_atomic(path, dumps_calibration(cal))
 

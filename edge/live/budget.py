@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from auv_common.rate import TokenBucket
+from firmware_interface.common.rate import TokenBucket
 
 
 @dataclass

@@ -6,7 +6,8 @@ renumbered from the part's first frame in the whole recording, so the result rea
 run (seq 0 .. N-1, the numbering of a sequential replay). Messages are copied as they are
 (no decode, no re-encode: bit for bit); ``/run/config`` is kept once, from the first part.
 
-Atomic (``auv_common.files``): written to a hidden temporary name in the target's folder,
+Atomic (``firmware_interface.common.files``): written to a hidden temporary name in the target's
+folder,
 fsynced, then renamed over ``out`` and the folder fsynced, so ``out`` is either the old file or
 the complete new one.
 """
@@ -19,11 +20,11 @@ from pathlib import Path
 from mcap.reader import SeekingReader
 from mcap.writer import CompressionType, Writer
 
-from auv_common.files import atomic_binary
 from edge.core.errors import FormatError
 from edge.log import _scan
 from edge.log.reader import recording_paths
 from edge.log.schemas import FRAME_TOPICS, LIBRARY, PROFILE, RUN_CONFIG, TF
+from firmware_interface.common.files import atomic_binary
 
 _RENUMBERED = frozenset((*FRAME_TOPICS, TF))
 _CHUNK_BYTES = 4_000_000  # as the Recorder's default chunk_mb

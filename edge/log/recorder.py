@@ -45,7 +45,6 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from auv_common.files import fsync_dir
 from edge.core.config import RecorderConfig
 from edge.log import codec
 from edge.log.records import FrameRecord
@@ -69,6 +68,7 @@ from edge.log.schemas import (
     TOPICS,
     TopicSpec,
 )
+from firmware_interface.common.files import fsync_dir
 
 RecorderState = Literal["recording", "stopped_low_disk", "stopped_error", "closed"]
 _MB = 1_000_000

@@ -3,7 +3,8 @@
 Reads every complete record of the input in stream mode, stops at the first broken one, and
 writes schemas, channels and messages (log time, publish time, sequence and bytes unchanged)
 into a new file with chunk and message indexes. The input is only read. The output is written
-atomically (``auv_common.files``): a temporary file beside it, fsynced, renamed over it, the
+atomically (``firmware_interface.common.files``): a temporary file beside it, fsynced, renamed over
+it, the
 folder fsynced, so a power cut during a recovery leaves the old output or the complete new one.
 """
 
@@ -17,10 +18,10 @@ from typing import BinaryIO
 from mcap.records import Channel, Schema
 from mcap.writer import CompressionType, Writer
 
-from auv_common.files import atomic_binary
 from edge.core.errors import ConfigError, FormatError
 from edge.log import _scan
 from edge.log.schemas import LIBRARY, PROFILE
+from firmware_interface.common.files import atomic_binary
 
 _CHUNK_BYTES = 4_000_000
 

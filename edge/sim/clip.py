@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from auv_common.files import atomic_path
+from firmware_interface.common.files import atomic_path
 
 if TYPE_CHECKING:
     from edge.sim.rig import SimRig

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from auv_common.rate import TokenBucket
+from firmware_interface.common.rate import TokenBucket
 from firmware_interface.mavlink.messages import CommandLong
 
 REFUSED_SENDER = "sender"

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from auv_common.files import write_text_atomic
+from firmware_interface.common.files import write_text_atomic
 from firmware_interface.mavlink.errors import SigningKeyError
 
 KEY_BYTES = 32

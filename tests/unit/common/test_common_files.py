@@ -1,4 +1,5 @@
-"""auv_common.files: the one atomic whole-file write (temporary file, fsync, replace, fsync of
+"""firmware_interface.common.files: the one atomic whole-file write (temporary file, fsync,
+replace, fsync of
 the folder), and the writers that use it."""
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from auv_common.files import (
+from firmware_interface.common.files import (
     atomic_binary,
     atomic_path,
     atomic_text,
@@ -225,16 +226,16 @@ def test_no_hand_written_atomic_write_is_left() -> None:
     """Every rename-into-place is the helper's: a new ``os.replace`` / ``os.rename`` elsewhere
     is a second, hand-written atomic write (or an exception to list here, with its reason)."""
     allowed = {
-        "auv_common/files.py",
+        "firmware_interface/common/files.py",
         "edge/fleet/work.py",  # a folder renamed into place (a range's part), then fsync_dir
         "firmware_interface/projector/emulator.py",  # a symlink swapped, not a file written
         "bench/calibration.py",  # a cache folder renamed into place (Path.rename)
     }
     found = set()
-    for top in ("auv_common", "edge", "firmware_interface", "bench", "models"):
+    for top in ("edge", "firmware_interface", "bench", "models"):
         for src in (REPO / top).rglob("*.py"):
             text = src.read_text(encoding="utf-8")
             if "os.replace(" in text or "os.rename(" in text or ".rename(" in text:
                 found.add(src.relative_to(REPO).as_posix())
     assert found <= allowed, sorted(found - allowed)
-    assert "auv_common/files.py" in found
+    assert "firmware_interface/common/files.py" in found

@@ -1,11 +1,12 @@
-"""auv_common.rate.TokenBucket: the one token bucket (the command guard's, the live budget's)."""
+"""firmware_interface.common.rate.TokenBucket: the one token bucket (the command guard's, the live
+budget's)."""
 
 from __future__ import annotations
 
 import pytest
 
-from auv_common.rate import TokenBucket
 from edge.live.budget import Budget
+from firmware_interface.common.rate import TokenBucket
 from firmware_interface.mavlink.guard import CommandGuard
 
 
