@@ -124,11 +124,14 @@ def self_test(rate: float, seconds: float, tmp: Path) -> dict[str, Any]:
     sys.path.insert(0, str(REPO / "tests" / "unit" / "mavlink"))
     from mavlink_kit import DirBackend, command_long, connect, free_udp_port, wait_for
 
-    from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop
+    from edge.control.vehicle_link import VehicleLinkLoop
+    from edge.core.config import MavlinkConfig
 
     port = free_udp_port()
     be = DirBackend(tmp)
-    loop = VehicleLinkLoop(VehicleLinkConfig(url=f"udpin:127.0.0.1:{port}", system_id=1), be)
+    loop = VehicleLinkLoop(
+        MavlinkConfig(url=f"udpin:127.0.0.1:{port}", system_id=1, index_file=""), be
+    )
     stop = threading.Event()
     cpu = [0.0]
     step = loop.step

@@ -5,7 +5,8 @@
     auv-edge projector set --port URL --intensity N [--pattern ID] [--duration S]
     auv-edge projector off --port URL
 
-The firmware turns the output off when the host is silent for the keepalive time (2 s), so
+The firmware turns the output off when the host is silent for the keepalive time
+(``--keepalive``, by default ``projector.keepalive_s``), so
 ``on`` (and ``set`` while the output is on) keep this process alive, sending keepalives and
 printing one JSON status line per second, until Ctrl-C or ``--duration`` seconds; then they
 turn the output off. ``set`` keeps the present on/off state and changes intensity/pattern.
@@ -21,6 +22,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from edge.core.config import ProjectorConfig
 from edge.core.errors import LinkError, ProjectorFault
 from firmware_interface.projector import (
     ProjectorDriver,
@@ -28,6 +30,9 @@ from firmware_interface.projector import (
     ProjectorLinkDown,
     ProjectorStatus,
 )
+from firmware_interface.projector.driver import REPLY_TIMEOUT_S
+
+_PROJECTOR = ProjectorConfig()  # the runtime's defaults are the bench command's too
 
 
 def _pct(text: str) -> float:
@@ -71,8 +76,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     ):
         a = act.add_parser(name, help=help_)
         a.add_argument("--port", required=True, help="device path or pyserial URL")
-        a.add_argument("--keepalive", type=_seconds, default=2.0, help="firmware timeout (s)")
-        a.add_argument("--timeout", type=_seconds, default=0.25, help="reply timeout (s)")
+        a.add_argument("--keepalive", type=_seconds, default=_PROJECTOR.keepalive_s,
+                       help="firmware timeout (s)")  # fmt: skip
+        a.add_argument("--timeout", type=_seconds, default=REPLY_TIMEOUT_S,
+                       help="reply timeout (s)")  # fmt: skip
         if name in ("on", "set"):
             a.add_argument("--intensity", type=_pct, default=None if name == "set" else 100.0,
                            required=name == "set", help="0..100 %%")  # fmt: skip

@@ -1,14 +1,14 @@
 """Side loops of the runtime: the capture policy and the vehicle link (MAVLink camera).
 
-The runtime builds ``VehicleLinkLoop(VehicleLinkConfig.from_config(cfg.mavlink, ...),
-backend)`` with a ``CameraBackend`` of its own and runs it with ``start_thread(loop, stop)``.
+The runtime builds ``VehicleLinkLoop(cfg.mavlink, backend, resolution_px=...)`` (the config
+tree's ``[mavlink]`` table as it is) with a ``CameraBackend`` of its own and runs it with
+``start_thread(loop, stop)``.
 """
 
 from edge.control.backend import HEALTH_KEYS, CameraBackend, PhotoResult
 from edge.control.policy import CapturePolicy, CapturePolicyConfig, Decision, PolicyInputs
 from edge.control.vehicle_link import (
     ImageIndexStore,
-    VehicleLinkConfig,
     VehicleLinkLoop,
     start_thread,
 )
@@ -22,7 +22,6 @@ __all__ = [
     "ImageIndexStore",
     "PhotoResult",
     "PolicyInputs",
-    "VehicleLinkConfig",
     "VehicleLinkLoop",
     "start_thread",
 ]

@@ -9,10 +9,11 @@ the backend has, ONBOARD_COMPUTER_STATUS; STATUSTEXT on changes). ``run(stop)`` 
 in the caller's thread (start it in a thread of its own) until ``stop`` is set; I/O errors
 close the link and it reopens with back-off.
 
-The autopilot's heartbeat missing for ``heartbeat_timeout_s`` (2.5 s: ArduSub beats at
-1 Hz) is "link lost", seen by the policy on the next step even while the transport is
-down or reconnecting, so recording stops within 3 s of the last heartbeat. STATUSTEXT
-"recording: ..." / "stopped: ..." go out only when the recording request really changes.
+The autopilot's heartbeat missing for ``mavlink.heartbeat_timeout_s`` (by default one lost
+beat of ArduSub's 1 Hz) is "link lost", seen by the policy on the next step even while the
+transport is down or reconnecting, so recording stops within 3 s of the last heartbeat.
+STATUSTEXT "recording: ..." / "stopped: ..." go out only when the recording request really
+changes.
 While the link is closed, the news (STATUSTEXT, CAMERA_IMAGE_CAPTURED) waits in a short
 backlog for it and the rest (heartbeats, health, ACKs: stale by then) is dropped.
 
@@ -24,7 +25,6 @@ for it (they once did: the default index folder did not exist under ``run -o ELS
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import TypeVar
 
 from edge.control.backend import CameraBackend, PhotoResult
-from edge.control.policy import CapturePolicy, CapturePolicyConfig, Decision, PolicyInputs
+from edge.control.policy import CapturePolicy, Decision, PolicyInputs
 from edge.core.config import MavlinkConfig
 from edge.core.errors import ConfigError, FormatError, LinkError
 from firmware_interface.mavlink.camera import (
@@ -112,87 +112,18 @@ T = TypeVar("T")
 log = logging.getLogger("edge.control")
 
 
-@dataclass(frozen=True, slots=True)
-class VehicleLinkConfig:
-    """The loop's parameters. The runtime builds them from the config tree's ``[mavlink]``
-    table (``edge.core.config.MavlinkConfig``, the one place a TOML file is read) in
-    ``edge.runtime.side``; the knobs not in that table (periods, reads per step, niceness)
-    are the loop's own. ``system_id`` 0: the autopilot's, learned from its heartbeat
-    (``default_system_id`` until then). ``allowed_sysids`` empty: commands from anyone."""
-
-    url: str
-    component_id: int = 100
-    system_id: int = 0
-    default_system_id: int = 1
-    allowed_sysids: tuple[int, ...] = (245, 255)
-    allow_own_system: bool = True
-    command_rate_hz: float = 20.0
-    command_burst: int = 40
-    heartbeat_period_s: float = 1.0
-    health_period_s: float = 1.0
-    heartbeat_timeout_s: float = 2.5
-    water_density_kg_m3: float = 1025.0
-    timesync_period_s: float = 10.0
-    index_path: str | None = None
-    signing_key_path: str | None = None
-    signing_timestamp_path: str | None = None
-    allow_unsigned_telemetry: bool = True
-    max_reads_per_step: int = 256
-    poll_period_s: float = 0.01
-    thread_nice: int = 10  # the link thread's niceness above the pipeline's (0: same)
-    camera: CameraConfig = field(default_factory=CameraConfig)
-    policy: CapturePolicyConfig = field(default_factory=CapturePolicyConfig)
-
-    def __post_init__(self) -> None:
-        try:
-            parse_url(self.url)
-        except MavlinkUrlError as exc:
-            raise ConfigError("mavlink.url", exc.reason + f" ({self.url!r})") from exc
-        if not 1 <= self.component_id <= 255:
-            raise ConfigError("mavlink.component_id", f"must be 1..255, got {self.component_id}")
-        if not 0 <= self.system_id <= 255 or not 1 <= self.default_system_id <= 255:
-            raise ConfigError("mavlink.system_id", "must be 0 (learn) or 1..255")
-        if any(not 1 <= s <= 255 for s in self.allowed_sysids):
-            raise ConfigError(
-                "mavlink.allowed_sysids", f"ids must be 1..255: {self.allowed_sysids}"
-            )
-        for key in ("command_rate_hz", "heartbeat_period_s", "health_period_s",
-                    "heartbeat_timeout_s", "timesync_period_s", "poll_period_s"):  # fmt: skip
-            if not getattr(self, key) > 0:
-                raise ConfigError(f"mavlink.{key}", f"must be > 0, got {getattr(self, key)}")
-        if self.command_burst < 1 or self.max_reads_per_step < 1:
-            raise ConfigError("mavlink.command_burst", "command_burst and max_reads must be >= 1")
-        if not 900.0 <= self.water_density_kg_m3 <= 1100.0:
-            raise ConfigError("mavlink.water", f"density {self.water_density_kg_m3} kg/m^3?")
-        if self.camera.component_id != self.component_id:
-            object.__setattr__(
-                self, "camera", dataclasses.replace(self.camera, component_id=self.component_id)
-            )
-
-    @classmethod
-    def from_config(
-        cls, m: MavlinkConfig, *, resolution_px: tuple[int, int] = (0, 0)
-    ) -> VehicleLinkConfig:
-        """The loop's parameters from the config tree's ``[mavlink]`` table; ``resolution_px``
-        (width, height) of the camera, for CAMERA_INFORMATION."""
-        return cls(
-            url=m.url,
-            component_id=m.component_id,
-            system_id=m.system_id,
-            allowed_sysids=m.allowed_system_ids,
-            command_rate_hz=m.command_rate_hz,
-            heartbeat_timeout_s=m.heartbeat_timeout_s,
-            water_density_kg_m3=m.water_density_kg_m3,
-            index_path=m.index_file or None,
-            signing_key_path=m.signing_key_file or None,
-            signing_timestamp_path=m.signing_timestamp_file or None,
-            camera=CameraConfig(
-                component_id=m.component_id,
-                resolution_h_px=resolution_px[0],
-                resolution_v_px=resolution_px[1],
-            ),
-            policy=m.capture,
-        )
+# The loop's own pacing and limits: no TOML key holds them (the settings are the config
+# tree's ``[mavlink]`` table, ``edge.core.config.MavlinkConfig``, which the loop takes as it is)
+DEFAULT_SYSTEM_ID = 1  # our system id until the autopilot's heartbeat names its own
+ALLOW_OWN_SYSTEM = True  # the vehicle's own system (a mission) may command the camera
+ALLOW_UNSIGNED_TELEMETRY = True  # with signing: unsigned non-command messages are read
+COMMAND_BURST = 40  # the command guard's bucket per sender (at ``mavlink.command_rate_hz``)
+HEARTBEAT_PERIOD_S = 1.0
+HEALTH_PERIOD_S = 1.0
+TIMESYNC_PERIOD_S = 10.0
+MAX_READS_PER_STEP = 256
+POLL_PERIOD_S = 0.01
+THREAD_NICE = 10  # the link thread's niceness above the pipeline's (0: same)
 
 
 class ImageIndexStore:
@@ -271,71 +202,87 @@ class _PolicyDevice:
 class VehicleLinkLoop:
     """Owns the MAVLink link; see the module docstring. Not thread-safe: one thread runs it.
 
+    ``mavlink``: the config tree's ``[mavlink]`` table as it is (its defaults and ranges are
+    the only ones; ``system_id`` 0: the autopilot's, learned from its heartbeat, and
+    ``DEFAULT_SYSTEM_ID`` until then; ``allowed_system_ids`` empty: commands from anyone;
+    ``index_file`` "": no image index kept). ``resolution_px``: (width, height) of the camera,
+    for CAMERA_INFORMATION. A URL or signing key the link cannot use is a ConfigError naming
+    its key (``mavlink.url``, ``mavlink.signing_key_file``).
     ``clock_ns``: the loop's own clock, monotonic ns (periods, timeouts, the pose ring);
     ``wall_clock``: the recording's clock, Unix seconds (the runtime's ``clock_ns``): photo
     stamps come in on it, and vehicle states go out on it (``unix_ns``).
-    ``link``: a ready ``MavlinkLink`` (tests), else one is built from ``config``.
+    ``link``: a ready ``MavlinkLink`` (tests), else one is built from ``mavlink``.
     """
 
     def __init__(
         self,
-        config: VehicleLinkConfig,
+        mavlink: MavlinkConfig,
         backend: CameraBackend,
         *,
+        resolution_px: tuple[int, int] = (0, 0),
         clock_ns: Callable[[], int] = time.monotonic_ns,
         wall_clock: Callable[[], float] = time.time,
         link: MavlinkLink | None = None,
         on_outbound: Callable[[Outbound], bool] | None = None,
     ) -> None:
-        self.config = config
+        m = mavlink
+        try:
+            parse_url(m.url)
+        except MavlinkUrlError as exc:
+            raise ConfigError("mavlink.url", exc.reason + f" ({m.url!r})") from exc
+        self.mavlink = m
         self.backend = backend
         self._clock_ns = clock_ns
         self._wall = wall_clock
         self._on_outbound = on_outbound  # test hook: return False to drop a message
         self.tracker = VehicleTracker(
-            autopilot_sysid=config.system_id,
-            heartbeat_timeout_s=config.heartbeat_timeout_s,
-            water_density_kg_m3=config.water_density_kg_m3,
+            autopilot_sysid=m.system_id,
+            heartbeat_timeout_s=m.heartbeat_timeout_s,
+            water_density_kg_m3=m.water_density_kg_m3,
         )
         signing = None
-        if config.signing_key_path:
+        if m.signing_key_file:
             try:
                 signing = SigningSetup.from_files(
-                    config.signing_key_path,
-                    config.signing_timestamp_path,
-                    allow_unsigned_telemetry=config.allow_unsigned_telemetry,
+                    m.signing_key_file,
+                    m.signing_timestamp_file or None,
+                    allow_unsigned_telemetry=ALLOW_UNSIGNED_TELEMETRY,
                 )
             except SigningKeyError as exc:
-                raise ConfigError("mavlink.signing_key_path", str(exc)) from exc
+                raise ConfigError("mavlink.signing_key_file", str(exc)) from exc
         self.link = link or MavlinkLink(
-            config.url,
-            source_system=config.system_id or config.default_system_id,
-            source_component=config.component_id,
+            m.url,
+            source_system=m.system_id or DEFAULT_SYSTEM_ID,
+            source_component=m.component_id,
             signing=signing,
             keep=self._keep,
             keep_command=self._keep_command,
             wall_clock=wall_clock,
         )
         self.guard = CommandGuard(
-            allowed_sysids=config.allowed_sysids,
-            allow_own_system=config.allow_own_system,
+            allowed_sysids=m.allowed_system_ids,
+            allow_own_system=ALLOW_OWN_SYSTEM,
             require_signed=self.link.signing is not None,
-            rate_hz=config.command_rate_hz,
-            burst=config.command_burst,
+            rate_hz=m.command_rate_hz,
+            burst=COMMAND_BURST,
         )
-        self.index_store = ImageIndexStore(config.index_path)
+        self.index_store = ImageIndexStore(m.index_file or None)
         self._saved_index = self.index_store.load()
         self._next_index_save = 0.0  # a failed save waits until then
         self._index_failing = False
         t0 = self.now_s()
         self.camera = CameraProtocol(
             _PolicyDevice(self),
-            config=config.camera,
+            config=CameraConfig(
+                component_id=m.component_id,
+                resolution_h_px=resolution_px[0],
+                resolution_v_px=resolution_px[1],
+            ),
             next_index=self._saved_index,
             pose_at=self.tracker.pose_at,
             boot_s=t0,
         )
-        self.policy = CapturePolicy(config.policy)
+        self.policy = CapturePolicy(m.capture)
         self.commanded = False
         self.counters = LoopCounters()
         self.decision: Decision | None = None
@@ -376,7 +323,7 @@ class VehicleLinkLoop:
         own = self.link.system_id if hasattr(self, "link") else 0
         if target_system not in (0, own) and own:
             return False
-        return target_component in (0, self.config.component_id)
+        return target_component in (0, self.mavlink.component_id)
 
     def _emit(self, msg: Outbound) -> None:
         self._out.append(msg)
@@ -467,7 +414,7 @@ class VehicleLinkLoop:
                 self._fail(now, str(exc))
                 return
         try:
-            msgs = self.link.recv(self.config.max_reads_per_step)
+            msgs = self.link.recv(MAX_READS_PER_STEP)
         except MavlinkIOError as exc:
             self._fail(now, str(exc))
             return
@@ -601,17 +548,16 @@ class VehicleLinkLoop:
         self._emit(StatusText(severity, ("auv-edge " + text)[:50]))
 
     def _periodic(self, now: float, now_ns: int) -> None:
-        c = self.config
         if now >= self._next_hb:
-            self._next_hb = max(self._next_hb + c.heartbeat_period_s, now)
+            self._next_hb = max(self._next_hb + HEARTBEAT_PERIOD_S, now)
             if self._backend(self.backend.healthy, False):
                 self._emit(HeartbeatOut())
                 self.counters.heartbeats_sent += 1
         if now >= self._next_health:
-            self._next_health = max(self._next_health + c.health_period_s, now)
+            self._next_health = max(self._next_health + HEALTH_PERIOD_S, now)
             self._send_health(now)
         if now >= self._next_timesync and self.tracker.autopilot_sysid and self.link.is_open:
-            self._next_timesync = now + c.timesync_period_s
+            self._next_timesync = now + TIMESYNC_PERIOD_S
             self._pending_ts = {now_ns}
             self._emit(TimesyncOut(tc1=0, ts1=now_ns))
 
@@ -624,7 +570,7 @@ class VehicleLinkLoop:
         for key, name in HEALTH_NAMES.items():
             if key in h:
                 self._emit(NamedValueFloat(boot_ms, name, h[key]))
-        pcfg = self.config.policy
+        pcfg = self.mavlink.capture
         disk, pdisk = h.get("disk_free_mb", math.nan), prev.get("disk_free_mb", math.nan)
         if disk < pcfg.low_disk_mib and not pdisk < pcfg.low_disk_mib:
             self._status(f"low disk: {disk:.0f} MiB free", SEVERITY_WARNING)
@@ -654,15 +600,15 @@ class VehicleLinkLoop:
     def run(self, stop: threading.Event) -> None:
         """Step until ``stop`` is set; errors are counted, backed off, never raised.
 
-        The thread lowers its own scheduling priority by ``config.thread_nice`` (Linux
+        The thread lowers its own scheduling priority by ``THREAD_NICE`` (Linux
         threads are tasks): under a flood it yields the cores to the pipeline, the socket
         buffer overflows and the kernel drops the excess (a ground station resends a
         command it saw no ACK for)."""
-        if self.config.thread_nice and hasattr(os, "setpriority"):
+        if THREAD_NICE and hasattr(os, "setpriority"):
             try:
                 tid = threading.get_native_id()
                 os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid)
-                               + self.config.thread_nice)  # fmt: skip
+                               + THREAD_NICE)  # fmt: skip
             except OSError:
                 pass
         try:
@@ -674,7 +620,7 @@ class VehicleLinkLoop:
                     self.counters.last_error = f"{type(exc).__name__}: {exc}"
                     stop.wait(0.5)
                     continue
-                stop.wait(self.config.poll_period_s)
+                stop.wait(POLL_PERIOD_S)
         finally:
             self.close()
 
@@ -687,7 +633,7 @@ class VehicleLinkLoop:
             self.down_since_ns = None
         except (MavlinkIOError, MavlinkUnavailableError) as exc:
             self._went_down(str(exc))
-            raise LinkError(self.config.url, str(exc)) from exc
+            raise LinkError(self.mavlink.url, str(exc)) from exc
 
     def _went_down(self, reason: str) -> None:
         """The transport failed: an outage starts now, unless one is going on (its first

@@ -516,7 +516,7 @@ class Runtime:
     def _capture(self, stop: threading.Event) -> None:
         src = self.source
         last_frame = time.monotonic()
-        stall_s = getattr(src, "stall_s", 2.0)
+        stall_s = getattr(src, "stall_s", self.cfg.camera.opencv.timeout_s)
         try:
             while not stop.is_set():
                 self._stamps["capture"] = time.monotonic()  # a read returned (frame or not)

@@ -12,10 +12,10 @@ line (the projector's retries) runs in a thread of its own.
 
 :class:`ProjectorLoop` keeps the projector's output on exactly while the runtime records.
 ``follow(on)`` only records the wish; the loop's ``projector-apply`` thread sends it (the
-driver's own thread sends keepalives, and the firmware switches off by itself after 2 s of
-silence, so a crashed host never leaves it on). Its status goes to ``/projector/status`` and
-health once per health period. ``port = "emulator"`` serves the reference firmware on a pty
-in this process (the simulated rig's projector).
+driver's own thread sends keepalives, and the firmware switches off by itself after
+``projector.keepalive_s`` of silence, so a crashed host never leaves it on). Its status goes
+to ``/projector/status`` and health once per health period. ``port = "emulator"`` serves the
+reference firmware on a pty in this process (the simulated rig's projector).
 
 :class:`RuntimeBackend` is the runtime seen by the vehicle link (edge.control's
 ``CameraBackend``). :class:`VehicleLink` runs the MAVLink loop in its own thread.
@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from edge.control.backend import HEALTH_KEYS, PhotoResult
+from edge.core.config import MavlinkConfig
 from edge.runtime.channels import (
     HealthBoard,
     NoticeBoard,
@@ -268,18 +269,19 @@ class VehicleLink:
 
     def __init__(
         self,
-        mavlink: Any,
+        mavlink: MavlinkConfig,
         size: tuple[int, int],
         backend: RuntimeBackend,
         *,
         clock_ns: Callable[[], int] = time.time_ns,
     ) -> None:
-        from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop
+        from edge.control.vehicle_link import VehicleLinkLoop
 
         h, w = size
-        link_cfg = VehicleLinkConfig.from_config(mavlink, resolution_px=(w, h))
         self.backend = backend
-        self.loop = VehicleLinkLoop(link_cfg, backend, wall_clock=lambda: clock_ns() / 1e9)
+        self.loop = VehicleLinkLoop(
+            mavlink, backend, resolution_px=(w, h), wall_clock=lambda: clock_ns() / 1e9
+        )
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._report: SideReport | None = None
@@ -302,7 +304,7 @@ class VehicleLink:
         try:
             self.loop.open()
         except LinkError:
-            if self.loop.config.url.split(":", 1)[0] in ("udpin", "tcpin"):
+            if self.loop.mavlink.url.split(":", 1)[0] in ("udpin", "tcpin"):
                 raise
             self.supervise()  # the "link" fault at once, as the supervisor words it
         self._thread = start_thread(self.loop, self._stop)
@@ -322,7 +324,7 @@ class VehicleLink:
     def supervise(self) -> dict[str, Any]:
         """Set or clear the link's faults (the class docstring); the status for health.
         Reads the loop's state (plain attributes the link thread replaces whole)."""
-        loop, url = self.loop, self.loop.config.url
+        loop, url = self.loop, self.loop.mavlink.url
         now = loop.now_ns()
         lost: dict[str, int] = {}  # key -> since (the loop's clock)
         if loop.down_since_ns is not None and not loop.link.is_open:

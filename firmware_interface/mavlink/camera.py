@@ -134,11 +134,12 @@ class CameraDevice(Protocol):
 class CameraConfig:
     """Identity and timing of the camera component.
 
-    ``component_id`` defaults to 100 (MAV_COMP_ID_CAMERA). BlueOS's camera manager claims
-    100-105 by default: on BlueOS pick another free id or move the camera manager.
+    ``component_id``: ours (the runtime passes ``mavlink.component_id``, whose default is
+    MAV_COMP_ID_CAMERA). BlueOS's camera manager claims 100-105 by default: on BlueOS pick
+    another free id or move the camera manager.
     """
 
-    component_id: int = 100
+    component_id: int
     vendor_name: str = "auv-edge"
     model_name: str = "stereo"
     firmware_version: int = 0
@@ -199,14 +200,14 @@ class CameraProtocol:
         self,
         device: CameraDevice,
         *,
-        config: CameraConfig | None = None,
+        config: CameraConfig,
         next_index: int = 0,
         pose_at: Callable[[int], Pose | None] = lambda _stamp_ns: None,
         boot_s: float = 0.0,
     ) -> None:
         if next_index < 0:
             raise ValueError(f"next_index must be >= 0, got {next_index}")
-        self.config = config or CameraConfig()
+        self.config = config
         self.device = device
         self.next_index = next_index
         self.counters = CameraCounters()

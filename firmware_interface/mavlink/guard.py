@@ -55,11 +55,11 @@ class CommandGuard:
     def __init__(
         self,
         *,
-        allowed_sysids: tuple[int, ...] = (245, 255),
+        allowed_sysids: tuple[int, ...],
+        rate_hz: float,
+        burst: int,
         allow_own_system: bool = True,
         require_signed: bool = False,
-        rate_hz: float = 20.0,
-        burst: int = 40,
     ) -> None:
         self.allowed = frozenset(allowed_sysids)
         self.allow_own_system = allow_own_system

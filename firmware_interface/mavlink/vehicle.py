@@ -112,16 +112,18 @@ class VehicleTracker:
 
     ``autopilot_sysid`` 0 means "learn it from the first autopilot heartbeat" (a heartbeat
     from component 1 whose type is neither GCS, camera nor onboard controller).
+    ``heartbeat_timeout_s`` and ``water_density_kg_m3`` are the runtime's settings
+    (``mavlink.heartbeat_timeout_s``, the density of ``mavlink.water``), with no default here.
     """
 
     def __init__(
         self,
         *,
+        heartbeat_timeout_s: float,
+        water_density_kg_m3: float,
         autopilot_sysid: int = 0,
-        heartbeat_timeout_s: float = 2.5,
         ring_size: int = 256,
         surface_pressure_hpa: float | None = None,
-        water_density_kg_m3: float = 1025.0,
     ) -> None:
         if ring_size < 1:
             raise ValueError(f"ring_size must be >= 1, got {ring_size}")
@@ -130,11 +132,12 @@ class VehicleTracker:
         if heartbeat_timeout_s <= 0:
             raise ValueError(f"heartbeat_timeout_s must be > 0, got {heartbeat_timeout_s}")
         self.autopilot_sysid = autopilot_sysid
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.water_density_kg_m3 = water_density_kg_m3
         self._timeout_ns = int(heartbeat_timeout_s * 1e9)
         self.surface_hpa: float | None = surface_pressure_hpa
         self.surface_assumed = False
         self._surface_samples: list[float] = []
-        self._density = water_density_kg_m3
         self._autopilot_depth_ns: int | None = None
         self.depth_source = ""  # "autopilot" | "pressure" | "" (none yet)
         self._ring: list[Pose | None] = [None] * ring_size
@@ -219,7 +222,7 @@ class VehicleTracker:
             first = sorted(self._surface_samples)[len(self._surface_samples) // 2]
             self.surface_assumed = first > MAX_AIR_HPA
             self.surface_hpa = STANDARD_HPA if self.surface_assumed else first
-        return (press_abs_hpa - self.surface_hpa) * 100.0 / (self._density * G)
+        return (press_abs_hpa - self.surface_hpa) * 100.0 / (self.water_density_kg_m3 * G)
 
     def timesync_reply(self, msg: Timesync, now_ns: int) -> None:
         """A TIMESYNC reply to our request sent at local ``msg.ts1`` ns: offset = tc1 - mid."""

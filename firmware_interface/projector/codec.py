@@ -24,6 +24,11 @@ from firmware_interface.projector.errors import ProjectorError
 ENVELOPE_VERSION = 1  # layout of env/type/seq/CRC; frozen across protocol versions
 PROTOCOL_VERSION = 1  # message set and bodies, negotiated by HELLO/VERSION
 MAX_PAYLOAD_LEN = 64  # env..CRC, bytes, before COBS
+# the keepalive time (SPEC.md "Keepalive"): HELLO's keepalive_ms is a u16 >= 100 ms, and the
+# firmware enforces 2000 ms until a HELLO sets one (a host's setting is projector.keepalive_s)
+KEEPALIVE_MIN_MS = 100
+KEEPALIVE_MAX_MS = 0xFFFF
+KEEPALIVE_BEFORE_HELLO_MS = 2000
 MAX_ENCODED_LEN = MAX_PAYLOAD_LEN + 2  # COBS adds one byte per 254, plus one
 _HEADER = struct.Struct("<BBH")
 _CRC = struct.Struct(">H")
@@ -134,14 +139,15 @@ class Hello(Message):
     FMT: ClassVar[struct.Struct] = struct.Struct("<BBH")
     proto_min: int = PROTOCOL_VERSION
     proto_max: int = PROTOCOL_VERSION
-    keepalive_ms: int = 2000
+    keepalive_ms: int = KEEPALIVE_BEFORE_HELLO_MS
 
     def __post_init__(self) -> None:
         _u(self.proto_min, 8, "proto_min")
         _u(self.proto_max, 8, "proto_max")
         _check(self.proto_min <= self.proto_max, "proto_min > proto_max")
         _u(self.keepalive_ms, 16, "keepalive_ms")
-        _check(self.keepalive_ms >= 100, f"keepalive_ms={self.keepalive_ms} < 100")
+        _check(self.keepalive_ms >= KEEPALIVE_MIN_MS,
+               f"keepalive_ms={self.keepalive_ms} < {KEEPALIVE_MIN_MS}")  # fmt: skip
 
     def pack(self) -> bytes:
         return self.FMT.pack(self.proto_min, self.proto_max, self.keepalive_ms)
@@ -289,7 +295,7 @@ class Version(Message):
     fw_minor: int = 0
     fw_patch: int = 0
     capabilities: int = 0
-    keepalive_ms: int = 2000
+    keepalive_ms: int = KEEPALIVE_BEFORE_HELLO_MS
 
     def __post_init__(self) -> None:
         for name in ("proto", "fw_major", "fw_minor", "fw_patch", "capabilities"):
@@ -327,7 +333,7 @@ class Status(Message):
     faults: int = 0
     uptime_s: float = 0.0
     boot_id: int = 0
-    keepalive_ms: int = 2000
+    keepalive_ms: int = KEEPALIVE_BEFORE_HELLO_MS
 
     def __post_init__(self) -> None:
         _check(isinstance(self.output_on, bool), "output_on not a bool")

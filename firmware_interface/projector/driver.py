@@ -47,6 +47,7 @@ from firmware_interface.projector.errors import (
 )
 
 READ_SLICE_S = 0.02  # longest a port read blocks: the resolution of timeouts
+REPLY_TIMEOUT_S = 0.25  # the first reply's timeout (``timeout_s``; `auv-edge projector --timeout`)
 CUTOFF_FAULTS = frozenset({"OVER_TEMP_CUTOFF", "LOW_BATTERY"})
 
 
@@ -207,11 +208,13 @@ def _answers(reply: codec.Message, request: MsgType, want: type[codec.Message]) 
 class ProjectorDriver:
     """Thread-safe driver of one projector controller at ``url`` (see the module docstring).
 
-    ``keepalive_s``: the firmware's silence limit (sent in HELLO); the host keeps the line busy
-    at a quarter of it. ``timeout_s``: first reply timeout; ``retries``: resends after the
-    first send. ``error_grace_s``: after a broken frame, how long a reply may still arrive
-    before the resend (echoes of the same damage arrive meanwhile). ``clock``: monotonic
-    seconds (stamps and deadlines; must advance in real time).
+    ``keepalive_s``: the firmware's silence limit (sent in HELLO; the runtime passes
+    ``projector.keepalive_s``, the default is the firmware's own until a HELLO, SPEC.md); the
+    host keeps the line busy at a quarter of it. ``timeout_s``: first reply timeout;
+    ``retries``: resends after the first send. ``error_grace_s``: after a broken frame, how
+    long a reply may still arrive before the resend (echoes of the same damage arrive
+    meanwhile). ``clock``: monotonic seconds (stamps and deadlines; must advance in real
+    time).
     ``port_factory``: opens a ProjectorPort from the URL (default: pyserial's SerialPort).
     """
 
@@ -219,8 +222,8 @@ class ProjectorDriver:
         self,
         url: str,
         *,
-        keepalive_s: float = 2.0,
-        timeout_s: float = 0.25,
+        keepalive_s: float = codec.KEEPALIVE_BEFORE_HELLO_MS / 1000,
+        timeout_s: float = REPLY_TIMEOUT_S,
         retries: int = 5,
         backoff: float = 2.0,
         max_timeout_s: float = 0.5,
@@ -231,8 +234,9 @@ class ProjectorDriver:
         clock: Callable[[], float] = time.monotonic,
         port_factory: Callable[[str], ProjectorPort] | None = None,
     ) -> None:
-        if not 0.1 <= keepalive_s <= 65.0:
-            raise ValueError(f"keepalive_s={keepalive_s} outside 0.1..65 s")
+        lo_s, hi_s = codec.KEEPALIVE_MIN_MS / 1000, codec.KEEPALIVE_MAX_MS / 1000
+        if not lo_s <= keepalive_s <= hi_s:
+            raise ValueError(f"keepalive_s={keepalive_s} outside {lo_s:g}..{hi_s:g} s")
         if timeout_s <= 0 or max_timeout_s < timeout_s or retries < 0 or backoff < 1.0:
             raise ValueError("need 0 < timeout_s <= max_timeout_s, retries >= 0, backoff >= 1")
         if poll_s <= 0 or reconnect_max_s <= 0:

@@ -28,7 +28,7 @@ class FirmwareConfig:
     protocols: tuple[int, int] = (codec.PROTOCOL_VERSION, codec.PROTOCOL_VERSION)  # min, max
     capabilities: int = int(codec.Capability.TRIGGER)
     patterns: int = 4  # valid pattern ids: 0 .. patterns - 1
-    default_keepalive_ms: int = 2000  # until a HELLO sets it
+    default_keepalive_ms: int = codec.KEEPALIVE_BEFORE_HELLO_MS  # until a HELLO sets it
     ambient_c: float = 20.0
     heat_c_at_full: float = 45.0  # steady-state LED temperature rise at 100 % (water-cooled)
     thermal_tau_s: float = 30.0

@@ -43,7 +43,9 @@ def _wait(what: str, cond: Callable[[], bool], deadline_s: float = 90.0) -> None
 def test_lost_camera_is_reopened_and_frames_flow_again(tmp_path: Path) -> None:
     path = tmp_path / "video0.avi"
     _camera_file(path, 30)  # 3 s at 10 fps, then the "camera" stops delivering
-    src = OpenCVSource(str(path), "", (H, W), fps=10.0, stall_s=5.0, playback=False)
+    src = OpenCVSource(
+        str(path), "", (H, W), fps=10.0, pair_tolerance_ms=10.0, stall_s=5.0, playback=False
+    )
     cfg = with_overrides(
         Config(),
         {"stereo.cost": "census", "stereo.segment": False, "stereo.max_disp": 32,

@@ -29,7 +29,8 @@ from mavlink_kit import (  # noqa: E402
 )
 from mavsdk.plugins.camera import Camera  # noqa: E402
 
-from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop  # noqa: E402
+from edge.control.vehicle_link import VehicleLinkLoop  # noqa: E402
+from edge.core.config import MavlinkConfig  # noqa: E402
 
 CAM = 100
 COMMANDS = 50
@@ -69,7 +70,7 @@ class HeartbeatCounter:
 def test_acks_at_once_and_heartbeats_keep_1hz_while_photos_take_2s(tmp_path: Path) -> None:
     port = free_udp_port()
     be = DirBackend(tmp_path / "rec", photo_delay_s=2.0)
-    cfg = VehicleLinkConfig(url=f"udpin:127.0.0.1:{port}", index_path=str(tmp_path / "i.json"))
+    cfg = MavlinkConfig(url=f"udpin:127.0.0.1:{port}", index_file=str(tmp_path / "i.json"))
     loop = VehicleLinkLoop(cfg, be)
     conf = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
     sdk = mavsdk.Mavsdk(conf)

@@ -22,7 +22,8 @@ mavsdk = pytest.importorskip("mavsdk", minversion="4.0", reason="pip install 'ma
 from mavlink_kit import DirBackend, LoopThread, free_udp_port, poll  # noqa: E402
 from mavsdk.plugins.camera import Camera  # noqa: E402
 
-from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop  # noqa: E402
+from edge.control.vehicle_link import VehicleLinkLoop  # noqa: E402
+from edge.core.config import MavlinkConfig  # noqa: E402
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason=f"{MAVPROXY} absent: run deploy/mavproxy-venv.sh")
@@ -46,7 +47,7 @@ def test_mavsdk_takes_a_photo_through_mavproxy(tmp_path: Path) -> None:
         stderr=subprocess.STDOUT,
     )
     be = DirBackend(tmp_path / "rec")
-    loop = VehicleLinkLoop(VehicleLinkConfig(url=f"udpout:127.0.0.1:{master}"), be)
+    loop = VehicleLinkLoop(MavlinkConfig(url=f"udpout:127.0.0.1:{master}", index_file=""), be)
     conf = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
     sdk = mavsdk.Mavsdk(conf)
     try:

@@ -22,7 +22,8 @@ mavsdk = pytest.importorskip("mavsdk", minversion="4.0", reason="pip install 'ma
 from mavlink_kit import DirBackend, FakeAutopilot, LoopThread, free_udp_port, poll  # noqa: E402
 from mavsdk.plugins.camera import Camera  # noqa: E402
 
-from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop  # noqa: E402
+from edge.control.vehicle_link import VehicleLinkLoop  # noqa: E402
+from edge.core.config import MavlinkConfig  # noqa: E402
 from firmware_interface.mavlink import messages as M  # noqa: E402
 
 CAM = 100
@@ -56,7 +57,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
                     return False
         return True
 
-    cfg = VehicleLinkConfig(url=f"udpin:127.0.0.1:{port}", index_path=str(tmp / "idx.json"))
+    cfg = MavlinkConfig(url=f"udpin:127.0.0.1:{port}", index_file=str(tmp / "idx.json"))
     loop = VehicleLinkLoop(cfg, be, on_outbound=hook)
     sdk = None
     with LoopThread(loop), FakeAutopilot(f"udpout:127.0.0.1:{port}", depth_m=7.5):

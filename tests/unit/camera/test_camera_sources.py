@@ -13,9 +13,13 @@ import pytest
 
 from edge.camera import EndOfStream, FrameError, FrameInfo, SourceError
 from edge.camera.sources import FilesSource, OpenCVSource, SimSource
+from edge.core.config import CameraConfig
 from edge.sim.rig import ProceduralBackgrounds, SimRig
 
 SIZE = (96, 128)
+_CAM = CameraConfig()  # the runtime's settings, as edge.runtime.app.open_source passes them
+OPENCV = {"fps": _CAM.fps, "pair_tolerance_ms": _CAM.opencv.pair_tolerance_ms,
+          "stall_s": _CAM.opencv.timeout_s}  # fmt: skip
 
 
 def _bufs(size: tuple[int, int] = SIZE) -> tuple[np.ndarray, np.ndarray]:
@@ -189,7 +193,7 @@ def test_opencv_source_side_by_side_video(tmp_path: Path) -> None:
         frame[:, w:] = 200
         vw.write(frame)
     vw.release()
-    src = OpenCVSource(str(path), "", SIZE, fps=30.0)
+    src = OpenCVSource(str(path), "", SIZE, **{**OPENCV, "fps": 30.0})
     src.open()
     try:
         left, right = _bufs()
@@ -209,7 +213,7 @@ def test_opencv_source_side_by_side_video(tmp_path: Path) -> None:
 
 
 def test_opencv_source_missing_device() -> None:
-    src = OpenCVSource("/dev/video-nonexistent", "", SIZE)
+    src = OpenCVSource("/dev/video-nonexistent", "", SIZE, **OPENCV)
     with pytest.raises(SourceError, match="cannot open"):
         src.open()
 
@@ -253,7 +257,7 @@ def test_opencv_colour_is_the_bgr_frame_and_grey_is_unchanged(tmp_path: Path) ->
     ref.release()
     assert ok
     w = SIZE[1]
-    src = OpenCVSource(str(path), "", SIZE, fps=30.0)
+    src = OpenCVSource(str(path), "", SIZE, **{**OPENCV, "fps": 30.0})
     src.open()
     try:
         left, right = _bufs()
@@ -278,8 +282,12 @@ def test_opencv_camera_comes_back_after_a_loss(tmp_path: Path) -> None:
     file's end), cannot be reopened while it is gone (renamed away), then comes back."""
     path = tmp_path / "cam.avi"
     _sbs_video(path, 4)
-    src = OpenCVSource(str(path), "", SIZE, fps=20.0, playback=False, stall_s=5.0)
-    assert not src.playback and OpenCVSource(str(path), "", SIZE).playback  # auto: a file plays
+    src = OpenCVSource(
+        str(path), "", SIZE, **{**OPENCV, "fps": 20.0, "stall_s": 5.0}, playback=False
+    )
+    assert (
+        not src.playback and OpenCVSource(str(path), "", SIZE, **OPENCV).playback
+    )  # auto: a file plays
     src.open()
     try:
         _read_until(src)
@@ -334,7 +342,7 @@ def test_opencv_stall_is_a_loss_and_a_stuck_read_is_left_alone(tmp_path: Path) -
 
     w = threading.Thread(target=writer, daemon=True)
     w.start()
-    src = OpenCVSource(str(fifo), "", SIZE, fps=20.0, stall_s=1.0)
+    src = OpenCVSource(str(fifo), "", SIZE, **{**OPENCV, "fps": 20.0, "stall_s": 1.0})
     assert not src.playback  # not a regular file: a camera
     try:
         src.open()

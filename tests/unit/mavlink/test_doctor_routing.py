@@ -18,8 +18,8 @@ from mavlink_kit import (
 )
 
 from edge.commands.doctor import PROBE_COMPID, PROBE_SYSID, check_mavlink
-from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop
-from edge.core.config import Config, with_overrides
+from edge.control.vehicle_link import VehicleLinkLoop
+from edge.core.config import Config, MavlinkConfig, with_overrides
 
 CAM_CHAN, GCS_CHAN, DOCTOR_CHAN = 0, 1, 2
 CAMERA = (1, 100)
@@ -55,7 +55,7 @@ def camera_beats(gcs: Any, seconds: float) -> int:
 def test_doctor_sees_a_running_camera_and_leaves_its_routes_alone(tmp_path: Path) -> None:
     with RoutingAutopilot(channels=3) as ap:
         loop = VehicleLinkLoop(
-            VehicleLinkConfig(url=ap.url(CAM_CHAN), index_path=str(tmp_path / "idx.json")),
+            MavlinkConfig(url=ap.url(CAM_CHAN), index_file=str(tmp_path / "idx.json")),
             DirBackend(tmp_path / "rec"),
         )
         with LoopThread(loop):
@@ -96,7 +96,7 @@ def test_doctor_listens_first_where_traffic_comes_unasked(tmp_path: Path) -> Non
     with RoutingAutopilot(channels=3) as ap:
         ap.peers[DOCTOR_CHAN] = ("127.0.0.1", port)
         loop = VehicleLinkLoop(
-            VehicleLinkConfig(url=ap.url(CAM_CHAN), index_path=str(tmp_path / "idx.json")),
+            MavlinkConfig(url=ap.url(CAM_CHAN), index_file=str(tmp_path / "idx.json")),
             DirBackend(tmp_path / "rec"),
         )
         with LoopThread(loop):

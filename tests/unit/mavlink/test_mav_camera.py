@@ -9,11 +9,15 @@ from pathlib import Path
 
 import pytest
 
+from edge.core.config import MavlinkConfig
 from firmware_interface.mavlink import messages as M
 from firmware_interface.mavlink.camera import CameraConfig, CameraProtocol, CaptureRefused
 from firmware_interface.mavlink.vehicle import Pose
 
 NAN = math.nan
+
+
+CONFIG = CameraConfig(component_id=MavlinkConfig().component_id)  # the runtime's
 
 
 def cmd(
@@ -84,7 +88,7 @@ def dev(tmp_path: Path) -> Device:
 @pytest.fixture
 def cam(dev: Device) -> CameraProtocol:
     pose = Pose(5_000_000_000, 0.0, 0.0, math.pi / 2, 47.5, 8.5, -12.0, -12.0, 12.0)
-    return CameraProtocol(dev, next_index=7, pose_at=lambda _t: pose)
+    return CameraProtocol(dev, config=CONFIG, next_index=7, pose_at=lambda _t: pose)
 
 
 def shoot(cam: CameraProtocol, dev: Device, now_s: float, ok: bool = True) -> list[M.Outbound]:
@@ -303,7 +307,7 @@ class _Broken(Device):
 
 
 def test_device_errors_become_acks_and_failed_photos(tmp_path: Path) -> None:
-    cam = CameraProtocol(_Broken(tmp_path))
+    cam = CameraProtocol(_Broken(tmp_path), config=CONFIG)
     assert acks(cam.handle(cmd(M.CMD_VIDEO_START_CAPTURE), 0.0)) == [M.RESULT_FAILED]
     assert cam.counters.device_errors == 1
     assert acks(cam.handle(cmd(M.CMD_VIDEO_STOP_CAPTURE), 0.0)) == [M.RESULT_FAILED]
@@ -316,6 +320,6 @@ def test_config_and_index_validation(dev: Device) -> None:
     with pytest.raises(ValueError):
         CameraConfig(component_id=0)
     with pytest.raises(ValueError):
-        CameraConfig(photo_timeout_s=0)
+        CameraConfig(component_id=100, photo_timeout_s=0)
     with pytest.raises(ValueError):
-        CameraProtocol(dev, next_index=-1)
+        CameraProtocol(dev, config=CONFIG, next_index=-1)

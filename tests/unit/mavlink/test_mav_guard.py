@@ -19,18 +19,20 @@ def test_allow_list_and_own_system() -> None:
     assert g.check(c(77), 0.0, own_sysid=1) == "sender"
     g2 = CommandGuard(allowed_sysids=(255,), allow_own_system=False, rate_hz=1000, burst=100)
     assert g2.check(c(1), 0.0, own_sysid=1) == "sender"
-    assert CommandGuard(allowed_sysids=()).check(c(77), 0.0, 1) is None  # empty: anyone
+    assert (
+        CommandGuard(allowed_sysids=(), rate_hz=1000, burst=100).check(c(77), 0.0, 1) is None
+    )  # empty: anyone
     assert g.counters.refused == {"sender": 1} and g.counters.accepted == 2
 
 
 def test_signing_required() -> None:
-    g = CommandGuard(require_signed=True)
+    g = CommandGuard(allowed_sysids=(255,), rate_hz=1000, burst=100, require_signed=True)
     assert g.check(c(255), 0.0, 1) == "unsigned"
     assert g.check(c(255, signed=True), 0.0, 1) is None
 
 
 def test_rate_limit_refills() -> None:
-    g = CommandGuard(rate_hz=10, burst=5)
+    g = CommandGuard(allowed_sysids=(255,), rate_hz=10, burst=5)
     got = [g.check(c(255), 0.0, 1) for _ in range(8)]
     assert got.count(None) == 5 and got.count("rate") == 3
     assert g.check(c(255), 0.05, 1) == "rate"  # half a token

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from mavlink_kit import DirBackend, LoopThread, command_long, connect, free_udp_port, wait_for
 
-from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop
+from edge.control.vehicle_link import VehicleLinkLoop
+from edge.core.config import MavlinkConfig
 from edge.core.errors import ConfigError
 from firmware_interface.mavlink.errors import SigningKeyError
 from firmware_interface.mavlink.signing import (
@@ -42,8 +43,9 @@ def test_key_file_mode_and_format(tmp_path: Path) -> None:
 
 def test_loop_refuses_to_start_with_an_open_key(tmp_path: Path) -> None:
     key = write_key(tmp_path / "k", mode=0o640)
-    cfg = VehicleLinkConfig(url=f"udpin:127.0.0.1:{free_udp_port()}", signing_key_path=str(key))
-    with pytest.raises(ConfigError, match="must be 0600"):
+    cfg = MavlinkConfig(url=f"udpin:127.0.0.1:{free_udp_port()}", signing_key_file=str(key),
+                        index_file="")  # fmt: skip
+    with pytest.raises(ConfigError, match=r"^mavlink\.signing_key_file: .*must be 0600"):
         VehicleLinkLoop(cfg, DirBackend(tmp_path / "rec"))
 
 
@@ -62,7 +64,7 @@ def _signed_loop(tmp_path: Path) -> tuple[VehicleLinkLoop, int, DirBackend]:
     port = free_udp_port()
     key = write_key(tmp_path / "key")
     be = DirBackend(tmp_path / "rec")
-    cfg = VehicleLinkConfig(url=f"udpin:127.0.0.1:{port}", signing_key_path=str(key))
+    cfg = MavlinkConfig(url=f"udpin:127.0.0.1:{port}", signing_key_file=str(key), index_file="")
     return VehicleLinkLoop(cfg, be), port, be
 
 

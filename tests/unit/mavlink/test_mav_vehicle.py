@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from edge.core.config import MavlinkConfig
 from firmware_interface.mavlink import messages as M
 from firmware_interface.mavlink.vehicle import VehicleTracker
 
@@ -13,8 +14,16 @@ S = 1_000_000_000
 SUB_HB = M.Heartbeat(1, 1, 12, 3, M.MAV_MODE_FLAG_SAFETY_ARMED, 19, 4)
 
 
+def tracker(**kw: object) -> VehicleTracker:
+    """A tracker with the runtime's settings (the [mavlink] defaults) unless ``kw`` says."""
+    m = MavlinkConfig()
+    kw = {"heartbeat_timeout_s": m.heartbeat_timeout_s,
+          "water_density_kg_m3": m.water_density_kg_m3, **kw}  # fmt: skip
+    return VehicleTracker(**kw)  # type: ignore[arg-type]
+
+
 def test_learns_the_autopilot_not_a_gcs_or_camera() -> None:
-    t = VehicleTracker()
+    t = tracker()
     t.feed(M.Heartbeat(255, 190, M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4), 0)
     t.feed(M.Heartbeat(1, 100, M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, 4), 0)
     assert t.autopilot_sysid == 0
@@ -27,7 +36,7 @@ def test_learns_the_autopilot_not_a_gcs_or_camera() -> None:
 def test_link_lost_after_two_and_a_half_seconds() -> None:
     """ArduSub beats at 1 Hz: one lost heartbeat is tolerated, and "lost" is seen within
     3 s of the last one."""
-    t = VehicleTracker()
+    t = tracker()
     t.feed(SUB_HB, 0)
     assert t.link_ok(2 * S) and t.link_ok(int(2.5 * S))
     assert not t.link_ok(int(2.5 * S) + 1) and not t.state(3 * S).armed
@@ -40,7 +49,7 @@ def sp2(press_hpa: float) -> M.ScaledPressure2:
 def test_depth_from_pressure_learns_the_surface_at_start() -> None:
     """Hand-computed: a 1000.0 hPa day (not 1013.25) and fresh water (997 kg/m^3):
     1097.8 hPa is (97.8 * 100) / (997 * 9.80665) = 1.0003 m."""
-    t = VehicleTracker(autopilot_sysid=1, water_density_kg_m3=997.0)
+    t = tracker(autopilot_sysid=1, water_density_kg_m3=997.0)
     for k, p in enumerate((1000.2, 999.8, 1000.0, 1000.1)):
         assert not t.feed(sp2(p), k * S)  # learning: no depth yet
     assert t.feed(sp2(999.9), 4 * S)  # the fifth: median 1000.0, depth -0.001 m
@@ -52,14 +61,14 @@ def test_depth_from_pressure_learns_the_surface_at_start() -> None:
     assert st.pose.depth_m == pytest.approx(1.0003, abs=1e-4)
     assert st.water_temp_c == pytest.approx(12.34) and t.depth_source == "pressure"
     # salt water, the same pressure: shallower (1025 kg/m^3): 0.9730 m
-    u = VehicleTracker(autopilot_sysid=1, surface_pressure_hpa=1000.0)
+    u = tracker(autopilot_sysid=1, surface_pressure_hpa=1000.0)
     u.feed(sp2(1097.8), 0)
     assert u.state(0).pose.depth_m == pytest.approx(0.97297, abs=1e-4)
 
 
 def test_start_under_water_takes_the_standard_atmosphere() -> None:
     """A restart at 10 m: 2018 hPa cannot be air; 1013.25 is taken, not "surfaced"."""
-    t = VehicleTracker(autopilot_sysid=1)
+    t = tracker(autopilot_sysid=1)
     for k in range(5):
         t.feed(sp2(2018.0), k * S)
     assert t.surface_assumed and t.surface_hpa == 1013.25
@@ -69,7 +78,7 @@ def test_start_under_water_takes_the_standard_atmosphere() -> None:
 def test_ardusubs_own_depth_wins_over_raw_pressure() -> None:
     """GLOBAL_POSITION_INT.relative_alt (ArduSub's depth, from its calibrated sensor) wins;
     raw pressure takes over only when no relative_alt came for 3 s."""
-    t = VehicleTracker(autopilot_sysid=1, surface_pressure_hpa=1013.25)
+    t = tracker(autopilot_sysid=1, surface_pressure_hpa=1013.25)
     press = 1013.25 + 10.0 * 1025 * 9.80665 / 100
     t.feed(sp2(press), 1 * S)
     assert t.state(1 * S).pose.depth_m == pytest.approx(10.0)
@@ -80,11 +89,11 @@ def test_ardusubs_own_depth_wins_over_raw_pressure() -> None:
     t.feed(sp2(press), int(5.1 * S))
     assert t.state(6 * S).pose.depth_m == pytest.approx(10.0) and t.depth_source == "pressure"
     with pytest.raises(ValueError, match="density"):
-        VehicleTracker(water_density_kg_m3=1.0)
+        tracker(water_density_kg_m3=1.0)
 
 
 def test_pose_at_is_nearest_in_a_fixed_ring() -> None:
-    t = VehicleTracker(autopilot_sysid=1, ring_size=4)
+    t = tracker(autopilot_sysid=1, ring_size=4)
     assert t.pose_at(0) is None
     for k in range(10):
         t.feed(M.Attitude(1, 1, 0, 0.0, 0.0, float(k)), k * S)
@@ -96,7 +105,7 @@ def test_pose_at_is_nearest_in_a_fixed_ring() -> None:
 
 
 def test_boot_times_map_onto_the_local_clock() -> None:
-    t = VehicleTracker(autopilot_sysid=1)
+    t = tracker(autopilot_sysid=1)
     # SYSTEM_TIME: autopilot booted 100 s before our clock's zero... roughly
     t.feed(M.SystemTime(1, 1, 1_700_000_000_000_000, 150_000), 50 * S)
     t.feed(M.Attitude(1, 1, 149_500, 0.0, 0.0, 1.0), 50 * S + 10)
@@ -111,9 +120,9 @@ def test_boot_times_map_onto_the_local_clock() -> None:
 
 
 def test_quaternion_and_validation() -> None:
-    t = VehicleTracker(autopilot_sysid=1)
+    t = tracker(autopilot_sysid=1)
     t.feed(M.Attitude(1, 1, 0, 0.0, 0.0, math.pi), 0)
     w, _x, _y, z = t.pose_at(0).quaternion()  # type: ignore[union-attr]
     assert w == pytest.approx(0.0, abs=1e-9) and z == pytest.approx(1.0)
     with pytest.raises(ValueError):
-        VehicleTracker(ring_size=0)
+        tracker(ring_size=0)

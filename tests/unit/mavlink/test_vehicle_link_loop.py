@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 import logging
@@ -27,15 +28,15 @@ from mavlink_kit import (
 )
 
 from edge.control.policy import CapturePolicyConfig
-from edge.control.vehicle_link import ImageIndexStore, VehicleLinkConfig, VehicleLinkLoop
+from edge.control.vehicle_link import ImageIndexStore, VehicleLinkLoop
 from edge.core.config import MavlinkConfig
 from edge.core.errors import ConfigError, FormatError, LinkError
 
 REPO = Path(__file__).resolve().parents[3]
 
 
-def cfg(port: int, tmp: Path, **kw: object) -> VehicleLinkConfig:
-    return VehicleLinkConfig(url=f"udpin:127.0.0.1:{port}", index_path=str(tmp / "idx.json"), **kw)  # type: ignore[arg-type]
+def cfg(port: int, tmp: Path, **kw: object) -> MavlinkConfig:
+    return MavlinkConfig(url=f"udpin:127.0.0.1:{port}", index_file=str(tmp / "idx.json"), **kw)  # type: ignore[arg-type]
 
 
 def _seconds(text: str) -> float:
@@ -81,7 +82,7 @@ def test_auto_policy_records_and_stops_on_link_lost(tmp_path: Path) -> None:
     port = free_udp_port()
     be = DirBackend(tmp_path / "rec")
     policy = CapturePolicyConfig(mode="auto", min_depth_m=1.0, max_depth_m=20.0)
-    loop = VehicleLinkLoop(cfg(port, tmp_path, heartbeat_timeout_s=1.0, policy=policy), be)
+    loop = VehicleLinkLoop(cfg(port, tmp_path, heartbeat_timeout_s=1.0, capture=policy), be)
     with LoopThread(loop):
         gcs = connect(f"udpout:127.0.0.1:{port}", 255, 190)
         try:
@@ -157,7 +158,7 @@ def test_index_folder_is_made_and_the_link_beats_on(tmp_path: Path) -> None:
     answer went out again (MAVSDK: "Heartbeats from system 1 timed out")."""
     port = free_udp_port()
     idx = tmp_path / "not" / "yet" / ".image_index.json"
-    loop = VehicleLinkLoop(VehicleLinkConfig(url=f"udpin:127.0.0.1:{port}", index_path=str(idx)),
+    loop = VehicleLinkLoop(MavlinkConfig(url=f"udpin:127.0.0.1:{port}", index_file=str(idx)),
                            DirBackend(tmp_path / "rec"))  # fmt: skip
     cap, _, beats = _photo_then_heartbeats(loop, port)
     assert cap is not None and cap.image_index == 0 and cap.capture_result == 1  # type: ignore[attr-defined]
@@ -173,7 +174,7 @@ def test_an_index_that_cannot_be_saved_is_a_warning_not_a_dead_link(
     port = free_udp_port()
     (tmp_path / "a_file").write_text("not a folder")
     idx = tmp_path / "a_file" / ".image_index.json"
-    loop = VehicleLinkLoop(VehicleLinkConfig(url=f"udpin:127.0.0.1:{port}", index_path=str(idx)),
+    loop = VehicleLinkLoop(MavlinkConfig(url=f"udpin:127.0.0.1:{port}", index_file=str(idx)),
                            DirBackend(tmp_path / "rec"))  # fmt: skip
     cap, texts, beats = _photo_then_heartbeats(loop, port)
     assert cap is not None and cap.capture_result == 1  # type: ignore[attr-defined]  # in the file
@@ -187,13 +188,19 @@ def test_an_index_that_cannot_be_saved_is_a_warning_not_a_dead_link(
 
 
 def test_config_errors(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match=r"mavlink\.url"):
-        VehicleLinkConfig(url="udpin:nowhere")
-    with pytest.raises(ConfigError, match=r"mavlink\.url"):
-        VehicleLinkConfig(url="http://x:1")
-    # the camera's component id follows the link's
-    c = VehicleLinkConfig(url="udpout:127.0.0.1:14550", component_id=101, allowed_sysids=(255,))
-    assert c.camera.component_id == 101 and c.allowed_sysids == (255,)
+    """The loop takes ``[mavlink]`` as it is: what it cannot use is a ConfigError naming a
+    key that a TOML file can hold."""
+    be = DirBackend(tmp_path / "rec")
+    for url in ("udpin:nowhere", "http://x:1"):
+        with pytest.raises(ConfigError, match=r"^mavlink\.url: "):
+            VehicleLinkLoop(MavlinkConfig(url=url, index_file=""), be)
+    # the camera's component id and the allowed senders are the section's
+    m = MavlinkConfig(url="udpout:127.0.0.1:14550", index_file="", component_id=101,
+                      allowed_system_ids=(255,), command_rate_hz=7.0)  # fmt: skip
+    loop = VehicleLinkLoop(m, be)
+    assert loop.camera.config.component_id == 101 and loop.link.component_id == 101
+    assert loop.guard.allowed == {255} and loop.guard.rate_hz == 7.0
+    loop.close()
 
 
 def test_port_in_use_is_a_link_error(tmp_path: Path) -> None:
@@ -267,7 +274,7 @@ def test_recording_stops_within_3s_of_the_last_heartbeat(
     be = DirBackend(tmp_path / "rec")
     policy = CapturePolicyConfig(mode="auto", min_depth_m=1.0, max_depth_m=20.0)
     loop = VehicleLinkLoop(
-        VehicleLinkConfig(url=url, index_path=str(tmp_path / "idx.json"), policy=policy), be
+        MavlinkConfig(url=url, index_file=str(tmp_path / "idx.json"), capture=policy), be
     )
     gcs = None
     try:
@@ -312,7 +319,7 @@ def test_tcp_reconnect_chatter_stays_off_stdout(
     print()s its reconnect chatter), no step blocks, and the outage is logged once."""
     port = _free_tcp_port()
     be = DirBackend(tmp_path / "rec")
-    loop = VehicleLinkLoop(VehicleLinkConfig(url=f"tcp:127.0.0.1:{port}"), be)
+    loop = VehicleLinkLoop(MavlinkConfig(url=f"tcp:127.0.0.1:{port}", index_file=""), be)
     caplog.set_level(logging.DEBUG, logger="firmware_interface.mavlink")
     loop.step()  # the first step imports pymavlink
     worst = 0.0
@@ -343,7 +350,7 @@ def test_a_failed_open_closes_its_socket_at_once(
 
     # udpin: an address no interface has (bind fails); tcp: a closed loopback port
     device = "192.0.2.1:14550" if scheme == "udpin" else f"127.0.0.1:{_free_tcp_port()}"
-    link = MavlinkLink(f"{scheme}:{device}")
+    link = MavlinkLink(f"{scheme}:{device}", source_system=1, source_component=100)
     collections: list[object] = []
     monkeypatch.setattr(gc, "collect", lambda *a: collections.append(a) or 0)
     fds = set(os.listdir("/proc/self/fd"))
@@ -462,9 +469,14 @@ def test_config_water_key(tmp_path: Path) -> None:
     assert m.water_density_kg_m3 == 997.0 and MavlinkConfig().water_density_kg_m3 == 1025.0
     with pytest.raises(ConfigError, match=r"mavlink\.water"):
         MavlinkConfig(water="brackish")
-    c = VehicleLinkConfig.from_config(m, resolution_px=(640, 480))
-    assert c.water_density_kg_m3 == 997.0 and c.camera.resolution_h_px == 640
-    assert c.heartbeat_timeout_s == 2.5 and c.index_path == m.index_file
+    loop = VehicleLinkLoop(
+        dataclasses.replace(m, index_file=""),
+        DirBackend(tmp_path / "rec"),
+        resolution_px=(640, 480),
+    )
+    assert loop.tracker.water_density_kg_m3 == 997.0 and loop.camera.config.resolution_h_px == 640
+    assert loop.tracker.heartbeat_timeout_s == m.heartbeat_timeout_s
+    loop.close()
 
 
 def test_autopilot_time_maps_onto_the_recording_clock(tmp_path: Path) -> None:
