@@ -108,7 +108,7 @@ class FeatureExtractor:
         self,
         model: ModelFile,
         shape: tuple[int, int],
-        tile_rows: int | None = 192,
+        tile_rows: int | None,
         config: SessionConfig | None = None,
         halo: int | None = None,
     ) -> None:

@@ -22,6 +22,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from edge.core.config import StereoConfig
 from edge.core.memory import commit
 from edge.stereo.census import CENSUS_BLOCKS, census_transform
 from edge.stereo.fused import Q_SCALE, FusedCost
@@ -51,6 +52,8 @@ from edge.stereo.sgm import (
 )
 from edge.stereo.window import Window
 from edge.stereo.wta import lr_check, match_check
+
+_STEREO = StereoConfig()  # paths and workspace_mb default to the runtime's ([stereo])
 
 PENALTY_RULES = ("uniform", "guided")
 
@@ -204,10 +207,10 @@ class StereoMatcher:
         shape: tuple[int, int],
         max_disp: int,
         min_disp: int = 0,
-        paths: int = 8,
+        paths: int = _STEREO.paths,
         params: SGMParams | None = None,
         *,
-        workspace_mb: float = 160.0,
+        workspace_mb: float = _STEREO.workspace_mb,
         n_workers: int | None = None,
         overlap: int = 16,
         tile_rows: int | None = None,

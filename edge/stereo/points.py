@@ -1,6 +1,6 @@
 """Disparity -> 3-D points (metres, left camera frame), with grid-neighbour outlier removal.
 
-    pc = PointCloudBuilder((H, W), max_points=...)            # buffers allocated here
+    pc = PointCloudBuilder((H, W), stride=..., ...)           # [points]; buffers allocated here
     n = pc.build(disp, image, focal_px, cx, cy, baseline_m)    # fills pc.xyz[:n], pc.rgb[:n]
 
 ``image`` is the left view the disparity refers to: uint8 (H, W, 3) RGB (each point takes its
@@ -65,17 +65,18 @@ def _build(disp, image, stride, f, cx, cy, b, max_depth, min_nb, tol, xyz, rgb):
 class PointCloudBuilder:
     """Fixed buffers for one frame's points: ``xyz`` float32 (N, 3) m, ``rgb`` uint8 (N, 3).
 
-    N = the number of stride-grid pixels of ``shape``, so any frame fits.
+    N = the number of stride-grid pixels of ``shape``, so any frame fits. The four keywords
+    are the ``[points]`` settings (edge.core.config.PointsConfig), with no default here.
     """
 
     def __init__(
         self,
         shape: tuple[int, int],
         *,
-        stride: int = 2,
-        max_depth_m: float = 3.0,
-        min_neighbours: int = 3,
-        neighbour_tol_px: float = 1.0,
+        stride: int,
+        max_depth_m: float,
+        min_neighbours: int,
+        neighbour_tol_px: float,
     ) -> None:
         if stride < 1 or not 0 <= min_neighbours <= 8 or max_depth_m <= 0 or neighbour_tol_px <= 0:
             raise ValueError("need stride >= 1, 0 <= min_neighbours <= 8, positive depth and tol")

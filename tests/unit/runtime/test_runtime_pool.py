@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from pathlib import Path
@@ -9,9 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from edge.core.config import PointsConfig
 from edge.core.memory import pin_malloc
 from edge.runtime.pool import SlotPool, SlotQueue
 from edge.stereo.points import PointCloudBuilder
+
+
+def points_builder(shape: tuple[int, int], **kw: float) -> PointCloudBuilder:
+    """A builder with the ``[points]`` settings, ``kw`` replacing some."""
+    return PointCloudBuilder(shape, **dataclasses.asdict(dataclasses.replace(PointsConfig(), **kw)))
 
 
 def test_pool_hands_out_fixed_slots() -> None:
@@ -45,7 +52,7 @@ def test_the_slots_and_the_cloud_buffers_are_resident_from_the_start() -> None:
     # an earlier test left resident)
     pin_malloc()
     shape = (480, 640)
-    builder = PointCloudBuilder(shape, stride=2)
+    builder = points_builder(shape, stride=2)
     pool = SlotPool(8, shape, builder.xyz.shape[0])
     before = _rss_anon_kib()
     for a in (builder.xyz, builder.rgb):
@@ -93,7 +100,7 @@ def test_points_hand_computed_and_outliers() -> None:
     disp[3, 4] = 40.0  # a lone speck: its neighbours disagree
     disp[0, 0] = np.nan
     grey = np.arange(h * w, dtype=np.uint8).reshape(h, w)
-    pc = PointCloudBuilder((h, w), stride=1, max_depth_m=5.0, min_neighbours=3)
+    pc = points_builder((h, w), stride=1, max_depth_m=5.0, min_neighbours=3)
     n = pc.build(disp, grey, focal_px=100.0, cx=3.5, cy=2.5, baseline_m=0.1)
     assert n == h * w - 2
     z = pc.xyz[:n, 2]
@@ -101,7 +108,7 @@ def test_points_hand_computed_and_outliers() -> None:
     # pixel (x=1, y=0) is the first point: X = (1 - 3.5) * 1 / 100
     assert pc.xyz[0, 0] == pytest.approx(-0.025) and pc.xyz[0, 1] == pytest.approx(-0.025)
     assert tuple(pc.rgb[0]) == (1, 1, 1)
-    pc2 = PointCloudBuilder((h, w), stride=1, min_neighbours=0, max_depth_m=0.5)
+    pc2 = points_builder((h, w), stride=1, min_neighbours=0, max_depth_m=0.5)
     assert pc2.build(disp, grey, 100.0, 3.5, 2.5, 0.1) == 1  # only the speck is near
     with pytest.raises(ValueError, match="must be"):
         pc.build(disp[:, :4], grey, 100.0, 3.5, 2.5, 0.1)
