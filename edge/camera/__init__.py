@@ -32,7 +32,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from edge.core.config import SimConfig
 from edge.core.errors import EdgeError
+
+_SIM_BASELINE_M = SimConfig().baseline_m  # an uncalibrated rig's: the simulated rig's
 
 
 class SourceError(EdgeError):
@@ -71,7 +74,7 @@ class PinholeRig:
         )
 
     @classmethod
-    def default(cls, size: tuple[int, int], baseline_m: float = 0.1) -> PinholeRig:
+    def default(cls, size: tuple[int, int], baseline_m: float = _SIM_BASELINE_M) -> PinholeRig:
         h, w = size
         return cls(0.9 * w, (w - 1) / 2, (h - 1) / 2, baseline_m, (h, w))
 

@@ -24,8 +24,13 @@ from edge.camera import (
     check_buffers,
     grey_to_colour,
 )
+from edge.core.config import CameraConfig
 from edge.core.errors import ImageReadError, ShapeMismatchError
 from edge.formats.images import IMAGE_SUFFIXES, read_image
+
+# the defaults are the runtime's ([camera], [camera.sim]): one place, edge.core.config
+_CAM = CameraConfig()
+_SIM = _CAM.sim
 
 if TYPE_CHECKING:
     from edge.core.config import SimConfig
@@ -86,18 +91,18 @@ class SimSource:
         self,
         size: tuple[int, int],
         *,
-        fps: float = 2.0,
-        seed: int = 0,
-        kind: str = "fish",
-        bubbles: bool = True,
-        depth_range_m: tuple[float, float] = (0.5, 1.0),
+        fps: float = _CAM.fps,
+        seed: int = _SIM.seed,
+        kind: str = _SIM.target,
+        bubbles: bool = _SIM.bubbles,
+        depth_range_m: tuple[float, float] = (_SIM.depth_min_m, _SIM.depth_max_m),
         backgrounds: str | None = None,
-        baseline_m: float = 0.1,
-        realtime: bool = True,
+        baseline_m: float = _SIM.baseline_m,
+        realtime: bool = _SIM.realtime,
         frames: int | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
         process: bool = True,
-        clip: int = 0,
+        clip: int = _SIM.clip,
     ) -> None:
         self.size = (int(size[0]), int(size[1]))
         self.fps = float(fps)
@@ -234,9 +239,9 @@ class FilesSource:
         folder: str | Path,
         size: tuple[int, int] | None = None,
         *,
-        fps: float = 2.0,
-        loop: bool = False,
-        baseline_m: float = 0.1,
+        fps: float = _CAM.fps,
+        loop: bool = _CAM.loop,
+        baseline_m: float = _SIM.baseline_m,
         frames: int | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
         rig: PinholeRig | None = None,
@@ -351,7 +356,7 @@ class OpenCVSource:
         fps: float,
         pair_tolerance_ms: float,
         stall_s: float,
-        baseline_m: float = 0.1,
+        baseline_m: float = _SIM.baseline_m,
         frames: int | None = None,
         playback: bool | None = None,
     ) -> None:

@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from edge.core.config import CameraConfig
 from edge.core.errors import InputError
 from edge.sim.bubbles import PAPER_CONDITIONS, BubbleCondition
 from edge.sim.frames import (
@@ -38,6 +39,10 @@ from edge.sim.frames import (
 from edge.sim.pattern import project_pattern
 from edge.sim.targets import TARGET_KINDS, TargetKind, sample_target
 from edge.sim.water import attenuate, caustic_light, caustics, flicker_gain, random_water
+
+# the rig's defaults are the runtime's ([camera], [camera.sim]): one place, edge.core.config
+_CAM = CameraConfig()
+_SIM = _CAM.sim
 
 BUBBLE_PERIOD_S = 4.0  # the bubble condition changes this often
 
@@ -94,15 +99,15 @@ class SimRig:
 
     def __init__(
         self,
-        size: tuple[int, int] = (480, 640),
+        size: tuple[int, int] = (_CAM.height, _CAM.width),
         *,
-        seed: int = 0,
-        fps: float = 2.0,
-        kind: TargetKind = "fish",
-        bubbles: bool = True,
-        depth_range_m: tuple[float, float] = (0.5, 1.0),
+        seed: int = _SIM.seed,
+        fps: float = _CAM.fps,
+        kind: TargetKind = _SIM.target,  # type: ignore[assignment]  # "fish"
+        bubbles: bool = _SIM.bubbles,
+        depth_range_m: tuple[float, float] = (_SIM.depth_min_m, _SIM.depth_max_m),
         backgrounds: BackgroundLibrary | ProceduralBackgrounds | str | Path | None = None,
-        baseline_m: float = 0.1,
+        baseline_m: float = _SIM.baseline_m,
         proj_baseline_m: float = 0.05,
         focal_px: float | None = None,
         noise_sigma: float = 1.0,
