@@ -107,7 +107,8 @@ class SimWorker:
         size: tuple[int, int],
         kwargs: dict[str, Any],
         start_timeout_s: float = 120.0,
-        clip: int = 0,
+        *,
+        clip: int,
     ):
         h, w = size
         self.size = (h, w)

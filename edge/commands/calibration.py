@@ -20,11 +20,13 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from edge.core.config import CameraConfig
 from edge.core.errors import ConfigError
 
 if TYPE_CHECKING:
     from edge.geometry.calibrate import CalibrationResult
 
+_CAM = CameraConfig()  # the boards are rendered for the runtime's camera by default
 _COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2")
 
 
@@ -68,8 +70,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,
     b.add_argument("--glass-mm", type=float, default=10.0, help="port thickness (mm)")
     b.add_argument("--water", choices=("fresh", "salt"), default="fresh")
     b.add_argument("--poses", type=int, default=8, help="board poses per distance")
-    b.add_argument("--size", type=_size, default=(640, 480), help="WIDTHxHEIGHT")
-    b.add_argument("--baseline-m", type=float, default=0.1, help="camera baseline (m)")
+    b.add_argument("--size", type=_size, default=(_CAM.width, _CAM.height), help="WIDTHxHEIGHT")
+    b.add_argument("--baseline-m", type=float, default=_CAM.sim.baseline_m,
+                   help="camera baseline (m)")  # fmt: skip
     b.add_argument(
         "--board", choices=("chessboard", "charuco"), default="chessboard",
         help="9x6 inner corners, 30 mm squares (charuco: 22 mm DICT_4X4_50 markers)",

@@ -99,9 +99,9 @@ class TextureStage:
         return out
 
 
-def open_texture(model: str, threads: int = 1, pattern_model: str = "") -> TextureStage:
+def open_texture(model: str, threads: int, pattern_model: str) -> TextureStage:
     """The stage from ``[texture] model`` and ``pattern_model`` (names in models/ or paths;
-    ``pattern_model`` "" = none) and ``threads``."""
+    ``pattern_model`` "" = none) and ``threads`` (the section's; no defaults here)."""
     names = [model] + ([pattern_model] if pattern_model else [])
     return TextureStage(*(load_model(n) for n in names), config=SessionConfig(threads=threads))
 
