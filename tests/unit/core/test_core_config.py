@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import json
 import re
 from pathlib import Path
 
@@ -31,8 +33,14 @@ def _leaf_keys(cfg: object, prefix: str = "") -> list[str]:
     return out
 
 
-def test_reference_file_is_the_defaults_and_comments_every_key() -> None:
+def test_reference_file_is_the_defaults_and_comments_every_key(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     assert load_config(REFERENCE) == Config()
+    # `auv-edge config show` (built-ins, and the reference file) prints the same tree
+    for argv in (["config", "show"], ["config", "show", str(REFERENCE)]):
+        assert main(argv) == 0
+        assert json.loads(capsys.readouterr().out) == to_dict(Config()), argv
     text = REFERENCE.read_text()
     section = ""
     seen = set()
@@ -139,3 +147,107 @@ def test_texture_section_off_by_default_and_checked() -> None:
         from_dict({"texture": {"threads": 0}})
     with pytest.raises(ConfigError, match=r"texture\.model"):
         from_dict({"texture": {"model": ""}})
+
+
+# Issue 27: a setting's default lives in edge/core/config.py only. These are the names under
+# which the settings that once had more than one definition were copied (the vehicle link's
+# VehicleLinkConfig, firmware_interface's classes, the sources, the feature extractor, the
+# points, the matcher): none of them may have a literal number as a parameter's or field's
+# default anywhere else in edge/ or firmware_interface/ (a default that names the config's,
+# ``_STEREO.paths``, or a protocol constant, ``codec.KEEPALIVE_BEFORE_HELLO_MS``, is fine).
+COPIED_NAMES = frozenset({
+    "component_id", "source_component", "heartbeat_timeout_s", "water_density_kg_m3",
+    "allowed_sysids", "allowed_system_ids", "command_rate_hz", "rate_hz", "keepalive_s",
+    "keepalive_ms", "stall_s", "pair_tolerance_ms", "tile_rows", "paths", "workspace_mb",
+    "stride", "max_depth_m", "min_neighbours", "neighbour_tol_px", "fps", "clip", "realtime",
+    "baseline_m",
+})  # fmt: skip
+NOT_A_SETTING = {
+    ("edge/runtime/app.py", "fps"): "RunSummary.fps, the measured rate of a run",
+    ("edge/geometry/refraction.py", "baseline_m"): "FlatPortRig.parallel, the calibration "
+    "tools' synthetic rig",
+    ("edge/sim/frames.py", "baseline_m"): "the training scenes' rig (0.6-6 m), not the runtime's",
+}
+# `auv-edge` options that set a config value: their default must come from the config
+CLI_SETTINGS = frozenset({
+    "paths", "threads", "min_disp", "workspace_mb", "levels", "cost", "penalties",
+    "keepalive", "size", "baseline_m",
+})  # fmt: skip
+
+
+def _defaults(node: ast.AST) -> list[tuple[str, ast.expr]]:
+    """(name, default) of a function's parameters, an annotated field, or an
+    ``add_argument("--option", default=...)`` of a setting (named ``--option``)."""
+    if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+        a = node.args
+        pos = a.posonlyargs + a.args
+        named = zip(pos[len(pos) - len(a.defaults) :], a.defaults, strict=True)
+        kw = zip(a.kwonlyargs, a.kw_defaults, strict=True)
+        return [(x.arg, d) for x, d in [*named, *kw] if d is not None]
+    if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.value:
+        return [(node.target.id, node.value)]
+    if isinstance(node, ast.Call) and getattr(node.func, "attr", "") == "add_argument":
+        flag = node.args[0].value if node.args and isinstance(node.args[0], ast.Constant) else ""
+        dest = str(flag).removeprefix("--").replace("-", "_")
+        if str(flag).startswith("--") and dest in CLI_SETTINGS:
+            return [(f"--{dest}", k.value) for k in node.keywords if k.arg == "default"]
+    return []
+
+
+def _literal_defaults(tree: ast.AST) -> list[tuple[str, int]]:
+    """Where a watched name has a literal number (an option: any literal) as its default."""
+    out = []
+    for node in ast.walk(tree):
+        for name, d in _defaults(node):
+            if not name.startswith("--") and name not in COPIED_NAMES:
+                continue
+            try:
+                value = ast.literal_eval(d)
+            except ValueError:  # a name or an expression (the config's own): not a copy
+                continue
+            number = isinstance(value, int | float | tuple) and not isinstance(value, bool)
+            if number or (name.startswith("--") and value is not None):
+                out.append((name, d.lineno))
+    return out
+
+
+def test_no_module_holds_a_literal_copy_of_a_setting() -> None:
+    found = []
+    for path in sorted(
+        [*(REPO / "edge").rglob("*.py"), *(REPO / "firmware_interface").rglob("*.py")]
+    ):
+        rel = path.relative_to(REPO).as_posix()
+        if rel == "edge/core/config.py":
+            continue
+        for name, line in _literal_defaults(ast.parse(path.read_text(), rel)):
+            if (rel, name) not in NOT_A_SETTING:
+                found.append(f"{rel}:{line}: {name}")
+    assert not found, "defaults copied beside edge/core/config.py:\n" + "\n".join(found)
+
+
+def test_the_check_finds_a_copy() -> None:
+    """The scan above would see each form a copy took before issue 27."""
+    src = (
+        "class VehicleLinkConfig:\n    heartbeat_timeout_s: float = 2.5\n"
+        "def f(model, shape, tile_rows=192): ...\n"
+        "def g(*, keepalive_s: float = 2.0, source_component: int = 100): ...\n"
+        "s.add_argument('--paths', type=int, choices=(4, 8), default=8)\n"
+        "s.add_argument('--paths', default=_STEREO.paths)\n"
+    )
+    assert sorted(n for n, _ in _literal_defaults(ast.parse(src))) == [
+        "--paths", "heartbeat_timeout_s", "keepalive_s", "source_component", "tile_rows"
+    ]  # fmt: skip
+
+
+def test_command_defaults_are_the_configs() -> None:
+    from edge.cli import build_parser
+    from edge.core.config import ProjectorConfig, StereoConfig
+
+    st = StereoConfig()
+    a = build_parser().parse_args(["stereo", "l.png", "r.png", "-o", "d.pfm", "--max-disp", "8"])
+    assert (a.paths, a.threads, a.min_disp, a.workspace_mb) == (
+        st.paths, st.threads, st.min_disp, st.workspace_mb
+    )  # fmt: skip
+    assert (a.cost, a.penalties, a.levels) == (st.cost, st.penalties, st.levels)
+    p = build_parser().parse_args(["projector", "status", "--port", "loop://"])
+    assert p.keepalive == ProjectorConfig().keepalive_s
