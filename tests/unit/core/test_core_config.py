@@ -251,3 +251,23 @@ def test_command_defaults_are_the_configs() -> None:
     assert (a.cost, a.penalties, a.levels) == (st.cost, st.penalties, st.levels)
     p = build_parser().parse_args(["projector", "status", "--port", "loop://"])
     assert p.keepalive == ProjectorConfig().keepalive_s
+
+
+def test_the_keepalive_range_is_one_the_protocol_can_carry() -> None:
+    """``projector.keepalive_s`` (0.2..60 s) once had its own range in the driver (0.1..65 s)
+    and the codec (>= 100 ms, u16): the driver now checks the protocol's limits (SPEC.md) and
+    every value the config accepts goes on the wire."""
+    from edge.core.config import ProjectorConfig
+    from firmware_interface.projector import codec
+    from firmware_interface.projector.driver import ProjectorDriver
+
+    for ok in (0.2, 2.0, 60.0):
+        s = ProjectorConfig(keepalive_s=ok).keepalive_s
+        assert ProjectorDriver("loop://", keepalive_s=s).keepalive_s == s
+        assert codec.Hello(keepalive_ms=round(s * 1000)).keepalive_ms == round(s * 1000)
+    for bad in (0.19, 60.5):
+        with pytest.raises(ConfigError, match=r"projector\.keepalive_s"):
+            ProjectorConfig(keepalive_s=bad)
+    for wire in (0.09, 65.6):
+        with pytest.raises(ValueError, match="keepalive_s"):
+            ProjectorDriver("loop://", keepalive_s=wire)
