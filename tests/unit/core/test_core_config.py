@@ -271,3 +271,36 @@ def test_the_keepalive_range_is_one_the_protocol_can_carry() -> None:
     for wire in (0.09, 65.6):
         with pytest.raises(ValueError, match="keepalive_s"):
             ProjectorDriver("loop://", keepalive_s=wire)
+
+
+def _is_key(key: str) -> bool:
+    node: object = Config()
+    for part in key.split("."):
+        if not dataclasses.is_dataclass(node) or part not in {
+            f.name for f in dataclasses.fields(node)
+        }:
+            return False
+        node = getattr(node, part)
+    return True
+
+
+def test_config_errors_name_keys_a_toml_file_can_hold() -> None:
+    """A ConfigError raised for a config section names one of its keys (VehicleLinkConfig
+    once raised ``mavlink.allowed_sysids``, ``mavlink.command_burst``,
+    ``mavlink.signing_key_path``, ... that no TOML file can hold)."""
+    sections = {f.name for f in dataclasses.fields(Config)}
+    assert _is_key("mavlink.signing_key_file") and not _is_key("mavlink.signing_key_path")
+    bad, seen = [], 0
+    for path in sorted((REPO / "edge").rglob("*.py")):
+        rel = path.relative_to(REPO).as_posix()
+        for node in ast.walk(ast.parse(path.read_text(), rel)):
+            name = getattr(node, "func", None)
+            name = getattr(name, "id", getattr(name, "attr", ""))
+            if not (isinstance(node, ast.Call) and node.args and name == "ConfigError"):
+                continue
+            key = node.args[0]
+            if isinstance(key, ast.Constant) and str(key.value).split(".")[0] in sections:
+                seen += 1
+                if not _is_key(str(key.value)):
+                    bad.append(f"{rel}:{node.lineno}: {key.value}")
+    assert seen >= 5 and not bad, bad  # (the scan sees them: 7 at issue 27)
