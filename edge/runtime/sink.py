@@ -71,8 +71,8 @@ class McapSink:
         self,
         recorder: Recorder,
         *,
-        mount_xyz_m: Sequence[float] = (0.0, 0.0, 0.0),
-        mount_rpy_deg: Sequence[float] = (0.0, 0.0, 0.0),
+        mount_xyz_m: Sequence[float],
+        mount_rpy_deg: Sequence[float],
     ) -> None:
         self.recorder = recorder
         self._cal: tuple[PinholeRig, CalibrationRecord] | None = None

@@ -160,7 +160,7 @@ COPIED_NAMES = frozenset({
     "allowed_sysids", "allowed_system_ids", "command_rate_hz", "rate_hz", "keepalive_s",
     "keepalive_ms", "stall_s", "pair_tolerance_ms", "tile_rows", "paths", "workspace_mb",
     "stride", "max_depth_m", "min_neighbours", "neighbour_tol_px", "fps", "clip", "realtime",
-    "baseline_m",
+    "baseline_m", "mount_xyz_m", "mount_rpy_deg",
 })  # fmt: skip
 NOT_A_SETTING = {
     ("edge/runtime/app.py", "fps"): "RunSummary.fps, the measured rate of a run",
