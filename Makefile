@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test lint bench bench-quick clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,8 +30,13 @@ lint: $(STAMP)
 	$(VENV)/bin/lint-imports
 	$(VENV)/bin/vermin --target=3.10- --no-tips --violations edge firmware_interface models
 
+# the benchmarks of BENCHMARKS.md (bench/run.py, a registry): `make bench` the default set at
+# full size (speed, memory, CNN speed, accuracy); bench-quick every one in a small mode (CI)
 bench: $(STAMP)
-	$(PY) bench/run.py
+	$(PY) -m bench.run
+
+bench-quick: $(STAMP)
+	$(PY) -m bench.run --quick
 
 clean:
 	rm -rf $(VENV) build *.egg-info

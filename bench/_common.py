@@ -1,8 +1,9 @@
 """Shared helpers of the benchmark scripts: repo paths, test images, machine facts, output.
 
-The scripts run as plain files (``.venv/bin/python bench/speed.py``); each puts the repo root
-on ``sys.path`` before importing this module, so ``edge`` imports even without the editable
-install.
+The scripts are modules of the ``bench`` package, run from the repo root
+(``.venv/bin/python -m bench.speed``, or through the registry, ``-m bench.run speed``): ``-m``
+puts the repo root on ``sys.path``, so ``bench`` imports with no patch; ``edge`` and ``models``
+come from the editable install.
 """
 
 from __future__ import annotations
@@ -78,6 +79,15 @@ def _git(*args: str) -> str:
         return "unknown"
 
 
+def _command() -> list[str]:
+    """This process's command line as run from the repo root (``-m bench.NAME ARGS``)."""
+    script = Path(sys.argv[0]).resolve()
+    if script.suffix == ".py" and script.is_relative_to(REPO):
+        module = ".".join(script.relative_to(REPO).with_suffix("").parts)
+        return ["-m", module, *sys.argv[1:]]
+    return sys.argv
+
+
 def machine() -> dict[str, Any]:
     """Facts to print next to any timing: CPU, cores, versions, threads, load, code state."""
     import numba
@@ -99,7 +109,7 @@ def machine() -> dict[str, Any]:
         "stereo_digest": stereo_source_digest(),
         "load_avg": [round(v, 2) for v in load_average()],
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "command": shlex.join([".venv/bin/python", *sys.argv]),
+        "command": shlex.join([".venv/bin/python", *_command()]),
     }
 
 

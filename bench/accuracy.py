@@ -7,25 +7,22 @@ clean-tuned settings on clean images and its bubble-tuned ones with bubbles (``b
 the report's ``params_tuned_on`` says which); ours is filled (dense), and the map before the
 fill is scored too ("unfilled": invalid counted as bad, density, bad-2 among valid pixels).
 
-    .venv/bin/python bench/accuracy.py [--data-dir ../shared/data/stereo] [--json OUT]
+    .venv/bin/python -m bench.accuracy [--data-dir ../shared/data/stereo] [--json OUT]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from bench._common import BLIND_DIR, DATA_DIR, machine, md_table, write_json
+from edge.eval.runner import evaluate
 
-from bench._common import BLIND_DIR, DATA_DIR, machine, md_table, write_json  # noqa: E402
-from edge.eval.runner import evaluate  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 METHODS = ("ours", "opencv-hh", "opencv-sgbm")
 

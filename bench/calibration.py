@@ -36,7 +36,7 @@ or outside a tank wall, as in the paper's evaluation rig -- 10 mm thick), fresh 
 Headline: bands vs the best single-distance calibration (single@0.60 here: the middle of the
 working range, the least flattering single baseline), RMS over all scenes 0.50 .. 0.70 m.
 
-    .venv/bin/python bench/calibration.py [--port-mm 100] [--json bench/results/calibration.json]
+    .venv/bin/python -m bench.calibration [--port-mm 100] [--json bench/results/calibration.json]
 
 ``--cal-distances 0.50,0.55,0.60,0.65,0.70`` calibrates denser bands (boards at the extra
 distances are a second render, seed + 1); the baselines (single@0.50/0.60/0.70, pooled over
@@ -59,20 +59,18 @@ from typing import Any
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from bench._common import machine, md_table
+from edge.core.config import StereoConfig
+from edge.geometry.calibrate import DEFAULT_FLAGS, BandResult, calibrate_folder
+from edge.geometry.calibration import Band, CalibrationSet
+from edge.geometry.rectify import BandRectifier, BandSelector, band_maps
+from edge.geometry.refraction import FlatPort, FlatPortRig
+from edge.sim.boards import BOARDS_JSON, ChessBoard, distance_folder, write_board_set
+from edge.sim.flatport_scene import Scene, render_pair, targets_scene
+from edge.stereo import SGMParams, StereoMatcher
+from edge.stereo.postprocess import MedianFilter
 
-from bench._common import machine, md_table  # noqa: E402
-from edge.core.config import StereoConfig  # noqa: E402
-from edge.geometry.calibrate import DEFAULT_FLAGS, BandResult, calibrate_folder  # noqa: E402
-from edge.geometry.calibration import Band, CalibrationSet  # noqa: E402
-from edge.geometry.rectify import BandRectifier, BandSelector, band_maps  # noqa: E402
-from edge.geometry.refraction import FlatPort, FlatPortRig  # noqa: E402
-from edge.sim.boards import BOARDS_JSON, ChessBoard, distance_folder, write_board_set  # noqa: E402
-from edge.sim.flatport_scene import Scene, render_pair, targets_scene  # noqa: E402
-from edge.stereo import SGMParams, StereoMatcher  # noqa: E402
-from edge.stereo.postprocess import MedianFilter  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 CAL_DISTANCES = (0.50, 0.60, 0.70)
 BOARD = ChessBoard(8, 6, 0.015)

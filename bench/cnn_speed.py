@@ -9,30 +9,27 @@ threads as Numba (2 on this machine), spinning off. Issue 15's variants (the CNN
 guided penalties, the fused cost uniform and guided) run in the same rounds; their cost + SGM
 + post medians are reported beside the plain CNN path's, and as a ratio to it.
 
-    .venv/bin/python bench/cnn_speed.py [--model msnet3] [--calls 7]
+    .venv/bin/python -m bench.cnn_speed [--model msnet3] [--calls 7]
 """
 
 from __future__ import annotations
 
 import argparse
 import resource
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numba
+import numpy as np
+
+from bench._common import load_pair, machine, md_table, write_json
+from bench.speed import build_opencv
+from edge.eval.baselines import best_params
+from edge.pipeline import DEFAULT_CNN, StereoPipeline
+
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-import numba  # noqa: E402
-import numpy as np  # noqa: E402
-
-from bench._common import load_pair, machine, md_table, write_json  # noqa: E402
-from bench.speed import build_opencv  # noqa: E402
-from edge.eval.baselines import best_params  # noqa: E402
-from edge.pipeline import DEFAULT_CNN, StereoPipeline  # noqa: E402
 
 W, H, D = 640, 480, 128
 VARIANTS = (  # (name, cost, penalties) beside the plain CNN path
@@ -54,17 +51,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     info = machine()
     left, right = load_pair(W, H)
     threads = numba.get_num_threads()
+    # one level, as measured (issue 3, 15): the coarse-to-fine default (issue 26) owns its
+    # features at the coarse level and has no whole-frame extractor to time
     cnn = StereoPipeline(
-        (H, W), D, cost="cnn", model=args.model, threads=threads, tile_rows=args.tile_rows
-    )
-    census = StereoPipeline((H, W), D, cost="census")
+        (H, W), D, cost="cnn", model=args.model, threads=threads, tile_rows=args.tile_rows,
+        levels=1,
+    )  # fmt: skip
+    census = StereoPipeline((H, W), D, cost="census", levels=1)
     hh = build_opencv("hh", best_params("hh"), D)
     fx = cnn.extractor
     assert fx is not None
     variants = {"cnn": cnn}
     for name, cost, pen in VARIANTS:
         variants[name] = StereoPipeline((H, W), D, cost=cost, penalties=pen, model=fx.model,
-                                        threads=threads, tile_rows=args.tile_rows)  # fmt: skip
+                                        threads=threads, tile_rows=args.tile_rows,
+                                        levels=1)  # fmt: skip
     fns: dict[str, Callable[[], Any]] = {
         "features": lambda: fx(left, right),
         **{k: (lambda p=p: p.process(left, right)) for k, p in variants.items()},

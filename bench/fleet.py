@@ -1,7 +1,7 @@
 """Fleet reprocessing (issue 20): `auv-edge batch` with 1 and 2 single-threaded Ray workers
 against a plain sequential `auv-edge replay` of the same files with the same threads.
 
-    .venv/bin/python bench/fleet.py [--recordings 4] [--frames 16] [--width 320 --height 240]
+    .venv/bin/python -m bench.fleet [--recordings 4] [--frames 16] [--width 320 --height 240]
                                     [--set stereo.cost=cnn ...] [--range-frames 4] [--json OUT]
 
 Makes ``--recordings`` sim recordings (census, no segmentation: cheap to make), then
@@ -27,13 +27,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from bench._common import load_average, machine, md_table, write_json
+from edge.fleet.job import run_batch
+from edge.fleet.ray_exec import RayExecutor
 
-from bench._common import load_average, machine, md_table, write_json  # noqa: E402
-from edge.fleet.job import run_batch  # noqa: E402
-from edge.fleet.ray_exec import RayExecutor  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 MAKE = {"camera.sim.realtime": "false", "stereo.cost": "census", "stereo.segment": "false",
         "recorder.fsync": "off"}  # fmt: skip

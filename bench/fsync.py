@@ -8,7 +8,7 @@ of arrays. Every write is ``durable=True``, so each one ends exactly one chunk
 Rounds alternate fsync on / off so that disk caches and load drift hit both alike; the figure
 is the median time of one ``write_frame`` (encode + zstd + write + fsync or not).
 
-    .venv/bin/python bench/fsync.py --frames 40 --rounds 5 [--dir DIR] [--tmpfs]
+    .venv/bin/python -m bench.fsync --frames 40 --rounds 5 [--dir DIR] [--tmpfs]
 
 ``--tmpfs`` mounts a 512 MiB tmpfs for the second location (needs root; skipped otherwise).
 """
@@ -20,13 +20,10 @@ import os
 import shutil
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
@@ -96,6 +93,7 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5, help="rounds per mode, interleaved")
     ap.add_argument("--dir", type=Path, default=None, help="disk folder (default: a temp dir)")
     ap.add_argument("--tmpfs", action="store_true", help="also measure a tmpfs (needs root)")
+    ap.add_argument("--json", type=Path, default=None, help="default bench/results/fsync.json")
     args = ap.parse_args()
     fr = frames(args.frames)
     size = sum(
@@ -140,7 +138,8 @@ def main() -> int:
     print(f"frame: {size / 1e6:.2f} MB of arrays, one chunk per write")
     print(md_table(["where", "off ms", "chunk ms", "fsync cost ms", "off p90", "chunk p90",
                     "writes each"], rows))  # fmt: skip
-    path = write_json("fsync", {"machine": machine(), "frame_bytes": size, "results": results})
+    doc = {"machine": machine(), "frame_bytes": size, "results": results}
+    path = write_json("fsync", doc, args.json)
     print(f"wrote {path}")
     return 0
 

@@ -1,6 +1,6 @@
 """Cost per level of the default coarse-to-fine pipeline: features, cost, SGM, checks.
 
-    .venv/bin/python bench/levels.py [--frames 40] [--width 640 --height 480 --max-disp 128]
+    .venv/bin/python -m bench.levels [--frames 40] [--width 640 --height 480 --max-disp 128]
                                      [--no-window] [--json OUT]
 
 Plays the sim clip of the runtime's benchmark (``camera.sim.clip`` frames, rendered once and
@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -33,17 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from bench._common import RESULTS, load_average, machine
+from edge.core.config import Config, with_overrides
+from edge.pipeline import workspace_for
+from edge.runtime.app import build_pipeline
+from edge.stereo import StereoMatcher, census_transform
+from edge.stereo.census import CENSUS_BLOCKS
+from edge.stereo.ranges import fit_ranges
 
-from bench._common import RESULTS, load_average, machine  # noqa: E402
-from edge.core.config import Config, with_overrides  # noqa: E402
-from edge.pipeline import workspace_for  # noqa: E402
-from edge.runtime.app import build_pipeline  # noqa: E402
-from edge.stereo import StereoMatcher, census_transform  # noqa: E402
-from edge.stereo.census import CENSUS_BLOCKS  # noqa: E402
-from edge.stereo.ranges import fit_ranges  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _twin(m: StereoMatcher, workspace_mb: float) -> StereoMatcher:

@@ -1,7 +1,7 @@
 """Live view (issue 19): throughput against ``[live] max_kbps`` and the runtime's frame rate
 with one client vs none, in one run.
 
-    .venv/bin/python bench/live.py [--kbps 2000] [--seconds 60] [--windows 6] [--window-s 10]
+    .venv/bin/python -m bench.live [--kbps 2000] [--seconds 60] [--windows 6] [--window-s 10]
 
 Starts ``auv-edge run`` (sim pulled as fast as the pipeline takes frames, census, 320x240,
 recording on) with the live view asking for more than the budget (image 10 Hz at full size,
@@ -28,13 +28,11 @@ import threading
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from bench._common import load_average
+from edge.log import schemas
+from edge.log.reader import open_recording
 
-from bench._common import load_average  # noqa: E402
-from edge.log import schemas  # noqa: E402
-from edge.log.reader import open_recording  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 TOPICS = (schemas.LEFT_IMAGE, schemas.DISPARITY, schemas.POINTS, schemas.HEALTH)
 
@@ -108,6 +106,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--windows", type=int, default=6)
     ap.add_argument("--window-s", type=float, default=10.0)
+    ap.add_argument("--warmup-s", type=float, default=30.0, help="before measuring (JIT cache)")
     args = ap.parse_args()
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -132,7 +131,7 @@ def main() -> int:
                 break
             except OSError:
                 time.sleep(0.5)
-        time.sleep(30.0)  # Numba's cache, the first frames
+        time.sleep(args.warmup_s)  # Numba's cache, the first frames
         r = Reader(port)
         r.start()
         time.sleep(args.seconds)

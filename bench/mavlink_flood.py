@@ -3,13 +3,13 @@
 Against a running ``auv-edge run --mavlink udpin:0.0.0.0:14550`` (the lead's check: the frame
 rate must stay within 10 % of a quiet run):
 
-    .venv/bin/python bench/mavlink_flood.py --port 14550 --rate 5000 --seconds 30
+    .venv/bin/python -m bench.mavlink_flood --port 14550 --rate 5000 --seconds 30
 
 Alone, against a VehicleLinkLoop in this process with a test backend (``--self-test``): it
 prints how much of the flood the loop framed, filtered by header, rejected as garbage, and
 whether a ground station's command sent in the middle of the flood was still answered:
 
-    .venv/bin/python bench/mavlink_flood.py --self-test --rate 5000 --seconds 3
+    .venv/bin/python -m bench.mavlink_flood --self-test --rate 5000 --seconds 3
 
 The flood: ATTITUDE, GLOBAL_POSITION_INT, SYS_STATUS, NAMED_VALUE_FLOAT, HEARTBEAT and
 COMMAND_LONG (for other components) from system 77, in UDP datagrams of 1-4 packets, and
@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 os.environ["MAVLINK20"] = "1"
 
 
@@ -121,10 +120,14 @@ def self_test(rate: float, seconds: float, tmp: Path) -> dict[str, Any]:
     """Flood a VehicleLinkLoop (in a thread, test backend) and ask it for a photo mid-flood."""
     import threading
 
-    sys.path.insert(0, str(REPO / "tests" / "unit" / "mavlink"))
-    from mavlink_kit import DirBackend, command_long, connect, free_udp_port, wait_for
-
     from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop
+    from tests.unit.mavlink.mavlink_kit import (
+        DirBackend,
+        command_long,
+        connect,
+        free_udp_port,
+        wait_for,
+    )
 
     port = free_udp_port()
     be = DirBackend(tmp)

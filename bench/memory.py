@@ -14,8 +14,8 @@ above the pre-call level, and net growth), Numba NRT allocations inside the kern
 (``NUMBA_NRT_STATS=1``: allocation count per call, bytes unknown), and the RSS growth over 50
 calls (``/proc/self/status`` VmRSS).
 
-    .venv/bin/python bench/memory.py [--json bench/results/memory.json]
-    .venv/bin/python bench/memory.py --components [--variants arena] [--set K=V]
+    .venv/bin/python -m bench.memory [--json bench/results/memory.json]
+    .venv/bin/python -m bench.memory --components [--variants arena] [--set K=V]
                                      [--json bench/results/memory_components.json]
 
 ``--components`` (issue 16): the runtime's parts at its size (640x480x128, the default
@@ -38,7 +38,7 @@ Both cost the measured process MB of transient Python objects after frame 30 (re
 smaps every 10 frames made a flat run look +3.6-4.5 MB), so the figures of record are taken
 without them. ``--set KEY=VALUE`` as the CLI's (``--set camera.sim.clip=60``).
 
-    .venv/bin/python bench/memory.py --run [--frames 300] [--burners 2] [--smaps] [--trace]
+    .venv/bin/python -m bench.memory --run [--frames 300] [--burners 2] [--smaps] [--trace]
                                            [--set K=V]
 """
 
@@ -57,8 +57,6 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
 
 W, H, D = 1024, 768, 256
 CASES = (
@@ -482,7 +480,7 @@ def run_case(case: str) -> dict[str, Any]:
     try:
         t0 = time.perf_counter()
         proc = subprocess.run(
-            [sys.executable, __file__, "--child", case],
+            [sys.executable, "-m", "bench.memory", "--child", case],
             capture_output=True,
             text=True,
             env=env,
@@ -514,7 +512,7 @@ def _run(
 
     overrides = _overrides(sets)  # as the CLI's --set
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, __file__, "--child-run", str(frames), json.dumps(overrides)]
+    cmd = [sys.executable, "-m", "bench.memory", "--child-run", str(frames), json.dumps(overrides)]
     cmd += ["--largest", str(largest_mb)]
     busy = [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(burners)]
     try:
@@ -579,7 +577,8 @@ def _run_components(path: Path | None, variants: Sequence[str], sets: list[str])
     doc["overrides"] = over
     for v in variants:
         proc = subprocess.run(
-            [sys.executable, __file__, "--child-components", v, "--overrides", json.dumps(over)],
+            [sys.executable, "-m", "bench.memory", "--child-components", v,
+             "--overrides", json.dumps(over)],
             capture_output=True, text=True, env=env, cwd=REPO, check=False,
         )  # fmt: skip
         if proc.returncode:

@@ -1,6 +1,6 @@
 """Projector soak: N commands over a real pty whose line corrupts and drops bytes.
 
-    .venv/bin/python bench/projector_soak.py [--commands 10000] [--corrupt 0.01] [--drop 0.005]
+    .venv/bin/python -m bench.projector_soak [--commands 10000] [--corrupt 0.01] [--drop 0.005]
         [--seed 1] [--subprocess]
 
 The reference firmware is served on a pty (in a thread, or with ``--subprocess`` as

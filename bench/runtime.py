@@ -1,6 +1,6 @@
 """`auv-edge run` throughput and memory: frames per second, per-stage latency, peak RSS.
 
-    .venv/bin/python bench/runtime.py [--frames 300] [--cost cnn] [--model msnet1_trans]
+    .venv/bin/python -m bench.runtime [--frames 300] [--cost cnn] [--model msnet1_trans]
                                        [--width 640 --height 480 --max-disp 128]
                                        [--levels 2]
                                        [--clip 60] [--opencv-frames 20]
@@ -40,16 +40,14 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from bench._common import RESULTS, load_average, machine
+from edge.core.config import Config, StereoConfig, with_overrides
+from edge.runtime.app import Runtime
+from edge.runtime.health import rss_mb
+from edge.runtime.pool import FrameSlot
+from edge.runtime.sink import open_sink
 
-from bench._common import RESULTS, load_average, machine  # noqa: E402
-from edge.core.config import Config, StereoConfig, with_overrides  # noqa: E402
-from edge.runtime.app import Runtime  # noqa: E402
-from edge.runtime.health import rss_mb  # noqa: E402
-from edge.runtime.pool import FrameSlot  # noqa: E402
-from edge.runtime.sink import open_sink  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 
 def measure(args: argparse.Namespace) -> dict:

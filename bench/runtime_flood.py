@@ -1,6 +1,6 @@
 """`auv-edge run` under a MAVLink flood: frame rate with and without 5,000 messages/s + garbage.
 
-    .venv/bin/python bench/runtime_flood.py [--seconds 40] [--rounds 2] [--rate 5000]
+    .venv/bin/python -m bench.runtime_flood [--seconds 40] [--rounds 2] [--rate 5000]
                                             [--cost cnn|census] [--json OUT]
 
 Each round runs the real runtime (sim source pulled as fast as the pipeline goes, the
@@ -29,14 +29,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from bench._common import RESULTS, load_average, machine
+from edge.core.config import Config, with_overrides
+from edge.runtime.app import Runtime
+from edge.runtime.sink import open_sink
 
-from bench._common import RESULTS, load_average, machine  # noqa: E402
-from edge.core.config import Config, with_overrides  # noqa: E402
-from edge.runtime.app import Runtime  # noqa: E402
-from edge.runtime.sink import open_sink  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _free_port() -> int:
@@ -77,7 +75,8 @@ def one_run(
         proc = subprocess.Popen(
             [
                 sys.executable,
-                str(REPO / "bench" / "mavlink_flood.py"),
+                "-m",
+                "bench.mavlink_flood",
                 "--port",
                 str(sink_sock.getsockname()[1] if sink_sock is not None else port),
                 "--rate",
@@ -86,6 +85,7 @@ def one_run(
                 str(seconds + 30),
             ],
             stdout=subprocess.DEVNULL,
+            cwd=REPO,
         )
     timer = threading.Timer(seconds, stop.set)
     timer.start()

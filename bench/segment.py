@@ -19,7 +19,7 @@ Time (first model): median ms per call (resize, standardise, ORT, mask back) ove
 (the machine is shared). ``--card``: also write the figures into the first model's card
 (``validation.suim_k_fold``; the .onnx and its sha256 stay as they are).
 
-    .venv/bin/python bench/segment.py [--models unet [unet_fold1]] [--sizes 96x128 144x192]
+    .venv/bin/python -m bench.segment [--models unet [unet_fold1]] [--sizes 96x128 144x192]
         [--frames 40] [--calls 30] [--card] [--json bench/results/segment.json]
 """
 
@@ -33,17 +33,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+import cv2
+import numpy as np
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-
-from bench._common import load_average, machine, md_table, write_json  # noqa: E402
-from edge.infer.segment import Segmenter  # noqa: E402
-from edge.infer.session import ModelFile, SessionConfig, load_model  # noqa: E402
-from models.seg_data import (  # noqa: E402
+from bench._common import load_average, machine, md_table, write_json
+from edge.infer.segment import Segmenter
+from edge.infer.session import ModelFile, SessionConfig, load_model
+from models.seg_data import (
     SUIM_NAMES,
     SegSet,
     background_split,
@@ -51,7 +47,9 @@ from models.seg_data import (  # noqa: E402
     render_set,
     suim_cutouts,
 )
-from models.unet import iou  # noqa: E402
+from models.unet import iou
+
+REPO = Path(__file__).resolve().parents[1]
 
 H, W = 480, 640
 
@@ -195,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "what": "each model scored through edge.infer.segment.Segmenter (one ORT thread, "
             "no dilation, 480x640) on the SUIM images its card holds out; pooled: summed "
             "intersections over summed unions",
-            "command": "PYTHONPATH=. .venv/bin/python bench/segment.py "
+            "command": ".venv/bin/python -m bench.segment "
             + " ".join(sys.argv[1:] if argv is None else argv),
             "models": doc["models"],
             "by_input_hw": {

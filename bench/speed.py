@@ -17,29 +17,26 @@ defaults of ``SGMParams``; ``fill=False``).
 The whole measurement is repeated ``--runs`` times (default 3) in the same process; each row
 reports the run with the median ratio, and the spread of the ratio over the runs.
 
-    .venv/bin/python bench/speed.py [--runs 3] [--calls 7] [--json bench/results/speed.json]
+    .venv/bin/python -m bench.speed [--runs 3] [--calls 7] [--json bench/results/speed.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numba
+import numpy as np
+
+from bench._common import load_average, load_pair, machine, md_table, write_json
+from edge.eval.baselines import Mode, OpenCVParams, best_params
+
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-import cv2  # noqa: E402
-import numba  # noqa: E402
-import numpy as np  # noqa: E402
-
-from bench._common import load_average, load_pair, machine, md_table, write_json  # noqa: E402
-from edge.eval.baselines import Mode, OpenCVParams, best_params  # noqa: E402
 
 SIZES: tuple[tuple[int, int, int], ...] = ((640, 480, 128), (1024, 768, 256))  # W, H, D
 # call order within a round; ours-8g: 8 paths with the image-guided penalties (issue 15)

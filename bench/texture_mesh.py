@@ -4,7 +4,7 @@ screened Poisson mesh (edge.mesh.poisson) of a 640x480 frame's cloud of a sphere
 0.56-0.66 m (every pixel, and every second pixel as ``[points] stride = 2`` gives) and of a
 full frame of a tilted plane at 0.6 m (every second pixel: 76,800 points, a frame's most).
 
-    .venv/bin/python bench/texture_mesh.py [--repeats 5] [--threads 1]
+    .venv/bin/python -m bench.texture_mesh [--repeats 5] [--threads 1]
 
 Medians of ``--repeats`` runs after one warm-up; the load average is printed with them (the
 machine is shared: the figures are noisy). Meshing needs the [mesh] extra (PyMeshLab).
@@ -14,13 +14,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 from typing import Any
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "unit" / "mesh"))
 
 import numpy as np
 
@@ -44,10 +40,9 @@ def _median_ms(fn: Any, repeats: int) -> float:
 
 
 def _plane_cloud() -> Any:
-    from mesh_scenes import SphereCloud
-
     from edge.geometry.refraction import FlatPortRig
     from edge.sim.flatport_scene import pixel_rays, plane_scene
+    from tests.unit.mesh.mesh_scenes import SphereCloud
 
     rig = FlatPortRig.parallel(W, H)
     px = pixel_rays(rig.left, np.arange(0, H, 2, dtype=np.float64), W, 1)[:, ::2].reshape(-1, 2)
@@ -61,6 +56,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--meshes", type=int, nargs="+", choices=(1, 2, 0), default=[1, 2, 0],
+                    help="sphere clouds of step 1, 2; 0 the full-frame plane")  # fmt: skip
+    ap.add_argument("--json", type=Path, default=None, help="default bench/results/...")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     grey = rng.integers(0, 256, (H, W), dtype=np.uint8)
@@ -88,13 +86,12 @@ def main() -> int:
     doc["classical_ms"] = _median_ms(lambda: classical_restore(grey), args.repeats)
     rows.append(["classical (top-hat mask + Telea inpainting), grey", f"{doc['classical_ms']}"])
     try:
-        from mesh_scenes import sphere_cloud
-
         from edge.mesh.poisson import MeshParams, mesh_points
+        from tests.unit.mesh.mesh_scenes import sphere_cloud
     except ImportError as exc:  # pragma: no cover - without the [mesh] extra
         print(f"meshing skipped: {exc}")
     else:
-        for step in (1, 2, 0):
+        for step in args.meshes:
             cloud = sphere_cloud((W, H), step=step) if step else _plane_cloud()
             prm = MeshParams(threads=args.threads)
             out: dict[str, Any] = {}
@@ -113,7 +110,7 @@ def main() -> int:
     doc["load_avg_after"] = machine()["load_avg"]
     print(md_table(["640x480, per frame", "ms (median)"], rows, "lr"))
     print(f"load average before {doc['machine']['load_avg']}, after {doc['load_avg_after']}")
-    print(f"wrote {write_json('texture_mesh', doc)}")
+    print(f"wrote {write_json('texture_mesh', doc, args.json)}")
     return 0
 
 

@@ -1,6 +1,6 @@
 """The target window against the whole frame on the shared validation scenes (issue 16).
 
-    PYTHONPATH=. .venv/bin/python bench/window_exact.py [--conditions 8] [--cost fused]
+    .venv/bin/python -m bench.window_exact [--conditions 8] [--cost fused]
 
 Each validation scene (``models.stereo_data.VALIDATION``; clean, then ``--conditions`` of
 the paper's bubble conditions with the evaluation runner's seeds) gets a target from its
@@ -24,18 +24,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from bench._common import RESULTS, load_average, machine
+from edge.core.config import StereoConfig
+from edge.eval.datasets import load_scene
+from edge.eval.runner import bubbled_pairs
+from edge.infer.segment import range_from_mask
+from edge.pipeline import StereoPipeline
+from edge.stereo.window import MARGIN_PX, plan_window
+from models.stereo_data import VALIDATION, split_scenes
 
-from bench._common import RESULTS, load_average, machine  # noqa: E402
-from edge.core.config import StereoConfig  # noqa: E402
-from edge.eval.datasets import load_scene  # noqa: E402
-from edge.eval.runner import bubbled_pairs  # noqa: E402
-from edge.infer.segment import range_from_mask  # noqa: E402
-from edge.pipeline import StereoPipeline  # noqa: E402
-from edge.stereo.window import MARGIN_PX, plan_window  # noqa: E402
-from models.stereo_data import VALIDATION, split_scenes  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 DATA_DIR = REPO.parent / "shared" / "data" / "stereo"
 
@@ -62,10 +60,12 @@ def run(args: argparse.Namespace) -> list[dict[str, object]]:
     _, val = split_scenes(DATA_DIR)
     order = {k: i for i, k in enumerate(VALIDATION)}
     rows = []
-    for path in sorted(val, key=lambda p: order.get(f"{p.parent.name}/{p.name}", 0)):
+    val = sorted(val, key=lambda p: order.get(f"{p.parent.name}/{p.name}", 0))
+    for path in val[: args.scenes]:
         sc = load_scene(path)
+        # one level, as measured (issue 16): the window against the whole frame of one matcher
         pipe = StereoPipeline(
-            sc.shape, sc.max_disp, cost=cost, median=st.median, threads=2, tile_rows=None
+            sc.shape, sc.max_disp, cost=cost, median=st.median, threads=2, tile_rows=None, levels=1
         )
         if pipe.extractor is not None:
             pipe.extractor.warm_up()
@@ -122,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--conditions", type=int, default=2, help="bubble conditions (0..8)")
     ap.add_argument("--cost", default=None, help="stereo.cost (default: the config's)")
+    ap.add_argument("--scenes", type=int, default=None, help="the first N scenes (default all)")
     ap.add_argument("--json", type=Path, default=RESULTS / "window_exact.json")
     args = ap.parse_args(argv)
     load = load_average()

@@ -209,7 +209,7 @@ class CoarseLevel:
         """The full-size ranges around the last coarse disparity, in ``lo``, ``hi``
         (``edge.stereo.pyramid.fine_ranges``); the radii are those of s = 2, times s / 2
         (a coarse pixel of s = 4 spans twice the disparity: on 2x enlarged validation
-        scenes, bench/coarse.py --upscale 2, 3 levels at radii 2 / 12 score 8.27 / 15.27 %
+        scenes, bench/tune/coarse.py --upscale 2, 3 levels at radii 2 / 12 score 8.27 / 15.27 %
         clean / bubbles, at 4 / 24 7.29 / 14.90)."""
         k = max(self.s // 2, 1)
         return fine_ranges(
@@ -228,7 +228,7 @@ def fine_matcher(p: StereoPipeline, params: SGMParams) -> StereoMatcher:
     ragged matcher (``edge.stereo.ragged``), its workspace sized by the range budget (W x
     ``range_mean_width`` per row, not W x D). The fused fine cost reads the coarse
     features at stride 2 (nearest; levels 2 only). Measured on the training scenes
-    (bench/coarse.py, 2:2:12 with mean width 32): census 15.19 % clean / 21.79 % with
+    (bench/tune/coarse.py, 2:2:12 with mean width 32): census 15.19 % clean / 21.79 % with
     bubbles, fused at stride 2 17.42 / 22.38, fused with the features up-sampled
     bilinearly and normalised 17.27 / 22.39 (not kept): census is the fine cost."""
     D = p.max_disp - p.min_disp

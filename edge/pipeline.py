@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     from edge.infer import ModelFile
 
 # SGM penalties for the CNN cost (1 - cosine, x FEATURE_SCALE), tuned on training scenes
-# (bench/tune_cnn.py --scenes 5 --conditions 2 --gamma 8; never the validation or blind
+# (bench/tune/tune_cnn.py --scenes 5 --conditions 2 --gamma 8; never the validation or blind
 # pairs). For msnet1_trans after its first bubble stage, two grids (--p1 8 16 32 --p2 128
 # 256 512, then --p1 32 48 64 --p2 192 256 384) are flat (21.45 .. 22.55 %): p1 32 / p2 256
 # first, 16 / 256 at 21.72 %; 32 / 256 changed the validation and blind figures by less
@@ -52,11 +52,11 @@ FEATURE_SCALE = 32.0
 CNN_PARAMS = SGMParams(p1=16, p2=256, p2_gamma=8.0, uniqueness=5)
 
 # Issue 15: the image-guided penalties (MC-CNN's rule) per cost and the fused cost, tuned on
-# training scenes with bench/tune_cnn.py (BENCHMARKS.md "Issue 15" has the grids and the
+# training scenes with bench/tune/tune_cnn.py (BENCHMARKS.md "Issue 15" has the grids and the
 # figures looked at); never on the validation or blind pairs.
 CENSUS_GUIDED = SGMParams(p1=24, p2=160, penalties="guided", q1=2.0, q2=1.5, guide_thresh=20)
 # Issue 15 item 5: the checks (left-right tolerance, uniqueness, the winner's own cost
-# ``max_match``) per cost on the same training pairs (bench/fill_checks.py --split train;
+# ``max_match``) per cost on the same training pairs (bench/tune/fill_checks.py --split train;
 # BENCHMARKS.md "Issue 15: checks, confidence and fill"). Only the guided CNN's uniqueness
 # moved (5 -> 10 %: 20.52 -> 20.34 %); the census optimum (lr 2-3, uniqueness 2, max_match 0.5;
 # 22.16 -> 21.58 %, guided 20.18 -> 19.68 %) was worse on the validation scenes (11.48 ->

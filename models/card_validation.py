@@ -1,6 +1,6 @@
 """Write validation figures from an accuracy run into the model cards.
 
-    .venv/bin/python bench/accuracy.py --validation --methods ours ours-cnn:msnet1 \\
+    .venv/bin/python -m bench.accuracy --validation --methods ours ours-cnn:msnet1 \\
         ours-cnn:msnet1_trans ours-cnn:msnet2 ours-cnn:msnet3 ours-cnn:msnet3_trans opencv-hh \\
         --json bench/results/ablation.json
     .venv/bin/python -m models.card_validation bench/results/ablation.json

@@ -180,7 +180,7 @@ class StereoConfig:
     # 0: by the frame (edge.stereo.pyramid.auto_levels): 2 for the rig's 640x480x128 and
     # every shared scene, 3 for 1280x960x256 (at 2: 717 MB, 3.0 frames/s; at 3: 497 MB,
     # 5.3; 2x enlarged validation scenes 6.66 / 14.67 % against 7.29 / 14.90 %).
-    # Validation scenes (bench/coarse.py --split validation --conditions 8; dense bad-2
+    # Validation scenes (bench/tune/coarse.py --split validation --conditions 8; dense bad-2
     # after the fill, clean / bubbles): two levels, guided, radii 2 / 12, mean width 32
     # 5.32 / 10.24 %; the same uniform 5.71 / 10.80; one level fused uniform (the default
     # before) 5.52 / 10.40, fused guided 5.23 / 10.69 (BENCHMARKS.md, issue 15)

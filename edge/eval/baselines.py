@@ -2,7 +2,7 @@
 
 Both get the scene's search range ``max_disp`` (numDisparities, a multiple of 16) and
 minDisparity 0. The tuned settings live in ``opencv_params.json`` next to this module,
-written by ``bench/sweep_opencv.py`` (clean images under ``"modes"``, with the bubble overlays
+written by ``bench/tune/sweep_opencv.py`` (clean images under ``"modes"``, with the bubble overlays
 under ``"bubbles"/"modes"``); ``best_params`` falls back to ``DEFAULT_PARAMS``.
 """
 

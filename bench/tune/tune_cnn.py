@@ -7,33 +7,30 @@ uniqueness), of the guided rule's (Q1, Q2, threshold, V) with ``--penalties guid
 as in the evaluation). The score is the mean bad-2.0 over clean and bubbled pairs. Prints
 the table and the best settings, which go into ``edge.pipeline`` by hand.
 
-    .venv/bin/python bench/tune_cnn.py [--cost census|cnn|fused] [--model msnet3] [--scenes 6]
+    .venv/bin/python -m bench.tune.tune_cnn [--cost census|cnn|fused] [--model msnet3] [--scenes 6]
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from bench._common import DATA_DIR
+from edge.eval.datasets import load_scene
+from edge.eval.metrics import score
+from edge.eval.runner import condition_seed
+from edge.formats.images import to_grey
+from edge.pipeline import DEFAULT_CNN, FEATURE_SCALE, FUSED_COST
+from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles
+from edge.stereo import SGMParams, StereoMatcher
+from edge.stereo.fused import FusedCost
+from models.stereo_data import split_scenes
 
-from bench._common import DATA_DIR  # noqa: E402
-from edge.eval.datasets import load_scene  # noqa: E402
-from edge.eval.metrics import score  # noqa: E402
-from edge.eval.runner import condition_seed  # noqa: E402
-from edge.formats.images import to_grey  # noqa: E402
-from edge.pipeline import DEFAULT_CNN, FEATURE_SCALE, FUSED_COST  # noqa: E402
-from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles  # noqa: E402
-from edge.stereo import SGMParams, StereoMatcher  # noqa: E402
-from edge.stereo.fused import FusedCost  # noqa: E402
-from models.stereo_data import split_scenes  # noqa: E402
+REPO = Path(__file__).resolve().parents[2]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -95,7 +92,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra = {}
         if rl is not None:
             extra = dict(penalties="guided", q1=rl[0], q2=rl[1], guide_thresh=rl[2], v=rl[3])
-        params = SGMParams(p1=p1, p2=p2, p2_gamma=gamma, uniqueness=uniq, fill=True, **extra)
+        # fill without its median (fill_median 0), as when the penalties were chosen (issue 15)
+        params = SGMParams(p1=p1, p2=p2, p2_gamma=gamma, uniqueness=uniq, fill=True,
+                           fill_median=0, **extra)  # fmt: skip
         fused = None if fu is None else FusedCost(lambda_census=fu[0], lambda_cnn=fu[1],
                                                   weight=fu[2])  # fmt: skip
         bad = []

@@ -12,10 +12,10 @@ final map matched at that bubble's disparity (within 1 px of it, more than 2 px 
 ``edge.eval.metrics.bubble_match_share``) and "covered", the share of GT-valid pixels a
 bubble covers (their product: the points of bad-2 matched at a bubble).
 
-    .venv/bin/python bench/fill_checks.py --split train --scenes 5 --conditions 2
-    .venv/bin/python bench/fill_checks.py --split validation --conditions 8 --grid shipped
+    .venv/bin/python -m bench.tune.fill_checks --split train --scenes 5 --conditions 2
+    .venv/bin/python -m bench.tune.fill_checks --split validation --conditions 8
 
-``--split train`` takes bench/tune_cnn.py's training scenes and conditions; ``validation``
+``--split train`` takes bench/tune/tune_cnn.py's training scenes and conditions; ``validation``
 all 6 validation scenes (``models.stereo_data.VALIDATION``) with the runner's seeds.
 """
 
@@ -24,31 +24,27 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from bench._common import DATA_DIR
+from edge.eval.datasets import load_scene
+from edge.eval.metrics import bubble_match_share
+from edge.eval.runner import condition_seed
+from edge.formats.images import to_grey
+from edge.pipeline import DEFAULT_CNN, FEATURE_SCALE, FUSED_COST, default_params
+from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles_with_disparity
+from edge.stereo import StereoMatcher
+from edge.stereo.postprocess import MedianFilter, fill_invalid, remove_speckles
+from edge.stereo.wta import lr_check
+from models.stereo_data import VALIDATION, split_scenes
 
-from bench._common import DATA_DIR  # noqa: E402
-from bench._fill_variants import BoundedFill, fill_directions, occlusion_mask  # noqa: E402
-from edge.eval.datasets import load_scene  # noqa: E402
-from edge.eval.metrics import bubble_match_share  # noqa: E402
-from edge.eval.runner import condition_seed  # noqa: E402
-from edge.formats.images import to_grey  # noqa: E402
-from edge.pipeline import DEFAULT_CNN, FEATURE_SCALE, FUSED_COST, default_params  # noqa: E402
-from edge.sim.bubbles import PAPER_CONDITIONS, overlay_bubbles_with_disparity  # noqa: E402
-from edge.stereo import StereoMatcher  # noqa: E402
-from edge.stereo.postprocess import MedianFilter, fill_invalid, remove_speckles  # noqa: E402
-from edge.stereo.wta import lr_check  # noqa: E402
-from models.stereo_data import VALIDATION, split_scenes  # noqa: E402
+REPO = Path(__file__).resolve().parents[2]
 
 METHODS = [(c, p) for c in ("census", "cnn", "fused") for p in ("uniform", "guided")]
 
@@ -96,20 +92,10 @@ def _fill(raw: dict[str, Any], lr: float, uniq: float, match: float, fill: str) 
     H, W = d.shape
     remove_speckles(d, 50, np.float32(1.0), np.empty((H, W), np.int32), np.empty(H * W, np.int32))
     raw["checked"] = d.copy()
-    if fill.startswith("dirs"):
-        occ = np.empty((H, W), np.uint8)
-        occlusion_mask(raw["disp"], raw["disp_r"], np.float32(max(lr, 0.0)), occ)
-        if fill.startswith("dirs-bg"):
-            occ[:] = 1  # every hole as an occlusion: the second-lowest everywhere
-        out = np.empty_like(d)
-        fill_directions(d, occ, int(fill.partition(":")[2] or 0), out)
-        return out
     if fill.startswith("rows"):  # "rows" or "rows:MAX_RUN": the matcher's own fill
         fill_invalid(d, int(fill.partition(":")[2] or 0))
     elif fill != "none":
-        arg = fill.partition(":")[2]
-        f = BoundedFill((H, W), **json.loads(arg or "{}"))
-        d = f(d).copy()
+        raise ValueError(f"fill {fill!r}: rows, rows:MAX_RUN or none")
     return d
 
 

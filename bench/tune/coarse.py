@@ -1,6 +1,6 @@
 """Coarse-to-fine against one level: dense bad-2 after the fill (clean, with bubbles).
 
-Every (scene, bubble condition) pair of ``bench/fill_checks.py``'s split is matched by a
+Every (scene, bubble condition) pair of ``bench/tune/fill_checks.py``'s split is matched by a
 ``StereoPipeline`` per variant (levels, fine radii, fine cost) with the fill and its
 median on (the runtime's checks), and scored as fill_checks' "filled" column; the share of
 the bubbles' own pixels matched nearer than the truth (at a bubble's disparity) is shown
@@ -8,10 +8,11 @@ beside ("nearer": the share of GT-valid pixels matched more than 2 px nearer tha
 "at a bubble": ``edge.eval.metrics.bubble_match_share``, the share of the bubble-covered
 GT-valid pixels matched within 1 px of the bubble's own disparity and > 2 px off the truth).
 
-    .venv/bin/python bench/coarse.py --split train --scenes 5 --conditions 2 \
+    .venv/bin/python -m bench.tune.coarse --split train --scenes 5 --conditions 2 \
         --variants 1 2:2:4 2:1:3 2:3:6
-    .venv/bin/python bench/coarse.py --split validation --conditions 8 --variants 1 2:2:4
-    .venv/bin/python bench/coarse.py --split validation --conditions 8 --upscale 2 --variants 2 3
+    .venv/bin/python -m bench.tune.coarse --split validation --conditions 8 --variants 1 2:2:4
+    .venv/bin/python -m bench.tune.coarse --split validation --conditions 8 --upscale 2 \
+        --variants 2 3
 
 ``--upscale K``: every pair (bubbles included) enlarged K times (cv2.INTER_CUBIC), its truth
 and bubble disparities by nearest neighbour and times K, the range times K: a stand-in for
@@ -27,26 +28,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 import warnings
 from collections.abc import Sequence
-from typing import Any
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+import cv2
+import numpy as np
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
+from bench.tune.fill_checks import cases
+from edge.core.config import StereoConfig
+from edge.eval.metrics import bubble_match_share
+from edge.formats.images import to_grey
+from edge.pipeline import StereoPipeline, default_params
 
-from bench.fill_checks import cases  # noqa: E402
-from edge.core.config import StereoConfig  # noqa: E402
-from edge.eval.metrics import bubble_match_share  # noqa: E402
-from edge.formats.images import to_grey  # noqa: E402
-from edge.pipeline import StereoPipeline, default_params  # noqa: E402
+REPO = Path(__file__).resolve().parents[2]
 
 
 def variant(text: str, st: StereoConfig) -> dict[str, object]:
@@ -88,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         pipes: dict[tuple[tuple[int, int], int], StereoPipeline] = {}
         per: dict[str, list[tuple[float, ...]]] = {"clean": [], "bubbles": []}
         tv = time.perf_counter()
-        for sc, gt, max_disp, lft, rgt, kind, bubble in pairs:
+        for _sc, gt, max_disp, lft, rgt, kind, bubble in pairs:
             key = (gt.shape, max_disp)
             if key not in pipes:
                 pipes[key] = StereoPipeline(

@@ -18,8 +18,8 @@ Scenes are scored in ``--workers`` spawned processes with one OpenCV thread each
 not depend on the worker count). The JSON is merged (other modes kept) and replaced atomically
 under a directory lock, so sweeps of different modes may run at the same time.
 
-    .venv/bin/python bench/sweep_opencv.py [--data-dir ../shared/data/stereo] [--modes hh sgbm]
-    .venv/bin/python bench/sweep_opencv.py --bubbles --rounds 2   # after the clean sweep
+    .venv/bin/python -m bench.tune.sweep_opencv [--data-dir ../shared/data/stereo] [--modes hh sgbm]
+    .venv/bin/python -m bench.tune.sweep_opencv --bubbles --rounds 2   # after the clean sweep
 """
 
 from __future__ import annotations
@@ -42,24 +42,22 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:  # run as a plain script from anywhere
-    sys.path.insert(0, str(REPO))
+import cv2
+import numpy as np
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-
-from edge.eval.baselines import (  # noqa: E402
+from edge.eval.baselines import (
     PARAMS_FILE,
     Mode,
     OpenCVParams,
     best_params,
     opencv_disparity,
 )
-from edge.eval.datasets import find_scenes, load_scene, scene_name  # noqa: E402
-from edge.eval.metrics import score  # noqa: E402
-from edge.eval.runner import bubbled_pairs  # noqa: E402
-from edge.formats.images import to_grey  # noqa: E402
+from edge.eval.datasets import find_scenes, load_scene, scene_name
+from edge.eval.metrics import score
+from edge.eval.runner import bubbled_pairs
+from edge.formats.images import to_grey
+
+REPO = Path(__file__).resolve().parents[2]
 
 START = OpenCVParams(
     block_size=5,
