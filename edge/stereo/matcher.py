@@ -59,9 +59,11 @@ PENALTY_RULES = ("uniform", "guided")
 class SGMParams:
     """Matching parameters. Costs are census Hamming distances (0..63 for 9x7).
 
-    The defaults are the best of a coordinate search on shared/data/stereo
-    (``bench/sweep_ours.py``, mean bad-2.0 with ``fill``), the same procedure that picks
-    OpenCV's settings in ``bench/sweep_opencv.py``.
+    The census defaults (p1 10, p2 100) date from the first commit (8193093), which kept no
+    script for them (a ``bench/sweep_ours.py`` was cited here but never existed). They are
+    checked on the training scenes by ``bench/tune/tune_cnn.py --cost census`` (BENCHMARKS.md,
+    issue 15 "Tuning": 22.16 % mean bad-2.0 with ``fill``, uniform); OpenCV's settings come
+    from ``bench/tune/sweep_opencv.py``.
 
     penalties: "uniform" (one P1; P2 from ``p2_gamma`` and the left image's step) or
     "guided" (MC-CNN's rule: P1 and P2 divided by q1 where the left or the right image steps
