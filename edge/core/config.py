@@ -181,7 +181,7 @@ class StereoConfig:
     # every shared scene, 3 for 1280x960x256 (at 2: 717 MB, 3.0 frames/s; at 3: 498 MB,
     # 5.2; on 2x enlarged scenes 3 levels are worse than 2: validation 8.27 / 15.27 % against
     # 6.66 / 14.67, training 21.28 / 28.00 against 17.24 / 26.31; BENCHMARKS.md, issue 26).
-    # Validation scenes (bench/coarse.py --split validation --conditions 8; dense bad-2
+    # Validation scenes (bench/tune/coarse.py --split validation --conditions 8; dense bad-2
     # after the fill, clean / bubbles): two levels, guided, radii 2 / 12, mean width 32
     # 5.32 / 10.24 %; the same uniform 5.71 / 10.80; one level fused uniform (the default
     # before) 5.52 / 10.40, fused guided 5.23 / 10.69 (BENCHMARKS.md, issue 15)
