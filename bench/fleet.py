@@ -119,9 +119,9 @@ def main(argv: list[str] | None = None) -> int:
             _cli("run", "--frames", str(args.frames), "-o", str(p), "--quiet",
                  *_sets({**MAKE, **size, **seed}))  # fmt: skip
             inputs.append(p)
-        from edge.commands.runtime import _overrides
+        from edge.core.overrides import parse_overrides
 
-        typed = _overrides([f"{k}={v}" for k, v in over.items()])
+        typed = parse_overrides([f"{k}={v}" for k, v in over.items()])
         seq = sequential(inputs, root / "seq", over)
         seq["frames"] = args.recordings * args.frames
         seq["fps"] = seq["frames"] / seq["wall_s"]

@@ -510,9 +510,9 @@ def _run(
 ) -> int:
     """``--run``: CPU burners beside one measured child (module docstring); they end with it."""
     from bench._common import load_average, machine, write_json
-    from edge.commands.runtime import _overrides
+    from edge.core.overrides import parse_overrides
 
-    overrides = _overrides(sets)  # as the CLI's --set
+    overrides = parse_overrides(sets)  # as the CLI's --set
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, __file__, "--child-run", str(frames), json.dumps(overrides)]
     cmd += ["--largest", str(largest_mb)]
@@ -571,9 +571,9 @@ def _run(
 
 def _run_components(path: Path | None, variants: Sequence[str], sets: list[str]) -> int:
     from bench._common import load_average, machine, write_json
-    from edge.commands.runtime import _overrides
+    from edge.core.overrides import parse_overrides
 
-    over = _overrides(sets)
+    over = parse_overrides(sets)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     doc: dict[str, Any] = {"machine": machine(), "load_before": load_average(), "variants": {}}
     doc["overrides"] = over

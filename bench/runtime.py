@@ -68,9 +68,9 @@ def measure(args: argparse.Namespace) -> dict:
     }
     if args.model:
         over["stereo.model"] = args.model
-    from edge.commands.runtime import _overrides
+    from edge.core.overrides import parse_overrides
 
-    over |= _overrides(args.set)  # as the CLI's --set (e.g. stereo.workspace_mb=800)
+    over |= parse_overrides(args.set)  # as the CLI's --set (e.g. stereo.workspace_mb=800)
     cfg = with_overrides(Config(), over)
     tmp = Path(tempfile.mkdtemp(prefix="auv-edge-bench-"))
     sink = open_sink(cfg, tmp / "bench.mcap")

@@ -22,8 +22,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from edge.commands.runtime import _overrides
 from edge.core.errors import ConfigError
+from edge.core.overrides import parse_overrides
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -73,7 +73,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         raise ConfigError("--workers", f"must be >= 1, got {args.workers}")
     if args.range_frames < 1:
         raise ConfigError("--range-frames", f"must be >= 1, got {args.range_frames}")
-    overrides = _overrides(args.set)
+    overrides = parse_overrides(args.set)
 
     def executor(plans: list[Any]) -> RayExecutor:
         threads = max(p.threads for p in plans)

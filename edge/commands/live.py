@@ -27,6 +27,7 @@ import numpy as np
 
 from edge.core.config import Config, load_config, with_overrides
 from edge.core.errors import FormatError
+from edge.core.overrides import parse_overrides
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -82,7 +83,6 @@ def _colour(img: np.ndarray) -> np.ndarray:
 
 
 def cmd_live(args: argparse.Namespace) -> int:
-    from edge.commands.runtime import _overrides
     from edge.live.encode import JSON_TOPICS
     from edge.live.server import LiveServer
     from edge.log import codec, schemas
@@ -91,7 +91,7 @@ def cmd_live(args: argparse.Namespace) -> int:
     if not args.speed > 0:
         raise FormatError("--speed", f"must be > 0, got {args.speed}")
     cfg = load_config(args.config)
-    cfg = with_overrides(cfg, {"live.enabled": True, **_overrides(args.set)})
+    cfg = with_overrides(cfg, {"live.enabled": True, **parse_overrides(args.set)})
     rec = open_recording(args.input)
     first = next(rec.frames((schemas.LEFT_IMAGE, schemas.DISPARITY)), None)
     if first is None or first.left is None:

@@ -39,29 +39,8 @@ from typing import Any
 
 from edge.core.config import Config, load_config, to_dict, with_overrides
 from edge.core.errors import ConfigError
+from edge.core.overrides import parse_overrides
 from edge.runtime.replay import OFFLINE
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
-
-
-def _value(text: str) -> Any:
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def _overrides(items: list[str]) -> dict[str, Any]:
-    out = {}
-    for item in items:
-        key, sep, val = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(item, "--set takes KEY=VALUE (e.g. stereo.cost=census)")
-        out[key.strip()] = _value(val.strip())
-    return out
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -291,7 +270,7 @@ def _build_and_run(
 
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
-    over = _overrides(args.set)
+    over = parse_overrides(args.set)
     if args.source:
         over["camera.source"] = args.source
     if args.path:
@@ -316,7 +295,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from edge.camera.mcap_source import McapSource
     from edge.runtime.replay import DisparityCheck, replay_config
 
-    user = _overrides(args.set)
+    user = parse_overrides(args.set)
     if args.texture:
         user["texture.enabled"] = True
     src = McapSource(args.input)

@@ -39,7 +39,7 @@ def test_a_recording_of_the_base_commit_replays_bit_for_bit(
     old, new = open_recording(BASE), open_recording(Path(s["files"][0]))
     a, b = list(old.frames()), list(new.frames())
     assert len(a) == len(b) == FRAMES
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert x.seq == y.seq
         for name in ("left", "right", "disparity", "points", "colours"):
             u, v = getattr(x, name), getattr(y, name)
