@@ -40,7 +40,7 @@ if str(REPO) not in sys.path:
 from bench._common import RESULTS, load_average, machine  # noqa: E402
 from edge.core.config import Config, with_overrides  # noqa: E402
 from edge.pipeline import workspace_for  # noqa: E402
-from edge.runtime.app import build_pipeline  # noqa: E402
+from edge.runtime.compose import build_pipeline  # noqa: E402
 from edge.stereo import StereoMatcher, census_transform  # noqa: E402
 from edge.stereo.census import CENSUS_BLOCKS  # noqa: E402
 from edge.stereo.ranges import fit_ranges  # noqa: E402

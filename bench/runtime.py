@@ -46,10 +46,9 @@ if str(REPO) not in sys.path:
 
 from bench._common import RESULTS, load_average, machine  # noqa: E402
 from edge.core.config import Config, StereoConfig, with_overrides  # noqa: E402
-from edge.runtime.app import Runtime  # noqa: E402
+from edge.runtime.compose import open_run  # noqa: E402
 from edge.runtime.health import rss_mb  # noqa: E402
 from edge.runtime.pool import FrameSlot  # noqa: E402
-from edge.runtime.sink import open_sink  # noqa: E402
 
 
 def measure(args: argparse.Namespace) -> dict:
@@ -73,8 +72,9 @@ def measure(args: argparse.Namespace) -> dict:
     over |= parse_overrides(args.set)  # as the CLI's --set (e.g. stereo.workspace_mb=800)
     cfg = with_overrides(Config(), over)
     tmp = Path(tempfile.mkdtemp(prefix="auv-edge-bench-"))
-    sink = open_sink(cfg, tmp / "bench.mcap")
-    rt = Runtime(cfg, sink=sink, frames=args.frames)
+    run = open_run(cfg, output=tmp / "bench.mcap", frames=args.frames, live=False)
+    rt, sink = run.runtime, run.sink
+    assert sink is not None
     marks: dict[int, float] = {}
     times: list[float] = []
     windows: dict[str, int] = {}
@@ -100,11 +100,11 @@ def measure(args: argparse.Namespace) -> dict:
     # every stage the runtime timed: its own, then each field of the pipeline's StageTimes
     # (per level with coarse-to-fine) in their order, whatever fields it has
     order = ["rectify", *(f.name for f in fields(rt.pipeline.timings)), "points", "total"]
-    order += [k for k in rt._lat if k not in order]
+    order += [k for k in rt.frame.lat if k not in order]
     lat = {
         k: round(1e3 * statistics.median(list(v)[10:] or list(v)), 1)
         for k in order
-        if (v := rt._lat.get(k))
+        if (v := rt.frame.lat.get(k))
     }
     st = sink.status()
     cv_s = statistics.median(cv_times) if cv_times else 0.0

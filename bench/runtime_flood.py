@@ -35,8 +35,7 @@ if str(REPO) not in sys.path:
 
 from bench._common import RESULTS, load_average, machine  # noqa: E402
 from edge.core.config import Config, with_overrides  # noqa: E402
-from edge.runtime.app import Runtime  # noqa: E402
-from edge.runtime.sink import open_sink  # noqa: E402
+from edge.runtime.compose import open_run  # noqa: E402
 
 
 def _free_port() -> int:
@@ -62,8 +61,7 @@ def one_run(
             "mavlink.index_file": str(tmp / "index.json"),
         },
     )
-    sink = open_sink(cfg, tmp / f"flood{port}.mcap")
-    rt = Runtime(cfg, sink=sink)
+    rt = open_run(cfg, output=tmp / f"flood{port}.mcap", live=False).runtime
     rt.set_recording(True, "bench")
     times: list[float] = []
     rt.on_frame.append(lambda _slot: times.append(time.monotonic()))

@@ -5,7 +5,7 @@ the fix. Exit status 1 when any check fails (0 with warnings), 2 for a config th
 load. ``--json``: a list of ``{"check", "status", "detail", "fix"}`` objects.
 
 The checks use the runtime's own parts, so what passes here is what the service will open:
-the frame source (``edge.runtime.app.open_source``: open, size, frame rate, pairing), the
+the frame source (``edge.runtime.compose.open_source``: open, size, frame rate, pairing), the
 projector driver (HELLO handshake, firmware version), the MAVLink adapter (an autopilot's
 heartbeat, the component id free, SYSTEM_TIME against this clock; doctor listens first and
 speaks as a ground station of its own, never as the id it checks), the calibration file
@@ -111,7 +111,7 @@ def check_config(cfg: Config) -> Iterator[Check]:
 
 def check_cameras(cfg: Config) -> Iterator[Check]:
     from edge.camera import EndOfStream, SourceError
-    from edge.runtime.app import open_source
+    from edge.runtime.compose import open_source
 
     cam = cfg.camera
     want = 4

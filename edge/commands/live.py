@@ -9,8 +9,9 @@ log time comes (``--speed`` 2 = twice as fast). ``[live]`` comes from ``--config
 ``--set``; ``enabled`` is implied. Ends at the file's end (or never with ``--loop``), or on
 SIGINT / SIGTERM (exit 0).
 
-:func:`attach` is how ``auv-edge run`` feeds a runtime to the server: the record thread's
-tap copies each frame into the server's mailbox; the server sees nothing else of the runtime.
+``auv-edge run`` feeds a runtime to the same server through edge.runtime.compose
+(``attach_live``: the record thread's tap copies each frame into the server's mailbox; the
+server sees nothing else of the runtime).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from edge.core.config import Config, load_config, with_overrides
+from edge.core.config import load_config, with_overrides
 from edge.core.errors import FormatError
 from edge.core.overrides import parse_overrides
 
@@ -42,51 +43,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=cmd_live)
 
 
-class _Recording:
-    """edge.live.server.Commands over the runtime's recording switch (never waits)."""
-
-    def __init__(self, set_recording: Any) -> None:
-        self.set_recording = set_recording
-
-
-def attach(rt: Any, cfg: Config) -> Any:
-    """A started :class:`edge.live.server.LiveServer` fed by the runtime ``rt``'s record
-    thread (frames, JSON) and reporting into its health; commands (with ``[live]
-    allow_commands``) reach only ``rt.set_recording``. The caller closes it."""
-    from edge.live.server import LiveServer
-
-    live = LiveServer(
-        cfg.live, rt.source.size, max_disp=cfg.stereo.max_disp,
-        commands=_Recording(rt.set_recording),
-    )  # fmt: skip
-    box = live.mailbox
-
-    def frame(slot: Any) -> None:
-        n = slot.n_points
-        stamp = slot.info.stamp_ns if slot.info is not None else slot.captured_ns
-        box.put_frame(slot.colour, slot.disparity, slot.xyz[:n], slot.rgb[:n], slot.seq, stamp)
-        live.notify()
-
-    def message(topic: str, stamp_ns: int, obj: dict[str, Any]) -> None:
-        box.put_json(topic, stamp_ns, obj)
-        live.notify()
-
-    rt.on_record.append(frame)
-    rt.on_json.append(message)
-    rt.health_parts.append(live.stats)
-    live.start()
-    return live
-
-
 def _colour(img: np.ndarray) -> np.ndarray:
     return img if img.ndim == 3 else np.repeat(img[:, :, None], 3, axis=2)
 
 
 def cmd_live(args: argparse.Namespace) -> int:
     from edge.live.encode import JSON_TOPICS
-    from edge.live.server import LiveServer
     from edge.log import codec, schemas
     from edge.log.reader import open_recording
+    from edge.runtime.compose import live_server
 
     if not args.speed > 0:
         raise FormatError("--speed", f"must be > 0, got {args.speed}")
@@ -103,7 +68,7 @@ def cmd_live(args: argparse.Namespace) -> int:
     topics = (schemas.LEFT_IMAGE, schemas.DISPARITY, schemas.POINTS, *JSON_TOPICS)
     sent = 0
     try:
-        with LiveServer(cfg.live, shape, max_disp=max_disp) as live:
+        with live_server(cfg, shape, max_disp) as live:
             print(f"auv-edge live: ws://{cfg.live.host}:{live.port} ({args.input})", flush=True)
             while not stop.is_set():
                 sent += _play(rec, topics, live, args.speed, stop, codec, schemas)
@@ -171,4 +136,4 @@ def _play(rec: Any, topics: tuple[str, ...], live: Any, speed: float, stop: thre
     return frames
 
 
-__all__ = ["attach", "cmd_live", "register"]
+__all__ = ["cmd_live", "register"]

@@ -226,45 +226,20 @@ def _build_and_run(
     source: Any = None,
     on_frame: Any = None,
 ) -> tuple[Any, Any]:
-    from edge.runtime.app import Runtime
+    from edge.runtime.compose import open_run
 
     stop = threading.Event()
     with _signals(stop) as running:
-        sink = rt = None
-        try:
-            if record:
-                from edge.runtime.sink import open_sink
-
-                sink = open_sink(cfg, output)
-            rt = Runtime(cfg, source=source, sink=sink, frames=frames)
-            live = None
-            if cfg.live.enabled:
-                from edge.commands.live import attach
-
-                live = attach(rt, cfg)
-        except BaseException:  # rt.run() closes what it started; before it, close here
-            if sink is not None:
-                sink.remove_if_empty()  # a failed start leaves no file (the retry's name)
-            src = rt.source if rt is not None else source
-            if src is not None:
-                src.close()
-            raise
+        built = open_run(cfg, output=output, record=record, source=source, frames=frames)
+        rt = built.runtime
         if on_frame is not None:
             rt.on_frame.append(on_frame)
         running()
         progress = _Progress(frames, duration, args.quiet)
         try:
-            summary = rt.run(stop, duration_s=duration, progress=progress)
-        except BaseException:
-            # failed before its first frame (the source's first read, a port): no file, so
-            # the retry can use the same -o; a run that captured frames keeps its recording
-            if sink is not None and rt.summary.frames_captured == 0:
-                sink.remove_if_empty()
-            raise
-        finally:  # run() closes everything it started, also when starting fails
+            summary = built.run(stop, duration_s=duration, progress=progress)
+        finally:
             progress.done()
-            if live is not None:
-                live.close()
     return rt, summary
 
 

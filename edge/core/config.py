@@ -260,7 +260,7 @@ class TextureConfig:
     "" = none) on its output: on held-out rendered frames with the pattern and bubbles the
     two gain 7.6 dB over the input, the first alone 6.6 (BENCHMARKS.md, issue 17). On photos
     without a pattern the second costs 1.2 dB: set it to "" for a rig without a projector.
-    They run on the compute thread after the disparity (edge.runtime.app ``compute``),
+    They run on the compute thread after the disparity (edge.runtime.compute ``compute``),
     ``threads`` ORT threads: about 0.12 s per net for a 640x480 grey frame on one core, 0.36 s
     for an RGB one (BENCHMARKS.md), so on board only at a low frame rate; offline in
     ``auv-edge replay --texture``. Models: a name in models/ or a path to an .onnx with its

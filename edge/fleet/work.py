@@ -1,6 +1,6 @@
 """RangeWorker: one range of a recording through the replay path, with a kept pipeline.
 
-The worker builds the stereo pipeline once (edge.runtime.app.build_pipeline: the ONNX
+The worker builds the stereo pipeline once (edge.runtime.compose.build_pipeline: the ONNX
 sessions, the matcher's workspace) and reuses it for every range with the same ``[stereo]``
 and frame size; a range is a replay of its frames (edge.runtime.replay: the recording's
 config made offline, then the job's ``--set``), so a range's output equals the same frames of
@@ -71,7 +71,7 @@ class RangeWorker:
     def _pipeline_for(
         self, cfg: Any, shape: tuple[int, int], strips: int | None
     ) -> tuple[Any, bool]:
-        from edge.runtime.app import build_pipeline
+        from edge.runtime.compose import build_pipeline
 
         key = (cfg.stereo, tuple(shape), strips)
         if self._key != key:
@@ -85,10 +85,9 @@ class RangeWorker:
 
     def process(self, task: RangeTask) -> RangeResult:
         from edge.camera.mcap_source import McapSource
-        from edge.runtime.app import Runtime
+        from edge.runtime.compose import open_run
         from edge.runtime.health import rss_mb
         from edge.runtime.replay import DisparityCheck, replay_config
-        from edge.runtime.sink import open_sink
 
         t0 = time.monotonic()
         rng = task.range
@@ -102,20 +101,18 @@ class RangeWorker:
         try:
             cfg = replay_config(src, files[0], tmp / "part.mcap", task.overrides)
             pipeline, built = self._pipeline_for(cfg, src.size, task.strips)
-            sink = open_sink(cfg, tmp / "part.mcap")
-            try:
-                rt = Runtime(cfg, source=src, sink=sink, pipeline=pipeline)
-            except BaseException:
-                sink.close()
-                raise
+            # the composition root of every run (edge.runtime.compose); a worker has no
+            # live view; on failure it closes the sink and the source
+            run = open_run(cfg, output=tmp / "part.mcap", source=src, pipeline=pipeline,
+                           live=False)  # fmt: skip
         except BaseException:
             src.close()
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         check = DisparityCheck(src)
-        rt.on_frame.append(check)
+        run.runtime.on_frame.append(check)
         try:
-            summary = rt.run()
+            summary = run.run()
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

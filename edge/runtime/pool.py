@@ -42,7 +42,7 @@ class FrameSlot:
     n_points: int = 0
     seq: int = -1
     # when it was captured (the runtime's clock, Unix ns): a live source's own stamp (at the
-    # latest when capture took it), a finite source's read time (edge.runtime.app._capture)
+    # latest when capture took it), a finite source's read time (edge.runtime.capture)
     captured_ns: int = 0
     info: FrameInfo | None = None
     stats: dict[str, Any] = field(default_factory=dict)  # timings, valid ratio, band, ...

@@ -15,7 +15,7 @@ import numpy as np
 
 from edge.camera.sources import OpenCVSource
 from edge.core.config import Config, with_overrides
-from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 
 H, W = 120, 160
 
@@ -50,7 +50,7 @@ def test_lost_camera_is_reopened_and_frames_flow_again(tmp_path: Path) -> None:
          "camera.width": W, "camera.height": H, "projector.port": "",
          "runtime.health_period_s": 0.1},
     )  # fmt: skip
-    rt = Runtime(cfg, source=src)
+    rt = build_runtime(cfg, source=src)
     healths: list[dict[str, Any]] = []
     rt.on_health.append(healths.append)
     stop = threading.Event()

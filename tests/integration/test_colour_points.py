@@ -15,7 +15,7 @@ from edge.camera.mcap_source import McapSource
 from edge.camera.sources import FilesSource
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
-from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 from edge.runtime.sink import open_sink
 
 H, W = 120, 160
@@ -47,7 +47,7 @@ def _run(source: StereoSource, out: Path) -> list[str]:
          "camera.width": W, "camera.height": H, "projector.port": ""},
     )  # fmt: skip
     sink = open_sink(cfg, out)
-    summary = Runtime(cfg, source=source, sink=sink).run()
+    summary = build_runtime(cfg, source=source, sink=sink).run()
     assert summary.frames_recorded == summary.frames_processed > 0
     return summary.files
 

@@ -28,7 +28,7 @@ from mavsdk.plugins.camera import Camera  # noqa: E402
 
 from edge.core.config import Config, with_overrides  # noqa: E402
 from edge.log.reader import open_recording  # noqa: E402
-from edge.runtime.app import Runtime  # noqa: E402
+from edge.runtime.compose import build_runtime  # noqa: E402
 from edge.runtime.sink import open_sink  # noqa: E402
 
 CAM = 100
@@ -61,7 +61,7 @@ def test_mavsdk_photos_on_the_default_path_under_load(
     sdk_url = f"udpout://127.0.0.1:{port}" if autopilot else f"udpin://127.0.0.1:{port}"
     cfg = with_overrides(Config(), {"mavlink.url": url})
     assert (cfg.stereo.cost, cfg.camera.source) == ("fused", "sim")  # the default path
-    rt = Runtime(cfg, sink=open_sink(cfg, tmp_path / "dive.mcap"))
+    rt = build_runtime(cfg, sink=open_sink(cfg, tmp_path / "dive.mcap"))
     stop = threading.Event()
     result: dict[str, Any] = {}
     th = threading.Thread(target=lambda: result.update(s=rt.run(stop)), daemon=True)

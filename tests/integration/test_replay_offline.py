@@ -58,7 +58,7 @@ def _free_udp_port() -> int:
 
 
 def _vehicle_recording(path: Path, port: int) -> Path:
-    from edge.runtime.app import Runtime
+    from edge.runtime.compose import build_runtime
     from edge.runtime.sink import open_sink
 
     cfg = with_overrides(Config(), SMALL)
@@ -68,7 +68,7 @@ def _vehicle_recording(path: Path, port: int) -> Path:
     vehicle["projector"]["port"] = "/dev/ttyUSB-does-not-exist"
     vehicle["recorder"]["directory"] = "/var/lib/auv-edge-nowhere/recordings"
     sink = VehicleConfigSink(open_sink(cfg, path), vehicle)
-    summary = Runtime(cfg, sink=sink, frames=FRAMES).run(threading.Event())
+    summary = build_runtime(cfg, sink=sink, frames=FRAMES).run(threading.Event())
     assert summary.frames_recorded == FRAMES
     (out,) = summary.files
     rec = open_recording(out)
@@ -138,14 +138,14 @@ def test_explicit_set_turns_the_link_on(
 def test_missing_calibration_file_is_named(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from edge.runtime.app import Runtime
+    from edge.runtime.compose import build_runtime
     from edge.runtime.sink import open_sink
 
     cfg = with_overrides(Config(), SMALL)
     vehicle = to_dict(cfg)
     vehicle["calibration"]["file"] = "/etc/auv-edge-nowhere/calibration.toml"
     sink = VehicleConfigSink(open_sink(cfg, tmp_path / "v.mcap"), vehicle)
-    (src,) = Runtime(cfg, sink=sink, frames=1).run(threading.Event()).files
+    (src,) = build_runtime(cfg, sink=sink, frames=1).run(threading.Event()).files
     code, _, err = _replay([src, "-o", str(tmp_path / "o.mcap")], capsys)
     assert code == 2
     assert err.count("\n") == 1, err
@@ -160,7 +160,7 @@ def test_a_recording_made_before_a_key_existed_replays_as_it_was_made(
     """A /run/config from before issue 26 has no stereo.levels: it ran one level, so its
     replay runs one level (edge.core.config.BEFORE_ADDED), not today's default (by the frame), and
     every frame reproduces bit for bit; the replay's own /run/config says levels 1."""
-    from edge.runtime.app import Runtime
+    from edge.runtime.compose import build_runtime
     from edge.runtime.sink import open_sink
 
     cfg = with_overrides(Config(), {**SMALL, "stereo.levels": 1})
@@ -171,7 +171,7 @@ def test_a_recording_made_before_a_key_existed_replays_as_it_was_made(
         del old["stereo"][key]
     path = tmp_path / "old.mcap"
     sink = VehicleConfigSink(open_sink(cfg, path), old)
-    summary = Runtime(cfg, sink=sink, frames=FRAMES).run(threading.Event())
+    summary = build_runtime(cfg, sink=sink, frames=FRAMES).run(threading.Event())
     (src,) = summary.files
     rec = open_recording(src)
     assert rec.config is not None and "levels" not in rec.config["stereo"]

@@ -16,7 +16,7 @@ from edge.cli import main
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
 from edge.log.schemas import LEFT_IMAGE, STEREO_HINT
-from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 from edge.runtime.sink import open_sink
 
 # the default path (segmentation, the target window) on a small frame, census for speed
@@ -48,7 +48,7 @@ def _record(
     path: Path, frames: int, keep: set[int] | None, hints: bool = True, **over: Any
 ) -> Path:
     cfg = with_overrides(Config(), {**SMALL, **over})
-    rt = Runtime(cfg, sink=Only(open_sink(cfg, path), keep, hints), frames=frames)
+    rt = build_runtime(cfg, sink=Only(open_sink(cfg, path), keep, hints), frames=frames)
     summary = rt.run(threading.Event())
     assert summary.frames_processed == frames
     assert summary.frames_recorded == (frames if keep is None else len(keep))
@@ -147,17 +147,17 @@ def test_the_depth_band_of_each_frame_is_replayed_from_its_hint(
 def test_a_kept_pipeline_starts_each_run_without_the_band_of_the_last() -> None:
     """A fleet worker keeps its pipeline from recording to recording: the target band the
     first run ended with must not reach the second's first frame."""
-    from edge.runtime.app import build_pipeline, open_source
+    from edge.runtime.compose import build_pipeline, open_source
 
     cfg = with_overrides(Config(), SMALL)
     src = open_source(cfg, 4)
     pipe = build_pipeline(cfg.stereo, src.size)
-    Runtime(cfg, source=src, frames=4, pipeline=pipe).run(threading.Event())
+    build_runtime(cfg, source=src, frames=4, pipeline=pipe).run(threading.Event())
     src.close()
     assert pipe.band.band is not None  # the first run learnt a band
     second = open_source(cfg, 1)
     try:
-        Runtime(cfg, source=second, frames=1, pipeline=pipe)
+        build_runtime(cfg, source=second, frames=1, pipeline=pipe)
         assert pipe.band.band is None  # as a new pipeline's
     finally:
         second.close()

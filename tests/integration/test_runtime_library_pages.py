@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from edge.core.config import Config, with_overrides
-from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 
 SMALL = {
     "camera.width": 160, "camera.height": 120, "stereo.max_disp": 48,
@@ -45,7 +45,7 @@ def test_after_the_first_frame_llvms_pages_are_not_resident() -> None:
     if resident < 10 * 1024:
         pytest.skip(f"libllvmlite: {resident} KiB private (another process shares its pages)")
     seen: list[int] = []
-    rt = Runtime(with_overrides(Config(), SMALL), frames=4)
+    rt = build_runtime(with_overrides(Config(), SMALL), frames=4)
     rt.on_frame.append(lambda slot: seen.append(_lib_private_kib("libllvmlite")))
     s = rt.run(threading.Event())
     assert s.frames_processed == 4 and not s.faults
@@ -63,4 +63,4 @@ def test_a_workspace_too_small_for_the_frames_is_a_config_error_not_a_traceback(
     over = {**SMALL, "camera.width": 640, "camera.height": 480, "stereo.max_disp": 256,
             "stereo.workspace_mb": 8.0}  # fmt: skip
     with pytest.raises(ConfigError, match=r"stereo: cannot match 640x480 frames: .*workspace"):
-        Runtime(with_overrides(Config(), over), frames=1)
+        build_runtime(with_overrides(Config(), over), frames=1)

@@ -19,7 +19,7 @@ from mavsdk.plugins.camera import Camera  # noqa: E402
 from edge.core.config import Config, with_overrides  # noqa: E402
 from edge.log.reader import open_recording  # noqa: E402
 from edge.log.schemas import DISPARITY, LEFT_IMAGE  # noqa: E402
-from edge.runtime.app import Runtime  # noqa: E402
+from edge.runtime.compose import build_runtime  # noqa: E402
 from edge.runtime.sink import open_sink  # noqa: E402
 
 CAM = 100
@@ -37,7 +37,7 @@ def test_mavsdk_drives_the_runtime(tmp_path: Path) -> None:
          "projector.port": "emulator"},
     )  # fmt: skip
     sink = open_sink(cfg, tmp_path / "veh.mcap")
-    rt = Runtime(cfg, sink=sink)
+    rt = build_runtime(cfg, sink=sink)
     assert not rt.recording.is_set()  # with a vehicle link, commands decide
     stop = threading.Event()
     result: dict[str, Any] = {}
@@ -110,7 +110,7 @@ def test_mavsdk_photos_replay_bit_for_bit(
          "mavlink.index_file": str(tmp_path / "index.json"), "projector.port": ""},
     )  # fmt: skip
     assert cfg.stereo.segment and cfg.stereo.window  # the defaults
-    rt = Runtime(cfg, sink=open_sink(cfg, tmp_path / "veh.mcap"))
+    rt = build_runtime(cfg, sink=open_sink(cfg, tmp_path / "veh.mcap"))
     stop = threading.Event()
     result: dict[str, Any] = {}
     th = threading.Thread(target=lambda: result.update(s=rt.run(stop)), daemon=True)
@@ -168,7 +168,7 @@ def test_flood_and_garbage_do_not_stall_the_runtime(tmp_path: Path) -> None:
          "recorder.directory": str(tmp_path), "mavlink.url": f"udpin:127.0.0.1:{port}",
          "mavlink.index_file": str(tmp_path / "index.json")},
     )  # fmt: skip
-    rt = Runtime(cfg, sink=None)
+    rt = build_runtime(cfg, sink=None)
     stop = threading.Event()
     th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
     th.start()

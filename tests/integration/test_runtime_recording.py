@@ -12,7 +12,7 @@ from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
 from edge.log.recorder import Recorder
 from edge.log.schemas import DISPARITY
-from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 from edge.runtime.pool import FrameSlot
 from edge.runtime.sink import McapSink, open_sink
 
@@ -31,14 +31,14 @@ def test_the_recording_window_is_applied_at_capture_time(tmp_path: Path) -> None
     cfg = _cfg(tmp_path)
     out = tmp_path / "w.mcap"
     sink = open_sink(cfg, out)
-    rt = Runtime(cfg, sink=sink, frames=30)
+    rt = build_runtime(cfg, sink=sink, frames=30)
     rt.set_recording(False, "before the window")
     captured: dict[int, int] = {}
     marks: dict[str, int] = {}
 
     def captured_up_to(seq: int) -> None:  # the queue holds frames captured before the switch
         deadline = time.monotonic() + 30.0
-        while rt._seq <= seq and time.monotonic() < deadline:
+        while rt.capture.seq <= seq and time.monotonic() < deadline:
             time.sleep(0.005)
 
     def on_frame(slot: FrameSlot) -> None:  # compute thread: frames captured long before
@@ -74,7 +74,7 @@ def test_frames_recorded_counts_only_frames_in_the_file(tmp_path: Path) -> None:
             return False
 
     sink = Refusing(Recorder(cfg.recorder, tmp_path, "r"))
-    summary = Runtime(cfg, sink=sink, frames=5).run()
+    summary = build_runtime(cfg, sink=sink, frames=5).run()
     assert summary.frames_processed == 5
     assert summary.frames_recorded == 0
 
@@ -97,7 +97,7 @@ def test_without_a_calibration_no_metric_output_is_made_up(tmp_path: Path) -> No
          "camera.height": 375, "stereo.max_disp": 64},
     )  # fmt: skip
     sink = open_sink(cfg, tmp_path / "u.mcap")
-    rt = Runtime(cfg, sink=sink)
+    rt = build_runtime(cfg, sink=sink)
     assert not rt.calibrated
     assert rt.notices.drain() == [(4, "uncalibrated: disparity only, no ranges")]
     points: list[int] = []
@@ -117,7 +117,7 @@ def test_without_a_calibration_no_metric_output_is_made_up(tmp_path: Path) -> No
 def test_the_simulated_rig_is_calibrated_by_construction(tmp_path: Path) -> None:
     cfg = with_overrides(_cfg(tmp_path), {"camera.width": 160, "camera.height": 120,
                                           "stereo.max_disp": 32})  # fmt: skip
-    rt = Runtime(cfg, frames=3)
+    rt = build_runtime(cfg, frames=3)
     points: list[int] = []
     rt.on_frame.append(lambda slot: points.append(slot.n_points))
     rt.run()
@@ -135,7 +135,7 @@ def test_the_runtime_takes_the_penalty_rule_from_its_config(tmp_path: Path) -> N
         over = {"stereo.penalties": rule, "camera.width": 160, "camera.height": 120,
                 "stereo.max_disp": 32}  # fmt: skip
         cfg = with_overrides(_cfg(tmp_path), over)
-        rt = Runtime(cfg, frames=2)
+        rt = build_runtime(cfg, frames=2)
         assert rt.pipeline.matcher.params == default_params("census", rule)
         out: list[Any] = []
         rt.on_frame.append(lambda slot, out=out: out.append(slot.disparity.copy()))
@@ -205,7 +205,7 @@ def test_a_photo_is_the_first_frame_captured_after_the_command(tmp_path: Path) -
     t0 = 1_800_000_000 * 10**9
     clock = _Clock(t0)
     cam = _Camera((64, 64), clock)
-    rt = Runtime(cfg, source=cam, sink=open_sink(cfg, tmp_path / "p.mcap"), clock_ns=clock)
+    rt = build_runtime(cfg, source=cam, sink=open_sink(cfg, tmp_path / "p.mcap"), clock_ns=clock)
     rt.set_recording(False, "photos only")
     asked = t0 + 10**9
     clock.t_ns = asked

@@ -147,7 +147,7 @@ class StallingSource:
 
 
 def test_stalled_camera_is_a_fault_and_loses_nothing(tmp_path: Path) -> None:
-    from edge.runtime.app import Runtime
+    from edge.runtime.compose import build_runtime
     from edge.runtime.sink import open_sink
 
     cfg = with_overrides(
@@ -156,7 +156,7 @@ def test_stalled_camera_is_a_fault_and_loses_nothing(tmp_path: Path) -> None:
          "camera.width": 160, "camera.height": 120, "runtime.health_period_s": 0.2},
     )  # fmt: skip
     sink = open_sink(cfg, tmp_path / "stall.mcap")
-    rt = Runtime(cfg, source=StallingSource(4), sink=sink)
+    rt = build_runtime(cfg, source=StallingSource(4), sink=sink)
     healths: list[dict] = []
     rt.on_health.append(healths.append)
     summary = rt.run(threading.Event(), duration_s=3.0)

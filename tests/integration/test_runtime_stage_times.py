@@ -10,7 +10,7 @@ from typing import Any
 
 from edge.core.config import Config, with_overrides
 from edge.pipeline import StageTimes
-from edge.runtime.app import Runtime, build_pipeline
+from edge.runtime.compose import build_pipeline, build_runtime
 
 SMALL = {
     "camera.width": 160, "camera.height": 120, "stereo.max_disp": 48,
@@ -30,7 +30,7 @@ def test_a_stage_time_the_pipeline_adds_reaches_the_runtimes_stats() -> None:
     cfg = with_overrides(Config(), SMALL)
     pipe = build_pipeline(cfg.stereo, (cfg.camera.height, cfg.camera.width))
     pipe.timings = _LevelTimes()
-    rt = Runtime(cfg, frames=3, pipeline=pipe)
+    rt = build_runtime(cfg, frames=3, pipeline=pipe)
     stats: list[dict[str, Any]] = []
     rt.on_frame.append(lambda slot: stats.append(dict(slot.stats["timings_ms"])))
     s = rt.run(threading.Event())

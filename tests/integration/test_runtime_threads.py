@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from edge.core.config import Config, with_overrides
-from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 from edge.runtime.sink import open_sink
 
 
@@ -28,7 +28,7 @@ def _cfg(tmp_path: Path, **extra: Any) -> Config:
 def test_health_read_hard_against_a_running_pipeline(tmp_path: Path) -> None:
     cfg = _cfg(tmp_path)
     sink = open_sink(cfg, tmp_path / "s.mcap")
-    rt = Runtime(cfg, sink=sink, frames=400)
+    rt = build_runtime(cfg, sink=sink, frames=400)
     errors: list[BaseException] = []
     done = threading.Event()
     reads = 0

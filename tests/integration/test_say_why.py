@@ -32,7 +32,7 @@ from mavlink_kit import FakeAutopilot, connect, free_udp_port, poll
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
 from edge.log.schemas import HEALTH, TOPICS, VEHICLE_STATE
-from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 from edge.runtime.sink import open_sink
 
 S = 1_000_000_000
@@ -76,7 +76,7 @@ def test_the_runtime_says_why(tmp_path: Path, caplog: pytest.LogCaptureFixture) 
          "mavlink.capture.mode": "auto", "projector.port": ""},
     )  # fmt: skip
     # the defaults: window 1-300 m (0.3 m hysteresis), surfaced above 0.5 m
-    rt = Runtime(cfg, sink=open_sink(cfg, tmp_path / "why.mcap"))
+    rt = build_runtime(cfg, sink=open_sink(cfg, tmp_path / "why.mcap"))
     caplog.set_level(logging.INFO, logger="edge.runtime")
     stop = threading.Event()
     result: dict[str, Any] = {}

@@ -17,7 +17,7 @@ from edge.core.config import Config, TextureConfig, with_overrides
 from edge.infer.texture import open_texture
 from edge.log.reader import open_recording
 from edge.log.schemas import LEFT_RESTORED
-from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 from edge.runtime.sink import open_sink
 
 H, W = 120, 160
@@ -40,7 +40,9 @@ def _record(tmp_path: Path) -> str:
          "camera.width": W, "camera.height": H, "projector.port": ""},
     )  # fmt: skip
     sink = open_sink(cfg, tmp_path / "run.mcap")
-    summary = Runtime(cfg, source=FilesSource(tmp_path / "pairs", (H, W), rig=RIG), sink=sink).run()
+    summary = build_runtime(
+        cfg, source=FilesSource(tmp_path / "pairs", (H, W), rig=RIG), sink=sink
+    ).run()
     assert summary.frames_recorded == 2
     return summary.files[0]
 

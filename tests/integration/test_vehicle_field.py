@@ -25,7 +25,7 @@ from mavlink_kit import FakeAutopilot, free_udp_port, poll  # noqa: E402
 from mavsdk.plugins.camera import Camera  # noqa: E402
 
 from edge.core.config import Config, with_overrides  # noqa: E402
-from edge.runtime.app import Runtime  # noqa: E402
+from edge.runtime.compose import build_runtime  # noqa: E402
 from edge.runtime.sink import open_sink  # noqa: E402
 
 CAM = 100
@@ -125,7 +125,7 @@ def test_every_ack_within_half_a_second_with_the_projector_line_dead(tmp_path: P
          "projector.port": os.ttyname(slave)},
     )  # fmt: skip
     sink = open_sink(cfg, tmp_path / "dead.mcap")
-    rt = Runtime(cfg, sink=sink)
+    rt = build_runtime(cfg, sink=sink)
     stop = threading.Event()
     th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
     th.start()
@@ -185,7 +185,7 @@ def test_on_a_full_disk_no_photo_is_reported_and_nothing_recorded_is_lost(
              "mavlink.capture.low_disk_mib": 0.0},
         )  # fmt: skip
         sink = open_sink(cfg, disk / "full.mcap")
-        rt = Runtime(cfg, sink=sink)
+        rt = build_runtime(cfg, sink=sink)
         stop = threading.Event()
         result: dict[str, Any] = {}
         th = threading.Thread(target=lambda: result.update(s=rt.run(stop)), daemon=True)
@@ -198,7 +198,7 @@ def test_on_a_full_disk_no_photo_is_reported_and_nothing_recorded_is_lost(
                 poll(lambda: gcs.captures, 30, "first photo")
                 assert gcs.captures[0].is_success and gcs.captures[0].index == 0
                 gcs.camera.start_video(CAM)
-                poll(lambda: rt._sink_status.get("state", "recording") != "recording", 120,
+                poll(lambda: rt.record.sink_status.get("state", "recording") != "recording", 120,
                      "the disk to fill")  # fmt: skip
                 processed_at_stop = rt.summary.frames_processed
                 assert "recorder" in rt.last_health.get("faults", {}) or poll(
@@ -248,7 +248,7 @@ def test_recording_stops_within_3s_of_a_silent_autopilot(tmp_path: Path, transpo
          "mavlink.url": ours, "mavlink.index_file": str(tmp_path / "index.json"),
          "mavlink.capture.mode": "auto", "projector.port": ""},
     )  # fmt: skip
-    rt = Runtime(cfg, sink=open_sink(cfg, tmp_path / "ap.mcap"))
+    rt = build_runtime(cfg, sink=open_sink(cfg, tmp_path / "ap.mcap"))
     stop = threading.Event()
     th = threading.Thread(target=rt.run, args=(stop,), daemon=True)
     changes: list[tuple[int, bool]] = []

@@ -23,6 +23,7 @@ from edge.camera import FrameInfo, PinholeRig
 from edge.camera.sources import SimSource
 from edge.core.config import Config, with_overrides
 from edge.runtime.app import Runtime
+from edge.runtime.compose import build_runtime
 from edge.runtime.pool import FrameSlot
 
 WATCHDOG_S = 3.0
@@ -112,7 +113,7 @@ def _start(rt: Runtime) -> tuple[threading.Event, threading.Thread, list[BaseExc
 def test_ready_after_first_frame_status_pings_and_a_stalled_compute_stops_them(
     tmp_path: Path, manager: Manager
 ) -> None:
-    rt = Runtime(_cfg(tmp_path))
+    rt = build_runtime(_cfg(tmp_path))
     first_done: list[float] = []
     stall, stalled_at, release = threading.Event(), [], threading.Event()
 
@@ -191,7 +192,7 @@ def test_a_camera_that_goes_silent_does_not_stop_the_pings(
     tmp_path: Path, manager: Manager
 ) -> None:
     src = GoesSilent((64, 64))
-    rt = Runtime(_cfg(tmp_path), source=src)
+    rt = build_runtime(_cfg(tmp_path), source=src)
     stop, thread, errors = _start(rt)
     try:
         manager.wait("READY=1", lambda: manager.times("READY=1"), 120)
@@ -211,5 +212,5 @@ def test_a_camera_that_goes_silent_does_not_stop_the_pings(
 def test_no_notify_socket_no_messages(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("NOTIFY_SOCKET", raising=False)
     cfg = with_overrides(_cfg(tmp_path), {"camera.sim.realtime": False})
-    summary = Runtime(cfg, frames=3).run()
+    summary = build_runtime(cfg, frames=3).run()
     assert summary.frames_processed == 3  # and no socket was opened (filterwarnings = error)
