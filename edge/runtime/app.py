@@ -28,8 +28,7 @@ faults, state       (lock)       ``fault()`` and ``set_state()`` from any thread
 switch, photo desk  (own lock)   edge.runtime.channels; the side loops see only these, the
 notices, health                  ``SideReport`` (publish, fault) and the health board
 json_topics         (deque)      append / popleft are atomic; the record thread drains it
-on_record, on_json  record       taps called in the record thread (edge.live copies into its
-                                 own mailbox: a pointer swap under its lock, never a wait)
+on_record, on_json  record       taps in the record thread; they never wait (edge.live's mailbox)
 _stamps             each loop    one key per loop, written only by that loop; ``progress()``
                                  copies them (edge.runtime.notify, the watchdog)
 ==================  ===========  ============================================================
@@ -62,8 +61,9 @@ from edge.runtime.record import FrameSink, RecordLoop
 from edge.runtime.summary import RunSummary
 
 if TYPE_CHECKING:
+    from edge.control.projector import ProjectorLoop
     from edge.pipeline import StereoPipeline
-    from edge.runtime.side import ProjectorLoop, VehicleLink
+    from edge.runtime.side import VehicleLink
 
 log = logging.getLogger("edge.runtime")
 

@@ -11,8 +11,8 @@ What is built here, from the config's sections:
   :func:`warm_kernels`), or a kept one (a fleet worker's) checked against the source;
 - the :class:`~edge.runtime.app.Runtime` (its threads and their supervision; the compute
   stage, edge.runtime.compute, builds ``[calibration]``, ``[texture]`` and ``[points]``);
-- the side loops (``[projector]``, ``[mavlink]``: edge.runtime.side), which see only the
-  runtime's channels and its report;
+- the side loops (``[projector]``: edge.control.projector, ``[mavlink]``: edge.runtime.side),
+  which see only the runtime's channels and its report;
 - the sink (``[recorder]``: edge.runtime.sink.open_sink) and the live view's taps
   (``[live]``: :func:`attach_live`), in :func:`open_run`.
 
@@ -169,7 +169,7 @@ def _side_loops(rt: Runtime, cfg: Config) -> None:
     H, W = rt.source.size
     report = rt.report
     if cfg.projector.port:
-        from edge.runtime.side import ProjectorLoop
+        from edge.control.projector import ProjectorLoop
 
         pc = cfg.projector
         try:

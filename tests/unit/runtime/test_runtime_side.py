@@ -12,8 +12,9 @@ from typing import Any
 
 import pytest
 
+from edge.control.projector import ProjectorLoop
 from edge.runtime.channels import HealthBoard, NoticeBoard, PhotoDesk, RecordingSwitch
-from edge.runtime.side import ProjectorLoop, RuntimeBackend, link_health
+from edge.runtime.side import RuntimeBackend, link_health
 
 
 class Report:
