@@ -35,7 +35,7 @@ import numpy as np
 from bench._common import RESULTS, load_average, machine
 from edge.core.config import Config, with_overrides
 from edge.pipeline import workspace_for
-from edge.runtime.app import build_pipeline
+from edge.runtime.compose import build_pipeline
 from edge.stereo import StereoMatcher, census_transform
 from edge.stereo.census import CENSUS_BLOCKS
 from edge.stereo.ranges import fit_ranges

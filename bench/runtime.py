@@ -42,10 +42,9 @@ import numpy as np
 
 from bench._common import RESULTS, load_average, machine
 from edge.core.config import Config, StereoConfig, with_overrides
-from edge.runtime.app import Runtime
+from edge.runtime.compose import open_run
 from edge.runtime.health import rss_mb
 from edge.runtime.pool import FrameSlot
-from edge.runtime.sink import open_sink
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -66,13 +65,14 @@ def measure(args: argparse.Namespace) -> dict:
     }
     if args.model:
         over["stereo.model"] = args.model
-    from edge.commands.runtime import _overrides
+    from edge.core.overrides import parse_overrides
 
-    over |= _overrides(args.set)  # as the CLI's --set (e.g. stereo.workspace_mb=800)
+    over |= parse_overrides(args.set)  # as the CLI's --set (e.g. stereo.workspace_mb=800)
     cfg = with_overrides(Config(), over)
     tmp = Path(tempfile.mkdtemp(prefix="auv-edge-bench-"))
-    sink = open_sink(cfg, tmp / "bench.mcap")
-    rt = Runtime(cfg, sink=sink, frames=args.frames)
+    run = open_run(cfg, output=tmp / "bench.mcap", frames=args.frames, live=False)
+    rt, sink = run.runtime, run.sink
+    assert sink is not None
     marks: dict[int, float] = {}
     times: list[float] = []
     windows: dict[str, int] = {}
@@ -98,11 +98,11 @@ def measure(args: argparse.Namespace) -> dict:
     # every stage the runtime timed: its own, then each field of the pipeline's StageTimes
     # (per level with coarse-to-fine) in their order, whatever fields it has
     order = ["rectify", *(f.name for f in fields(rt.pipeline.timings)), "points", "total"]
-    order += [k for k in rt._lat if k not in order]
+    order += [k for k in rt.frame.lat if k not in order]
     lat = {
         k: round(1e3 * statistics.median(list(v)[10:] or list(v)), 1)
         for k in order
-        if (v := rt._lat.get(k))
+        if (v := rt.frame.lat.get(k))
     }
     st = sink.status()
     cv_s = statistics.median(cv_times) if cv_times else 0.0

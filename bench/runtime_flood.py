@@ -31,8 +31,7 @@ from typing import Any
 
 from bench._common import RESULTS, load_average, machine
 from edge.core.config import Config, with_overrides
-from edge.runtime.app import Runtime
-from edge.runtime.sink import open_sink
+from edge.runtime.compose import open_run
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -60,8 +59,7 @@ def one_run(
             "mavlink.index_file": str(tmp / "index.json"),
         },
     )
-    sink = open_sink(cfg, tmp / f"flood{port}.mcap")
-    rt = Runtime(cfg, sink=sink)
+    rt = open_run(cfg, output=tmp / f"flood{port}.mcap", live=False).runtime
     rt.set_recording(True, "bench")
     times: list[float] = []
     rt.on_frame.append(lambda _slot: times.append(time.monotonic()))

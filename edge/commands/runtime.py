@@ -39,29 +39,8 @@ from typing import Any
 
 from edge.core.config import Config, load_config, to_dict, with_overrides
 from edge.core.errors import ConfigError
+from edge.core.overrides import parse_overrides
 from edge.runtime.replay import OFFLINE
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
-
-
-def _value(text: str) -> Any:
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def _overrides(items: list[str]) -> dict[str, Any]:
-    out = {}
-    for item in items:
-        key, sep, val = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(item, "--set takes KEY=VALUE (e.g. stereo.cost=census)")
-        out[key.strip()] = _value(val.strip())
-    return out
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -236,51 +215,26 @@ def _build_and_run(
     source: Any = None,
     on_frame: Any = None,
 ) -> tuple[Any, Any]:
-    from edge.runtime.app import Runtime
+    from edge.runtime.compose import open_run
 
     stop = threading.Event()
     with _signals(stop) as running:
-        sink = rt = None
-        try:
-            if record:
-                from edge.runtime.sink import open_sink
-
-                sink = open_sink(cfg, output)
-            rt = Runtime(cfg, source=source, sink=sink, frames=frames)
-            live = None
-            if cfg.live.enabled:
-                from edge.commands.live import attach
-
-                live = attach(rt, cfg)
-        except BaseException:  # rt.run() closes what it started; before it, close here
-            if sink is not None:
-                sink.remove_if_empty()  # a failed start leaves no file (the retry's name)
-            src = rt.source if rt is not None else source
-            if src is not None:
-                src.close()
-            raise
+        built = open_run(cfg, output=output, record=record, source=source, frames=frames)
+        rt = built.runtime
         if on_frame is not None:
             rt.on_frame.append(on_frame)
         running()
         progress = _Progress(frames, duration, args.quiet)
         try:
-            summary = rt.run(stop, duration_s=duration, progress=progress)
-        except BaseException:
-            # failed before its first frame (the source's first read, a port): no file, so
-            # the retry can use the same -o; a run that captured frames keeps its recording
-            if sink is not None and rt.summary.frames_captured == 0:
-                sink.remove_if_empty()
-            raise
-        finally:  # run() closes everything it started, also when starting fails
+            summary = built.run(stop, duration_s=duration, progress=progress)
+        finally:
             progress.done()
-            if live is not None:
-                live.close()
     return rt, summary
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
-    over = _overrides(args.set)
+    over = parse_overrides(args.set)
     if args.source:
         over["camera.source"] = args.source
     if args.path:
@@ -305,7 +259,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from edge.camera.mcap_source import McapSource
     from edge.runtime.replay import DisparityCheck, replay_config
 
-    user = _overrides(args.set)
+    user = parse_overrides(args.set)
     if args.texture:
         user["texture.enabled"] = True
     src = McapSource(args.input)
