@@ -29,7 +29,6 @@ import argparse
 import contextlib
 import json
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator

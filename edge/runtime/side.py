@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from edge.control.backend import HEALTH_KEYS, PhotoResult
-from edge.core.config import MavlinkConfig
 from edge.control.report import SideReport
+from edge.core.config import MavlinkConfig
 from edge.runtime.channels import (
     HealthBoard,
     NoticeBoard,
