@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from fakeclock import FakeClock
 
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
@@ -145,16 +146,6 @@ def test_the_runtime_takes_the_penalty_rule_from_its_config(tmp_path: Path) -> N
     assert not np.array_equal(maps["uniform"], maps["guided"], equal_nan=True)
 
 
-class _Clock:
-    """The runtime's clock, set by the test (Unix ns)."""
-
-    def __init__(self, t_ns: int) -> None:
-        self.t_ns = t_ns
-
-    def __call__(self) -> int:
-        return self.t_ns
-
-
 class _Camera:
     """A live camera driven by the test: each frame comes with its capture stamp, and the
     runtime's clock reads its arrival time once it is delivered (a frame that waited in a
@@ -162,7 +153,7 @@ class _Camera:
 
     name, live, calibrated = "scripted", True, False
 
-    def __init__(self, size: tuple[int, int], clock: _Clock) -> None:
+    def __init__(self, size: tuple[int, int], clock: FakeClock) -> None:
         import queue
 
         from edge.camera import PinholeRig
@@ -203,7 +194,7 @@ def test_a_photo_is_the_first_frame_captured_after_the_command(tmp_path: Path) -
     injected clock: no race with the wall clock)."""
     cfg = _cfg(tmp_path)
     t0 = 1_800_000_000 * 10**9
-    clock = _Clock(t0)
+    clock = FakeClock(t0)  # the runtime's clock (Unix ns)
     cam = _Camera((64, 64), clock)
     rt = Runtime(cfg, source=cam, sink=open_sink(cfg, tmp_path / "p.mcap"), clock_ns=clock)
     rt.set_recording(False, "photos only")

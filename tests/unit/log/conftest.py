@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from log_fixtures import FakeClock, FrameFactory, synthetic_frame
+from fakeclock import FakeClock
+from log_fixtures import FrameFactory, synthetic_frame
 
 
 @pytest.fixture

@@ -1,4 +1,6 @@
-"""Helpers for the edge.log tests: synthetic frames (arrays built here) and a settable clock.
+"""Helpers for the edge.log tests: synthetic frames (arrays built here) and a small tmpfs.
+
+The settable clock is the suite's one ``FakeClock`` (tests/fakeclock.py).
 
 A uniquely named module (not ``conftest``) so tests import it without clashing with the
 conftest.py files of other test folders.
@@ -18,19 +20,6 @@ import pytest
 from edge.log.records import CalibrationRecord, FrameRecord, TransformRecord
 
 K = np.array([[100.0, 0.0, 32.0], [0.0, 100.0, 24.0], [0.0, 0.0, 1.0]])
-
-
-class FakeClock:
-    """A clock in ns that only moves when told to."""
-
-    def __init__(self, t_ns: int = 0) -> None:
-        self.t_ns = t_ns
-
-    def __call__(self) -> int:
-        return self.t_ns
-
-    def advance(self, seconds: float) -> None:
-        self.t_ns += round(seconds * 1e9)
 
 
 FrameFactory = Callable[..., FrameRecord]

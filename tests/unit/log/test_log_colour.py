@@ -9,10 +9,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from fakeclock import FakeClock
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-from log_fixtures import FakeClock, FrameFactory
+from log_fixtures import FrameFactory
 
 from edge.camera.mcap_source import McapSource
 from edge.core.config import RecorderConfig

@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from log_fixtures import FakeClock, FrameFactory
+from fakeclock import FakeClock
+from log_fixtures import FrameFactory
 
 from edge import cli
 from edge.core.config import RecorderConfig

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from log_fixtures import FakeClock, FrameFactory
+from fakeclock import FakeClock
+from log_fixtures import FrameFactory
 
 from edge.core.config import RecorderConfig
 from edge.log import schemas

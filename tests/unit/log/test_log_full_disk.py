@@ -12,7 +12,8 @@ import errno
 from pathlib import Path
 
 import pytest
-from log_fixtures import FakeClock, FrameFactory, small_tmpfs
+from fakeclock import FakeClock
+from log_fixtures import FrameFactory, small_tmpfs
 
 from edge import cli
 from edge.core.config import RecorderConfig

@@ -7,7 +7,8 @@ import dataclasses
 from pathlib import Path
 
 import pytest
-from log_fixtures import FakeClock, FrameFactory
+from fakeclock import FakeClock
+from log_fixtures import FrameFactory
 
 from edge.camera.mcap_source import McapSource
 from edge.core.config import RecorderConfig

@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from log_fixtures import FakeClock, FrameFactory
+from fakeclock import FakeClock
+from log_fixtures import FrameFactory
 
 from edge.core.config import RecorderConfig
 from edge.core.errors import TruncatedRecordingError

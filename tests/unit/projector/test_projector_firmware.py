@@ -3,17 +3,10 @@
 from __future__ import annotations
 
 import pytest
+from fakeclock import FakeClock
 
 from firmware_interface.projector import codec
 from firmware_interface.projector.firmware import Firmware, FirmwareConfig
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 def _ask(fw: Firmware, msg: codec.Message, seq: int) -> list[codec.Message]:
@@ -22,14 +15,14 @@ def _ask(fw: Firmware, msg: codec.Message, seq: int) -> list[codec.Message]:
 
 @pytest.fixture
 def fw() -> tuple[Firmware, FakeClock]:
-    clock = FakeClock()
-    f = Firmware(clock=clock, seed=3)
+    clock = FakeClock.at(100.0)
+    f = Firmware(clock=clock.seconds, seed=3)
     assert isinstance(_ask(f, codec.Hello(1, 1, 1000), 1)[0], codec.Version)
     return f, clock
 
 
 def test_not_ready_before_hello_and_version_mismatch() -> None:
-    f = Firmware(FirmwareConfig(protocols=(2, 3)), clock=FakeClock(), seed=1)
+    f = Firmware(FirmwareConfig(protocols=(2, 3)), clock=FakeClock.at(100.0).seconds, seed=1)
     assert _ask(f, codec.GetStatus(), 1) == [codec.Nack(0x03, codec.NackCode.NOT_READY, 0)]
     assert _ask(f, codec.Hello(1, 1), 2) == [codec.Nack(0x01, codec.NackCode.BAD_VERSION, 0x0203)]
     v = _ask(f, codec.Hello(1, 5), 3)[0]
@@ -70,18 +63,18 @@ def test_bad_frame_gets_rx_error(fw) -> None:
 def test_watchdog_turns_output_off_after_keepalive_time(fw) -> None:
     f, clock = fw
     _ask(f, codec.SetOutput(True, 100.0, 0), 2)
-    clock.t += 0.9
+    clock.advance(0.9)
     f.tick()
     assert f.snapshot().output_on
     _ask(f, codec.Keepalive(), 3)  # feeds the watchdog
-    clock.t += 0.9
+    clock.advance(0.9)
     f.tick()
     assert f.snapshot().output_on
-    clock.t += 0.2  # 1.1 s of silence > 1.0 s keepalive
+    clock.advance(0.2)  # 1.1 s of silence > 1.0 s keepalive
     f.tick()
     snap = f.snapshot()
     assert not snap.output_on and "WATCHDOG" in snap.faults and snap.watchdog_trips == 1
-    assert snap.last_off_s == pytest.approx(clock.t)
+    assert snap.last_off_s == pytest.approx(clock.seconds())
 
 
 def test_over_temperature_derates_then_cuts_off_and_latches(fw) -> None:
@@ -117,9 +110,9 @@ def test_thermal_model_heats_toward_steady_state(fw) -> None:
     f, clock = fw
     _ask(f, codec.SetOutput(True, 100.0, 0), 2)
     for _ in range(30):  # 30 s at full power, keepalives every 0.5 s
-        clock.t += 0.5
+        clock.advance(0.5)
         _ask(f, codec.Keepalive(), 3 + _)
-        clock.t += 0.5
+        clock.advance(0.5)
         _ask(f, codec.Keepalive(), 100 + _)
     t = f.snapshot().led_temp_c
     assert 20.0 + 45.0 * 0.5 < t < 65.0  # one time constant: ~63 % of the 45 degC rise

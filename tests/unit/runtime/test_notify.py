@@ -9,26 +9,19 @@ import socket
 from pathlib import Path
 
 import pytest
+from fakeclock import FakeClock
 
 from edge.runtime.notify import Progress, ServiceNotifier
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-def _notifier(snap: list[Progress], clock: Clock, watchdog_s: float | None = 4.0):
+def _notifier(snap: list[Progress], clock: FakeClock, watchdog_s: float | None = 4.0):
     sent: list[str] = []
-    n = ServiceNotifier(lambda: snap[0], sent.append, watchdog_s=watchdog_s, clock=clock)
+    n = ServiceNotifier(lambda: snap[0], sent.append, watchdog_s=watchdog_s, clock=clock.seconds)
     return n, sent
 
 
 def test_ready_once_after_the_first_frame_then_pings_while_all_loops_progress() -> None:
-    clock = Clock()
+    clock = FakeClock.at(100.0)
     fresh = dict.fromkeys(("capture", "compute", "record"), 100.0)
     snap = [Progress(fresh, 0)]
     n, sent = _notifier(snap, clock)
@@ -37,24 +30,24 @@ def test_ready_once_after_the_first_frame_then_pings_while_all_loops_progress() 
     assert not d.ready and not d.ping
     assert sent[-1] == "STATUS=starting: waiting for the first frame"
     snap[0] = Progress(fresh, 1)
-    clock.t = 101.0
+    clock.set(101.0)
     assert n.step().ready and sent[-1].split("\n")[0] == "READY=1"
     assert sent[-1].endswith("WATCHDOG=1")
     snap[0] = Progress(fresh, 11)
-    clock.t = 103.0
+    clock.set(103.0)
     d = n.step()
     assert not d.ready and d.ping  # READY only once
     assert "STATUS=running: 3.67 frames/s, 11 frames" in sent[-1]  # 11 frames in 3 s
 
 
 def test_a_stale_loop_stops_the_pings_and_an_ended_one_never_does() -> None:
-    clock = Clock()
+    clock = FakeClock.at(100.0)
     stamps = {"capture": 100.0, "compute": 100.0, "record": 100.0}
     snap = [Progress(stamps, 5)]
     n, sent = _notifier(snap, clock)
-    clock.t = 104.0  # exactly the interval: still fresh
+    clock.set(104.0)  # exactly the interval: still fresh
     assert n.step().ping
-    clock.t = 104.5
+    clock.set(104.5)
     d = n.step()
     assert not d.ping and d.stale == ["capture", "compute", "record"]
     assert "WATCHDOG=1" not in sent[-1]
@@ -66,7 +59,7 @@ def test_a_stale_loop_stops_the_pings_and_an_ended_one_never_does() -> None:
 
 
 def test_without_a_watchdog_only_ready_and_status() -> None:
-    clock = Clock()
+    clock = FakeClock.at(100.0)
     snap = [Progress({"capture": 0.0, "compute": 0.0, "record": 0.0}, 1)]
     n, sent = _notifier(snap, clock, watchdog_s=None)
     assert n.period_s == 1.0

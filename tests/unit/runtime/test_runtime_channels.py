@@ -4,15 +4,9 @@ from __future__ import annotations
 
 import threading
 
+from fakeclock import FakeClock
+
 from edge.runtime.channels import NoticeBoard, PhotoDesk, RecordingSwitch
-
-
-class FakeClock:
-    def __init__(self, t: int = 1_000) -> None:
-        self.t = t
-
-    def __call__(self) -> int:
-        return self.t
 
 
 def test_switch_answers_by_capture_time() -> None:
@@ -20,10 +14,10 @@ def test_switch_answers_by_capture_time() -> None:
     seen: list[bool] = []
     sw = RecordingSwitch(False, clock, on_change=seen.append)
     assert not sw.at(50) and not sw.is_set()
-    clock.t = 200
+    clock.t_ns = 200
     assert sw.set(True, "depth window")
     assert not sw.set(True, "again")  # no change, no listener call
-    clock.t = 300
+    clock.t_ns = 300
     assert sw.set(False, "surfaced")
     assert [sw.at(t) for t in (150, 199, 200, 250, 299, 300, 400)] == [
         False, False, True, True, True, False, False,
@@ -36,7 +30,7 @@ def test_switch_history_is_bounded_and_keeps_the_state_of_old_frames() -> None:
     clock = FakeClock(0)
     sw = RecordingSwitch(True, clock, history=4)
     for i in range(1, 11):  # 10 changes, 4 kept
-        clock.t = i * 10
+        clock.t_ns = i * 10
         sw.set(i % 2 == 0, "toggle")
     assert len(sw._since) == 4
     assert sw.at(100) is True and sw.at(95) is False
@@ -57,9 +51,9 @@ def test_photo_desk_expires_requests_no_frame_served() -> None:
     clock = FakeClock(0)
     desk = PhotoDesk(clock, timeout_s=1.0)
     desk.request(1)
-    clock.t = 500_000_000
+    clock.t_ns = 500_000_000
     desk.request(2)
-    clock.t = 1_200_000_000
+    clock.t_ns = 1_200_000_000
     desk.expire()
     res = desk.poll()
     assert [(r.token, r.ok, r.reason) for r in res] == [(1, False, "no frame")]
