@@ -183,7 +183,7 @@ from importlib.metadata import PackageNotFoundError, distribution, distributions
 
 from packaging.requirements import Requirement
 
-names = {"pytest"}
+names = {"pytest", "pytest-timeout"}  # pyproject.toml's pytest options need both
 todo = [r for r in requires("auv-edge") or [] if "extra ==" not in r]
 seen: set[str] = set()
 
@@ -219,7 +219,7 @@ if [ "$(cat "$ROOT/opt/check/installed.stamp" 2>/dev/null)" != "$stamp" ]; then
     /opt/auv-edge/.venv/bin/pip install -q --upgrade pip
     /opt/auv-edge/.venv/bin/pip install -q --only-binary=:all: -c /opt/check/pins.txt \
       --force-reinstall --no-deps /opt/check/$WHEEL
-    /opt/auv-edge/.venv/bin/pip install -q --only-binary=:all: -c /opt/check/pins.txt /opt/check/$WHEEL pytest"
+    /opt/auv-edge/.venv/bin/pip install -q --only-binary=:all: -c /opt/check/pins.txt /opt/check/$WHEEL pytest pytest-timeout"
   echo "$stamp" > "$ROOT/opt/check/installed.stamp"
 fi
 say "installed in the rootfs: $WHEEL with $(in_root "pip list --format=freeze 2>/dev/null" \
@@ -381,13 +381,14 @@ fi
 # Left out: a throughput bound, not a result. 5,000 MAVLink messages/s for 2 s through
 # pymavlink's Python framer is more than one emulated core reads (the kernel drops the rest,
 # 27 % were framed in one run, the photo's ACK late in another); the same flood at 500/s runs
-# below instead, with the test's own assertions.
+# below instead, with the test's own assertions. --timeout: pyproject.toml's 900 s per test is
+# for a native machine; emulated, Numba's first compile alone can take longer.
 SLOW="tests/unit/mavlink/test_vehicle_link_loop.py::test_step_keeps_up_with_a_flood_and_counts_drops"
 pids=()
 for t in $TESTS; do
   name="$(echo "$t" | tr / _)"
   in_root "cd /opt/check && python -m pytest $t -v -p no:cacheprovider -rs --deselect $SLOW \
-    --junitxml=/opt/check/junit-$name.xml" > "$WORK/pytest-$name.log" 2>&1 &
+    --timeout=3600 --junitxml=/opt/check/junit-$name.xml" > "$WORK/pytest-$name.log" 2>&1 &
   pids+=($!)
 done
 i=0
