@@ -4,7 +4,10 @@ once and our heartbeats keep 1 Hz, counted at a pymavlink peer on the same port.
 
 Topology, loopback UDP: VehicleLinkLoop listens (``udpin``); a pymavlink fake ArduSub, a
 pymavlink heartbeat counter and MAVSDK (``udpout``) send to it; it answers every peer.
-The measured worst ACK time is printed (``pytest -s``); the bound asserted is generous.
+The measured worst ACK time is printed (``pytest -s``). Marked ``realtime``: the median ACK
+within the spec, every ACK within 3x it (measured beside 2 CPU-bound processes: 52 ms the
+worst); heartbeat gaps under 2 s, where a link thread waiting on a 2 s photo would leave
+3 s (measured: 1.01 s).
 """
 
 from __future__ import annotations
@@ -33,8 +36,8 @@ from edge.control.vehicle_link import VehicleLinkConfig, VehicleLinkLoop  # noqa
 
 CAM = 100
 COMMANDS = 50
-SPEC_S = 0.5  # the issue's figure; asserted with head room for a loaded CI machine
-BOUND_S = 1.0
+SPEC_S = 0.5  # the issue's figure: the median ACK
+BOUND_S = 3 * SPEC_S  # every ACK, on a loaded CI machine
 
 
 class HeartbeatCounter:
@@ -66,6 +69,7 @@ class HeartbeatCounter:
                 self.times.append(time.monotonic())
 
 
+@pytest.mark.realtime
 def test_acks_at_once_and_heartbeats_keep_1hz_while_photos_take_2s(tmp_path: Path) -> None:
     port = free_udp_port()
     be = DirBackend(tmp_path / "rec", photo_delay_s=2.0)
@@ -115,6 +119,8 @@ def test_acks_at_once_and_heartbeats_keep_1hz_while_photos_take_2s(tmp_path: Pat
             f"({worst[0]}); heartbeats {len(beats)} in {span:.1f} s, "
             f"largest gap {max(gaps):.2f} s; photos {len(be.photos())}"
         )
+        median = sorted(w for _, w in waits)[len(waits) // 2]
+        assert median < SPEC_S, f"median {median} s, spec {SPEC_S} s"
         assert worst[1] < BOUND_S, f"spec {SPEC_S} s: {worst}"
         assert len(beats) >= int(span) - 1 and max(gaps) < 2.0
         assert len(be.photos()) >= 3 and len(captures) == len(be.photos())

@@ -48,6 +48,7 @@ def busy_cores() -> Iterator[None]:
             p.wait()
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("autopilot", [False, True], ids=["no-autopilot", "autopilot"])
 def test_mavsdk_photos_on_the_default_path_under_load(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, busy_cores: None, autopilot: bool

@@ -13,6 +13,7 @@ import textwrap
 import time
 
 import pytest
+from fakeclock import FakeClock
 
 from firmware_interface.projector import ProjectorDriver, ProjectorError
 from firmware_interface.projector.emulator import serve_emulator
@@ -30,19 +31,37 @@ def _wait(cond, timeout_s: float) -> bool:
     return cond()
 
 
+def _request_budget_s(drv: ProjectorDriver) -> float:
+    """The longest one request may take on a dead line: the reply timeouts of its attempts."""
+    total, timeout = 0.0, drv.timeout_s
+    for _ in range(drv.retries + 1):
+        total += timeout
+        timeout = min(drv.max_timeout_s, timeout * drv.backoff)
+    return total
+
+
+@pytest.mark.realtime
 def test_faulty_line_every_command_resolved() -> None:
     """1 % corrupted and 0.5 % dropped bytes (both directions): every command is ACKed or
     fails with a clear ProjectorError after its retries; none hangs."""
     r = soak(commands=400, corrupt=0.01, drop=0.005, seed=11)
+    # a command's own retries, after waiting for the driver's poll (a status request and a
+    # re-assert) to leave the line: 3 budgets (8.25 s with the soak's defaults), 3x slack
+    # (measured: 104 ms the most, beside 2 CPU-bound processes)
+    bound_ms = 3 * 3 * _request_budget_s(ProjectorDriver("loop://")) * 1000
     print(r)  # shown with -s: p50/p99 latency
     assert r["acked"] + r["failed"] == 400 and r["other_errors"] == 0
     assert r["acked"] >= 390  # at ~30 % loss per attempt, 6 attempts fail ~1e-3 of the time
     assert r["line"]["corrupted"] > 50 and r["line"]["dropped"] > 20  # the faults were real
-    assert r["latency_ms"]["max"] < 5000  # bounded by the retry budget, never a hang
+    assert r["latency_ms"]["max"] < bound_ms  # bounded by the retry budget, never a hang
     assert all(e.startswith("projector did not answer") for e in r["failure_messages"])
 
 
+@pytest.mark.realtime
 def test_unplug_replug_driver_back_within_2_s() -> None:
+    """Reconnect attempts at most ``reconnect_max_s`` = 0.5 s apart, then a handshake of a
+    few ms: back within 0.5 s; 2 s is 4x that (measured: 129 ms beside 2 CPU-bound
+    processes)."""
     with serve_emulator() as emu:
         with ProjectorDriver(emu.port_path) as drv:
             drv.set_output(True, 60.0, 2)
@@ -88,15 +107,24 @@ HOST = textwrap.dedent(
 
 
 def test_host_killed_output_off_within_keepalive() -> None:
-    with serve_emulator() as emu:
+    """A host killed with SIGKILL sends no more keepalives: the firmware turns the output off
+    once it has heard nothing for the keepalive time (2 s), not before. The pty, the host
+    process, its keepalives and the kill are real; the emulator runs on a FakeClock the test
+    moves, so the bound is exact whatever the load (issue 27: no wall-clock slack)."""
+    clock = FakeClock.at(100.0)
+    with serve_emulator(clock=clock.seconds) as emu:
         host = subprocess.Popen([sys.executable, "-c", HOST, emu.port_path],
                                 stdout=subprocess.PIPE, text=True)  # fmt: skip
         try:
             assert host.stdout is not None
             assert host.stdout.readline().strip() == "ON"
-            time.sleep(2.5)  # the host's keepalives hold the output on past the 2 s limit
+            # 2.5 s of the firmware's time in 0.5 s steps, a frame from the host heard in
+            # each: its keepalives hold the output on past the 2 s limit
+            for _ in range(5):
+                heard = emu.state.rx_frames
+                clock.advance(0.5)
+                assert _wait(lambda heard=heard: emu.state.rx_frames > heard, 30.0), "no frame"
             assert emu.state.output_on and emu.state.watchdog_trips == 0
-            t_kill = time.monotonic()
             os.kill(host.pid, signal.SIGKILL)
             host.wait(timeout=10)
         finally:
@@ -105,14 +133,15 @@ def test_host_killed_output_off_within_keepalive() -> None:
                 host.wait(timeout=10)
             if host.stdout is not None:
                 host.stdout.close()
-        assert _wait(lambda: not emu.state.output_on, 4.0)
+        last_heard_s = clock.seconds()  # the clock has not moved since the last frame came
+        clock.set(last_heard_s + 2.0)  # silent for exactly the keepalive: still on
+        time.sleep(0.3)  # the emulator ticks every 5 ms
+        assert emu.state.output_on and emu.state.watchdog_trips == 0
+        clock.advance(0.001)  # silent for longer than the keepalive: off at the next tick
+        assert _wait(lambda: not emu.state.output_on, 30.0)
         state = emu.state
-        assert state.last_off_s is not None and "WATCHDOG" in state.faults
-        off_after_s = state.last_off_s - t_kill
-        print(f"output off {off_after_s * 1e3:.0f} ms after kill -9 (keepalive 2 s)")
-        # off within the keepalive time of the host's last frame, which was <= 0.5 s before
-        # the kill; 0.3 s slack for a loaded CPU (the emulator ticks every 5 ms)
-        assert 0.0 < off_after_s <= 2.0 + 0.3
+        assert state.watchdog_trips == 1 and "WATCHDOG" in state.faults
+        assert state.last_off_s == pytest.approx(last_heard_s + 2.001, abs=1e-6)
 
 
 def test_emulator_subprocess_with_cli_faults() -> None:

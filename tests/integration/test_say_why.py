@@ -64,6 +64,7 @@ class Listener:
         self.conn.close()
 
 
+@pytest.mark.realtime
 def test_the_runtime_says_why(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     port = free_udp_port()
     url = f"udpin:127.0.0.1:{port}"
@@ -95,8 +96,9 @@ def test_the_runtime_says_why(tmp_path: Path, caplog: pytest.LogCaptureFixture) 
             assert rt.last_health["link"]["capture"] == why  # the policy's, as it is now
             poll(lambda: f"auv-edge stopped: {why}" in gcs.texts, 10, "the STATUSTEXT")
             ap.heartbeats = False
-            quiet = time.time_ns()  # the last heartbeat was sent at or before this
             lost = poll(lambda: rt.last_health["faults"].get("autopilot"), 20, "autopilot fault")
+            assert ap.last_heartbeat_ns is not None
+            last_sent = ap.last_heartbeat_ns[1]  # Unix ns, just before the last one went out
             ap.heartbeats = True
             poll(lambda: "autopilot" not in rt.last_health["faults"], 20, "the fault cleared")
             poll(lambda: rt.last_health["link"]["last_outage"], 10, "the outage in health")
@@ -115,7 +117,9 @@ def test_the_runtime_says_why(tmp_path: Path, caplog: pytest.LogCaptureFixture) 
     assert lost.startswith("no heartbeat from autopilot 1 since ") and lost.endswith(f" on {url}")
     text = lost.split(" since ", 1)[1].split(" on ", 1)[0]
     since = dt.datetime.strptime(text, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=dt.timezone.utc)
-    assert quiet - 1.5 * S <= since.timestamp() * S <= quiet + 0.1 * S  # 1 Hz heartbeats
+    # the last heartbeat's arrival, to the ms of the text: a few ms after it was sent, 1 s
+    # allowed (the link thread runs niced)
+    assert last_sent - 0.01 * S <= since.timestamp() * S <= last_sent + 1.0 * S
 
     rec = open_recording(s.files[0])
     healths = [h for _, h in rec.json(HEALTH)]

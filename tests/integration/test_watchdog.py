@@ -109,6 +109,7 @@ def _start(rt: Runtime) -> tuple[threading.Event, threading.Thread, list[BaseExc
     return stop, t, errors
 
 
+@pytest.mark.realtime
 def test_ready_after_first_frame_status_pings_and_a_stalled_compute_stops_them(
     tmp_path: Path, manager: Manager
 ) -> None:
@@ -187,6 +188,7 @@ class GoesSilent:
         self.inner.close()
 
 
+@pytest.mark.realtime
 def test_a_camera_that_goes_silent_does_not_stop_the_pings(
     tmp_path: Path, manager: Manager
 ) -> None:

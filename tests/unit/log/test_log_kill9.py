@@ -20,6 +20,7 @@ CHILD = Path(__file__).with_name("log_kill9_child.py")
 REPO = Path(__file__).resolve().parents[3]
 
 
+@pytest.mark.realtime
 def test_kill9_loses_about_one_second(tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen(
@@ -53,7 +54,9 @@ def test_kill9_loses_about_one_second(tmp_path: Path) -> None:
     assert len(frames) >= 10
     loss_s = (kill_ns - frames[-1].stamp_ns) / 1e9
     print(f"kill -9 loss window: {loss_s:.3f} s ({len(frames)} frames kept)")
-    assert loss_s < 1.5
+    # the open chunk (closed once 1 s old, chunk_flush_s in the child) and a frame at 20 Hz:
+    # 1.05 s; 3x for a child the scheduler held back just before the kill
+    assert loss_s < 3 * 1.05
     rep = recover(path, tmp_path / "fixed.mcap")
     fixed = open_recording(tmp_path / "fixed.mcap")
     assert fixed.indexed

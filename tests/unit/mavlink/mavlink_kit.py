@@ -206,6 +206,8 @@ class FakeAutopilot:
         self.depth_m = depth_m
         self.rate_hz = rate_hz
         self.heartbeats = True
+        # when the last HEARTBEAT went out: (time.monotonic_ns(), time.time_ns()), or None
+        self.last_heartbeat_ns: tuple[int, int] | None = None
         self.lat_deg = 47.3977419
         self.lon_deg = 8.5455938
         self.yaw_rad = 0.5
@@ -231,6 +233,7 @@ class FakeAutopilot:
             if now >= next_hb and self.heartbeats:
                 next_hb = now + 1.0
                 base = 128 if self.armed else 0
+                self.last_heartbeat_ns = (time.monotonic_ns(), time.time_ns())
                 mav.heartbeat_send(12, 3, base | 1, 19, 4)  # MAV_TYPE_SUBMARINE, ARDUPILOTMEGA
             mav.attitude_send(boot_ms, 0.01, -0.02, self.yaw_rad, 0, 0, 0)
             mav.global_position_int_send(

@@ -137,6 +137,7 @@ def test_cutoff_is_reported_and_not_reasserted(emu, drv) -> None:
     assert emu.state.output_on
 
 
+@pytest.mark.realtime
 def test_loop_url_times_out_after_retries() -> None:
     d = ProjectorDriver("loop://", timeout_s=0.05, max_timeout_s=0.05, retries=2)
     t0 = time.monotonic()

@@ -71,6 +71,7 @@ def test_drop_oldest_queue_counts_and_recycles() -> None:
     assert pool.get(0.01) is not None and pool.get(0.01) is not None  # 0 and the 4th
 
 
+@pytest.mark.realtime
 def test_blocking_queue_waits_and_closes() -> None:
     pool = SlotPool(3, (2, 2), 1)
     q = SlotQueue(1, pool, drop_oldest=False)

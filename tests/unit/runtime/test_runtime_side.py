@@ -40,6 +40,7 @@ def _wait(cond: Any, timeout_s: float = 30.0) -> Any:
     raise AssertionError("timed out")
 
 
+@pytest.mark.realtime
 def test_follow_returns_at_once_when_the_projector_line_is_dead() -> None:
     master, slave = os.openpty()  # a real pty nobody answers on: a dead projector
     report = Report()
@@ -63,6 +64,7 @@ def test_follow_returns_at_once_when_the_projector_line_is_dead() -> None:
     assert loop._thread is not None and not loop._thread.is_alive()
 
 
+@pytest.mark.realtime
 def test_projector_status_is_stamped_with_the_runtime_clock() -> None:
     from firmware_interface.projector.emulator import serve_emulator
 
@@ -194,6 +196,7 @@ def _supervised(link: Any, report: Report, cond: Any, timeout_s: float = 30.0) -
     return _wait(look, timeout_s)
 
 
+@pytest.mark.realtime
 def test_silent_autopilot_is_a_fault_saying_whose_since_when_and_where(tmp_path: Path) -> None:
     """The autopilot's heartbeats stop (its telemetry goes on): an ``autopilot`` fault names
     its system id, the time of its last heartbeat on the recording's clock and the address;
@@ -210,14 +213,16 @@ def test_silent_autopilot_is_a_fault_saying_whose_since_when_and_where(tmp_path:
             _wait(lambda: link.supervise()["link_ok"])
             assert report.faults == {"link": None, "autopilot": None}
             ap.heartbeats = False
-            quiet = _rec_clock()  # the last heartbeat was sent at or before this
             msg = _supervised(link, report, lambda r: r.faults.get("autopilot"))
+            assert ap.last_heartbeat_ns is not None  # just before the last one went out
+            last_sent = ap.last_heartbeat_ns[1] + 3 * 86_400 * S  # on the recording's clock
             head, _, tail = msg.partition(" since ")
             assert head == "no heartbeat from autopilot 1"
             stamp, _, where = tail.partition(" on ")
             assert where == url
-            # at 1 Hz the last heartbeat came within about a second before the silence
-            assert quiet - 1.5 * S <= _utc_ns(stamp) <= quiet + 0.1 * S
+            # the last heartbeat's arrival, to the ms of the text: a few ms after it was sent,
+            # 1 s allowed (the link thread runs niced)
+            assert last_sent - 0.01 * S <= _utc_ns(stamp) <= last_sent + 1.0 * S
             assert report.faults["link"] is None  # the socket is fine: only the autopilot
             ap.heartbeats = True
             _supervised(link, report, lambda r: r.faults.get("autopilot") is None)
