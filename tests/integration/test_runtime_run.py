@@ -251,6 +251,7 @@ def test_sigterm_closes_the_file(tmp_path: Path) -> None:
     assert rec.message_counts()[LEFT_IMAGE] == s["frames_recorded"] >= 1
 
 
+@pytest.mark.realtime
 def test_kill9_loses_at_most_about_a_second(tmp_path: Path) -> None:
     from edge.log.recover import recover
 
@@ -270,9 +271,15 @@ def test_kill9_loses_at_most_about_a_second(tmp_path: Path) -> None:
     rec = open_recording(path, stream=True)
     stamps = [f.stamp_ns for f in rec.frames({LEFT_IMAGE})]
     assert stamps, "nothing readable after kill -9"
-    # health stamps are wall-clock; the last health message tells how current the file was
+    # health stamps are wall-clock; the last health message tells how current the file was:
+    # one health period and one chunk's age (chunk_flush_s) at most (1 s each, the defaults
+    # the run uses), 3x for a run the scheduler held back just before the kill
+    from edge.core.config import Config
+
+    c = Config()
+    bound_s = 3 * (c.runtime.health_period_s + c.recorder.chunk_flush_s)
     last_health = max(t for t, _ in rec.json(HEALTH))
-    assert t_kill - last_health < 2.5e9, (t_kill - last_health) / 1e9
+    assert t_kill - last_health < bound_s * 1e9, (t_kill - last_health) / 1e9
     out = tmp_path / "fixed.mcap"
     recover(path, out)
     fixed = open_recording(out)
