@@ -7,7 +7,8 @@ import stat
 from pathlib import Path
 
 import pytest
-from log_fixtures import FakeClock, FrameFactory
+from fakeclock import FakeClock
+from log_fixtures import FrameFactory
 
 from edge.core.config import RecorderConfig
 from edge.core.errors import ConfigError, FormatError
