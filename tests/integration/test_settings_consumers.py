@@ -9,7 +9,7 @@ import socket
 import threading
 
 from edge.core.config import Config, with_overrides
-from edge.runtime.app import Runtime, open_source
+from edge.runtime.compose import build_runtime, open_source
 
 # a small, fast run with the learned features (the tile_rows consumer)
 SETUP = {
@@ -60,7 +60,7 @@ def test_every_changed_value_reaches_its_consumer(tmp_path) -> None:
         for part in section.split("."):
             default = getattr(default, part)
         assert getattr(default, name) != (tuple(value) if isinstance(value, list) else value), key
-    rt = Runtime(cfg, sink=None, frames=1)
+    rt = build_runtime(cfg, sink=None, frames=1)
     rt.run(threading.Event())
     assert rt.summary.frames_processed == 1, rt.summary.faults
 
@@ -68,7 +68,7 @@ def test_every_changed_value_reaches_its_consumer(tmp_path) -> None:
     assert pipe.tile_rows == 32 and pipe.extractor is not None
     assert len(pipe.extractor.windows) > 1  # 120 rows in 32-row windows (480: one window)
     assert pipe.paths == 4 and pipe.matcher.paths == 4 and pipe.workspace_mb == 96.0
-    pts = rt.points
+    pts = rt.frame.points
     assert (pts.stride, pts.max_depth_m, pts.min_neighbours, pts.tol) == (3, 2.5, 2, 0.5)
 
     assert rt.projector is not None and rt.projector.driver.keepalive_s == 3.0
