@@ -74,7 +74,11 @@ def test_frames_recorded_counts_only_frames_in_the_file(tmp_path: Path) -> None:
                         durable: bool = False) -> bool:  # fmt: skip
             return False
 
-    sink = Refusing(Recorder(cfg.recorder, tmp_path, "r"))
+    sink = Refusing(
+        Recorder(cfg.recorder, tmp_path, "r"),
+        mount_xyz_m=cfg.camera.mount_xyz_m,
+        mount_rpy_deg=cfg.camera.mount_rpy_deg,
+    )
     summary = build_runtime(cfg, sink=sink, frames=5).run()
     assert summary.frames_processed == 5
     assert summary.frames_recorded == 0

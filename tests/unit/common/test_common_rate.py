@@ -48,7 +48,7 @@ def test_bad_rate_or_capacity_is_refused(rate: float, capacity: float) -> None:
 
 
 def test_both_callers_use_it() -> None:
-    g = CommandGuard(rate_hz=10, burst=5)
+    g = CommandGuard(allowed_sysids=(255,), rate_hz=10, burst=5)
     assert type(g._bucket(255, 190)) is TokenBucket
     bucket = Budget(max_kbps=8.0, rates_hz={"x": 1.0})._bucket
     assert type(bucket) is TokenBucket

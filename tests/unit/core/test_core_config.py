@@ -163,7 +163,7 @@ COPIED_NAMES = frozenset({
     "baseline_m", "mount_xyz_m", "mount_rpy_deg",
 })  # fmt: skip
 NOT_A_SETTING = {
-    ("edge/runtime/app.py", "fps"): "RunSummary.fps, the measured rate of a run",
+    ("edge/runtime/summary.py", "fps"): "RunSummary.fps, the measured rate of a run",
     ("edge/geometry/refraction.py", "baseline_m"): "FlatPortRig.parallel, the calibration "
     "tools' synthetic rig",
     ("edge/sim/frames.py", "baseline_m"): "the training scenes' rig (0.6-6 m), not the runtime's",

@@ -38,6 +38,6 @@ def test_rate_limit_refills() -> None:
     assert g.check(c(255), 0.05, 1) == "rate"  # half a token
     assert g.check(c(255), 0.11, 1) is None
     with pytest.raises(ValueError, match="rate_hz must be > 0 and burst >= 1"):
-        CommandGuard(rate_hz=0, burst=1)
+        CommandGuard(allowed_sysids=(255,), rate_hz=0, burst=1)
     with pytest.raises(ValueError, match="rate_hz must be > 0 and burst >= 1"):
-        CommandGuard(rate_hz=1, burst=0)
+        CommandGuard(allowed_sysids=(255,), rate_hz=1, burst=0)
