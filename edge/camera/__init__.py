@@ -22,18 +22,27 @@ coloured from it.
 runtime drops the oldest queued frame when compute falls behind; finite sources are pulled at
 the pipeline's pace and lose nothing. ``calibration`` is the rectified rig's pinhole model
 (the sim's ideal one, a recording's, or from config) used for points.
+
+:class:`StereoSource` is everything the runtime reads of a source: no member is probed for
+(``getattr``). :class:`SourceDefaults` holds the defaults of the optional ones (a source with
+no device to lose, no recording behind it, pulled rather than waited for); every source
+class derives from it and sets what it knows better.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from edge.core.config import SimConfig
 from edge.core.errors import EdgeError
+
+if TYPE_CHECKING:
+    from edge.log.records import CalibrationRecord
 
 _SIM_BASELINE_M = SimConfig().baseline_m  # an uncalibrated rig's: the simulated rig's
 
@@ -99,12 +108,27 @@ class FrameInfo:
     hint: Mapping[str, Any] | None = None
 
 
+@runtime_checkable
 class StereoSource(Protocol):
+    """What the runtime (capture, compute, health) and ``doctor`` read of a frame source.
+
+    ``calibrated``: is ``calibration`` real (metric output), or a placeholder pinhole?
+    ``stall_s``: a live source whose ``read`` delivers nothing for this long has stalled (a
+    ``camera`` fault in health; ``inf``: a source that is pulled never stalls).
+    ``unpaired``: frames dropped because the two cameras' stamps were too far apart (doctor).
+    ``counters()``: the device's own counters for health (``camera_<key>``: a live camera's
+    ``losses`` and ``reopens``), empty for a source with no device to lose.
+    ``recorded_calibration(index)``: the calibration record the frame of recorded seq
+    ``index`` was computed with (a replay; with depth bands it names the band), else None.
+    """
+
     name: str
     live: bool
     size: tuple[int, int]
     calibration: PinholeRig
-    calibrated: bool  # is ``calibration`` real (metric output), or a placeholder pinhole?
+    calibrated: bool
+    stall_s: float
+    unpaired: int
 
     def open(self) -> None: ...
 
@@ -117,6 +141,25 @@ class StereoSource(Protocol):
     ) -> FrameInfo | None: ...
 
     def close(self) -> None: ...
+
+    def counters(self) -> dict[str, int]: ...
+
+    def recorded_calibration(self, index: int) -> CalibrationRecord | None: ...
+
+
+class SourceDefaults:
+    """The defaults of :class:`StereoSource`'s optional members (see there); a source class
+    derives from it and overrides what it knows (``calibrated``, ``stall_s``, ...)."""
+
+    calibrated: bool = False
+    stall_s: float = math.inf
+    unpaired: int = 0
+
+    def counters(self) -> dict[str, int]:
+        return {}
+
+    def recorded_calibration(self, index: int) -> CalibrationRecord | None:
+        return None
 
 
 def check_buffers(
@@ -142,6 +185,7 @@ __all__ = [
     "FrameError",
     "FrameInfo",
     "PinholeRig",
+    "SourceDefaults",
     "SourceError",
     "StereoSource",
     "check_buffers",

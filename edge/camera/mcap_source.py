@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,14 +30,18 @@ from edge.camera import (
     EndOfStream,
     FrameInfo,
     PinholeRig,
+    SourceDefaults,
     SourceError,
     check_buffers,
     grey_to_colour,
 )
 from edge.core.errors import ShapeMismatchError
 
+if TYPE_CHECKING:
+    from edge.log.records import CalibrationRecord
 
-class McapSource:
+
+class McapSource(SourceDefaults):
     name = "mcap"
     live = False
 
@@ -84,7 +88,9 @@ class McapSource:
         self.window = window
         # per recorded seq: its disparity and its calibration record (the rectified rig the
         # frame was matched with: with depth bands, which band), for the replay's checks
-        self._recorded: OrderedDict[int, tuple[np.ndarray | None, Any]] = OrderedDict()
+        self._recorded: OrderedDict[int, tuple[np.ndarray | None, CalibrationRecord | None]] = (
+            OrderedDict()
+        )
         self._it: Iterator[Any] | None = None
         self._n = 0
 
@@ -135,7 +141,7 @@ class McapSource:
         """The recorded disparity of the frame with recorded seq ``index`` (None if absent)."""
         return self._recorded.get(index, (None, None))[0]
 
-    def recorded_calibration(self, index: int) -> Any:
+    def recorded_calibration(self, index: int) -> CalibrationRecord | None:
         """The recorded CalibrationRecord of the frame with recorded seq ``index`` (None if
         absent): with depth bands it names the band the frame was rectified with, which a
         replay cannot re-derive when the vehicle computed frames it did not record."""

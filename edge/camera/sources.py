@@ -20,6 +20,7 @@ from edge.camera import (
     FrameError,
     FrameInfo,
     PinholeRig,
+    SourceDefaults,
     SourceError,
     check_buffers,
     grey_to_colour,
@@ -72,7 +73,7 @@ def rig_params(sim: SimConfig, fps: float) -> dict[str, Any]:
     )  # fmt: skip
 
 
-class SimSource:
+class SimSource(SourceDefaults):
     """The simulated rig (edge.sim.rig.SimRig): frame i at i / fps seconds.
 
     ``realtime``: paced at ``fps`` like a camera (live: the runtime drops frames when it
@@ -82,6 +83,8 @@ class SimSource:
     own), else in this one. ``clip`` > 0 (with ``process``): the rig's first ``clip`` frames
     pre-rendered once and played in a loop (frame i shows clip frame i mod clip; the
     timestamps keep counting), so the renderer takes no core from the pipeline.
+    ``stall_s``: a realtime run's stall (``camera.opencv.timeout_s``, as for every live
+    source the runtime builds).
     """
 
     name = "sim"
@@ -103,8 +106,10 @@ class SimSource:
         clock_ns: Callable[[], int] = time.time_ns,
         process: bool = True,
         clip: int = _SIM.clip,
+        stall_s: float = _CAM.opencv.timeout_s,
     ) -> None:
         self.size = (int(size[0]), int(size[1]))
+        self.stall_s = float(stall_s)
         self.fps = float(fps)
         self.live = bool(realtime)
         self.frames = frames
@@ -217,7 +222,7 @@ def _pair_list(folder: Path) -> list[tuple[Path, Path]]:
     return pairs
 
 
-class FilesSource:
+class FilesSource(SourceDefaults):
     """Rectified pairs from a folder (see :func:`_pair_list` for the layouts), in name order.
 
     ``size`` (H, W): None (the runtime's) takes the folder's own, the size of its first
@@ -321,7 +326,7 @@ class FilesSource:
         pass
 
 
-class OpenCVSource:
+class OpenCVSource(SourceDefaults):
     """Two V4L2/UVC devices (or video files), or one side-by-side device (``right`` = "").
 
     A thread per device grabs continuously and keeps the newest frame with its arrival time;
@@ -454,6 +459,10 @@ class OpenCVSource:
                     stop.wait(max(0.0, period - (time.monotonic() - t0)))
         finally:
             cap.release()  # here, by its reader: never under a read in progress
+
+    def counters(self) -> dict[str, int]:
+        """For health (``camera_losses``, ``camera_reopens``)."""
+        return {"losses": self.losses, "reopens": self.reopens}
 
     def _check_lost(self) -> None:
         """Under _cond: raise when a device has ended (playback) or is lost (camera)."""

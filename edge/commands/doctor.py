@@ -153,7 +153,7 @@ def check_cameras(cfg: Config) -> Iterator[Check]:
                 "check their exposure (a long one caps the rate) and the USB bus",
             )
             return
-    unpaired = int(getattr(src, "unpaired", 0))
+    unpaired = src.unpaired
     if unpaired:
         detail += f", {unpaired} frames not paired within {cam.opencv.pair_tolerance_ms:g} ms"
         if unpaired > len(stamps):

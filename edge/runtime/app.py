@@ -123,7 +123,6 @@ class Runtime:
         self.capture = CaptureLoop(
             source, self.pool, self.capture_q, report=self, summary=self.summary,
             clock_ns=self.clock_ns, stamps=self._stamps, on_error=self._failed,
-            stall_s=cfg.camera.opencv.timeout_s,
         )  # fmt: skip
         self.record = RecordLoop(
             sink, self.record_q, self.pool, photos=self.photos, recording=self.recording,
@@ -233,9 +232,8 @@ class Runtime:
             "recording": self.recording.is_set(),  # read from the switch, not kept twice
             "recording_reason": self.recording.reason,
         }
-        for key in ("losses", "reopens"):  # a live camera's (edge.camera.sources.OpenCVSource)
-            if hasattr(self.source, key):
-                runtime[f"camera_{key}"] = int(getattr(self.source, key))
+        for key, n in self.source.counters().items():  # a live camera's losses, reopens
+            runtime[f"camera_{key}"] = int(n)
         if self.sink is not None:
             runtime["recorder"] = self.record.sink_status
         runtime.update(state)

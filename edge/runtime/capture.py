@@ -43,13 +43,11 @@ class CaptureLoop:
         clock_ns: Callable[[], int],
         stamps: dict[str, float],
         on_error: Callable[[BaseException], None],
-        stall_s: float,
     ) -> None:
         self.source, self.pool, self.capture_q = source, pool, queue
         self.report, self.summary, self.clock_ns = report, summary, clock_ns
         self._stamps, self.on_error = stamps, on_error
         self.seq = 0
-        self.stall_s = stall_s  # a source without its own stall_s (camera.opencv.timeout_s)
 
     def _reopen(self, stop: threading.Event, reason: str) -> None:
         """A live camera failed: say so, wait, close and open it again (counted)."""
@@ -67,7 +65,7 @@ class CaptureLoop:
     def run(self, stop: threading.Event) -> None:
         src = self.source
         last_frame = time.monotonic()
-        stall_s = getattr(src, "stall_s", self.stall_s)
+        stall_s = src.stall_s
         try:
             while not stop.is_set():
                 self._stamps["capture"] = time.monotonic()  # a read returned (frame or not)

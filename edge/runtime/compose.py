@@ -63,6 +63,7 @@ def open_source(cfg: Config, frames: int | None = None) -> StereoSource:
             realtime=s.realtime,
             frames=None if s.realtime else frames,
             clip=s.clip,
+            stall_s=cam.opencv.timeout_s,  # the fault's, as for every live source
         )
     if cam.source == "files":
         from edge.camera.sources import FilesSource

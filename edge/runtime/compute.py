@@ -93,9 +93,7 @@ class FrameCompute:
         runtime records disparity only, and health says ``calibrated: false``."""
         self.rectifier = self.selector = None
         self.band_rigs: list[PinholeRig] = []
-        self.calibrated = bool(cfg.calibration.file) or bool(
-            getattr(self.source, "calibrated", False)
-        )
+        self.calibrated = bool(cfg.calibration.file) or self.source.calibrated
         if not cfg.calibration.file:
             return
         from edge.core.errors import ShapeMismatchError
@@ -126,8 +124,7 @@ class FrameCompute:
         or, in a replay of a recording made before hints, the band whose rectified pinhole
         matches the frame's calibration record (the first such band, when bands share one)."""
         assert self.selector is not None and slot.info is not None
-        recorded = getattr(self.source, "recorded_calibration", None)
-        cal = recorded(slot.info.index) if recorded is not None else None
+        cal = self.source.recorded_calibration(slot.info.index)
         if cal is not None:
             for b, rig in enumerate(self.band_rigs):
                 if np.allclose(rig.K, cal.K) and math.isclose(rig.baseline_m, cal.baseline_m):

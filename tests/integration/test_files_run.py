@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from edge.camera import FrameInfo, PinholeRig, SourceError, check_buffers
+from edge.camera import FrameInfo, PinholeRig, SourceDefaults, SourceError, check_buffers
 from edge.cli import main
 from edge.commands.runtime import _build_and_run
 from edge.core.config import Config, with_overrides
@@ -120,7 +120,7 @@ def test_a_failed_start_leaves_no_file_and_the_retry_runs(
     assert open_recording(out).message_counts()[LEFT_IMAGE] == 2
 
 
-class _FailsAfter:
+class _FailsAfter(SourceDefaults):
     """A finite camera that delivers ``good`` frames and then fails (a disk of pairs that
     goes away): the run ends with its error, after frames were recorded."""
 

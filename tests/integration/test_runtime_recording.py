@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from fakeclock import FakeClock
 
+from edge.camera import SourceDefaults
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
 from edge.log.recorder import Recorder
@@ -146,12 +147,13 @@ def test_the_runtime_takes_the_penalty_rule_from_its_config(tmp_path: Path) -> N
     assert not np.array_equal(maps["uniform"], maps["guided"], equal_nan=True)
 
 
-class _Camera:
+class _Camera(SourceDefaults):
     """A live camera driven by the test: each frame comes with its capture stamp, and the
     runtime's clock reads its arrival time once it is delivered (a frame that waited in a
     driver's buffer arrives after it was captured)."""
 
     name, live, calibrated = "scripted", True, False
+    stall_s = Config().camera.opencv.timeout_s  # the runtime's (camera.opencv.timeout_s)
 
     def __init__(self, size: tuple[int, int], clock: FakeClock) -> None:
         import queue

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge.camera import FrameInfo, PinholeRig, grey_to_colour
+from edge.camera import FrameInfo, PinholeRig, SourceDefaults, grey_to_colour
 from edge.camera.sim_worker import shm_name_prefix
 from edge.cli import main
 from edge.core.config import Config, with_overrides
@@ -109,7 +109,7 @@ def test_cnn_segment_replay_bit_for_bit(tmp_path: Path, capsys: pytest.CaptureFi
     assert s2["replay_counts"]["identical"] == 3
 
 
-class StallingSource:
+class StallingSource(SourceDefaults):
     """Delivers ``n`` frames, then nothing (a camera whose cable came loose)."""
 
     name = "stalling"

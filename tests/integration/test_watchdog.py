@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from edge.camera import FrameInfo, PinholeRig
+from edge.camera import FrameInfo, PinholeRig, SourceDefaults
 from edge.camera.sources import SimSource
 from edge.core.config import Config, with_overrides
 from edge.runtime.app import Runtime
@@ -158,7 +158,7 @@ def test_ready_after_first_frame_status_pings_and_a_stalled_compute_stops_them(
     assert manager.lines("STOPPING=1")
 
 
-class GoesSilent:
+class GoesSilent(SourceDefaults):
     """A live camera (wrapping the sim rig's frames) that stops delivering once ``silent``
     is set: ``read`` then waits out its timeout and returns None, as OpenCVSource does."""
 
@@ -168,6 +168,7 @@ class GoesSilent:
         self.inner = SimSource(size, fps=10.0, bubbles=False, realtime=True)
         self.size = size
         self.calibration: PinholeRig = self.inner.calibration
+        self.stall_s = self.inner.stall_s  # camera.opencv.timeout_s's default
         self.silent = threading.Event()
 
     def open(self) -> None:
