@@ -4,15 +4,17 @@ The runtime implements ``CameraBackend`` and hands it to ``VehicleLinkLoop``; th
 calls it from its own thread, so each method must be thread-safe and return at once: no
 waiting on compute, disk or peers. Work the link asks for (a photo, recording on or off)
 is a request that the runtime serves in its own threads; the loop collects the outcome on
-later rounds (``poll_photos``, ``recording``, ``notices``).
+later rounds (``recording``, ``notices``). Photos go straight from the camera component to
+the backend's ``photo_desk`` (firmware_interface.mavlink.camera.PhotoService): two objects,
+and the camera owns the request's one timeout.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Protocol
 
+from firmware_interface.mavlink.camera import PhotoResult, PhotoService
 from firmware_interface.mavlink.messages import StorageInfo
 from firmware_interface.mavlink.vehicle import Pose, VehicleState
 
@@ -31,25 +33,15 @@ HEALTH_KEYS = (
     "calibrated",
 )
 
-__all__ = ["HEALTH_KEYS", "CameraBackend", "PhotoResult", "Pose", "StorageInfo", "VehicleState"]
-
-
-@dataclass(frozen=True, slots=True)
-class PhotoResult:
-    """How a ``request_photo(token)`` ended.
-
-    ``ok`` is True only when the frame is durably in the recording file; then ``file_url``
-    names it (``file:///abs/run.mcap#seq=N``), ``stamp_ns`` is its capture time (Unix ns)
-    and ``time_utc_us`` the same in µs (0: take it from ``stamp_ns``). When not ``ok``,
-    ``reason`` says why, short enough for a STATUSTEXT (e.g. "recorder stopped: disk full").
-    """
-
-    token: int
-    ok: bool
-    file_url: str = ""
-    stamp_ns: int = 0
-    time_utc_us: int = 0
-    reason: str = ""
+__all__ = [
+    "HEALTH_KEYS",
+    "CameraBackend",
+    "PhotoResult",
+    "PhotoService",
+    "Pose",
+    "StorageInfo",
+    "VehicleState",
+]
 
 
 class CameraBackend(Protocol):
@@ -72,13 +64,9 @@ class CameraBackend(Protocol):
         log); the runtime applies it (and the projector follows). Idempotent."""
         ...
 
-    def request_photo(self, token: int) -> None:
-        """Ask for the next frame to be recorded durably, with its disparity and points; its
-        ``PhotoResult`` (same ``token``) comes out of ``poll_photos`` when known."""
-        ...
-
-    def poll_photos(self) -> list[PhotoResult]:
-        """The photo results finished since the last call (each one once)."""
+    @property
+    def photo_desk(self) -> PhotoService:
+        """Where the camera component asks for photos itself (the runtime's PhotoDesk)."""
         ...
 
     def notices(self) -> list[tuple[int, str]]:

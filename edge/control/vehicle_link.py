@@ -2,8 +2,9 @@
 
 ``VehicleLinkLoop.step()`` does one round that never waits: (re)open the link when due,
 receive, answer the Camera Protocol, track vehicle state; then, whether the link is up or
-not, collect photo results (``backend.poll_photos``), time out shots, apply the capture
-policy (``backend.set_recording``), pass on the runtime's notices, and send HEARTBEAT
+not, run the camera's tick (it collects photo results from ``backend.photo_desk`` and times
+out shots: a photo request goes from the camera component to the desk, two objects), apply
+the capture policy (``backend.set_recording``), pass on the runtime's notices, and send HEARTBEAT
 (1 Hz, only while ``backend.healthy()``) and health (1 Hz: NAMED_VALUE_FLOAT for each value
 the backend has, ONBOARD_COMPUTER_STATUS; STATUSTEXT on changes). ``run(stop)`` repeats it
 in the caller's thread (start it in a thread of its own) until ``stop`` is set; I/O errors
@@ -37,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
-from edge.control.backend import CameraBackend, PhotoResult
+from edge.control.backend import CameraBackend
 from edge.control.policy import CapturePolicy, Decision, PolicyInputs
 from edge.core.config import MavlinkConfig
 from edge.core.errors import ConfigError, FormatError, LinkError
@@ -170,16 +171,14 @@ class LoopCounters:
 class _PolicyDevice:
     """What the camera state machine drives: the backend, with the policy in the way of
     continuous recording (a command starts it only if no stop condition holds). Every call
-    returns at once: recording and photos are requests the runtime serves."""
+    returns at once: recording is a request the runtime serves (photos are not here: the
+    camera asks the backend's photo desk itself)."""
 
     def __init__(self, loop: VehicleLinkLoop) -> None:
         self._loop = loop
 
     def storage(self) -> StorageInfo:
         return self._loop.backend.storage()
-
-    def request_photo(self, token: int) -> None:
-        self._loop.backend.request_photo(token)
 
     def start_video(self) -> None:
         loop = self._loop
@@ -270,13 +269,14 @@ class VehicleLinkLoop:
         t0 = self.now_s()
         self.camera = CameraProtocol(
             _PolicyDevice(self),
+            photos=backend.photo_desk,
             config=CameraConfig(
                 component_id=m.component_id,
                 resolution_h_px=resolution_px[0],
                 resolution_v_px=resolution_px[1],
             ),
             next_index=self._saved_index,
-            pose_at=self.tracker.pose_at,
+            pose_at=self._photo_pose,
             boot_s=t0,
         )
         self.policy = CapturePolicy(m.capture)
@@ -387,7 +387,6 @@ class VehicleLinkLoop:
         self.counters.steps += 1
         self._receive(now)
         now_ns = self._clock_ns()
-        self._collect_photos(now, now_ns)
         for out in self.camera.tick(now):
             self._emit(out)
         self.apply_policy(now)
@@ -433,18 +432,9 @@ class VehicleLinkLoop:
         is a fixed list whose entries are replaced whole)."""
         return self.tracker.pose_at(self.local_ns(unix_ns))
 
-    def _collect_photos(self, now: float, now_ns: int) -> None:
-        results: list[PhotoResult] = self._backend(self.backend.poll_photos, [])
-        if not results:
-            return
-        for r in results:
-            stamp = self.local_ns(r.stamp_ns) if r.stamp_ns > 0 else now_ns
-            utc_us = r.time_utc_us or r.stamp_ns // 1000
-            for out in self.camera.photo_done(
-                r.token, ok=r.ok, now_s=now, file_url=r.file_url, stamp_ns=stamp,
-                time_utc_us=utc_us, reason=r.reason,
-            ):  # fmt: skip
-                self._emit(out)
+    def _photo_pose(self, unix_ns: int) -> Pose | None:
+        """The pose for a photo result's capture stamp (Unix ns; 0: unknown, the latest)."""
+        return self.tracker.pose_at(self.local_ns(unix_ns) if unix_ns > 0 else self._clock_ns())
 
     def _save_index(self, now: float, *, retry_now: bool = False) -> None:
         """Persist the next image index when it changed; a failure is reported, not raised."""

@@ -7,9 +7,11 @@ never across I/O, compute or another peer):
 - :class:`RecordingSwitch`: continuous recording on or off, with the times it changed, so
   the recorder decides each frame by the time it was *captured* (a depth window opened at
   T keeps the frames captured after T and none before, however long compute took).
-- :class:`PhotoDesk`: photo requests in, results out. A request is served by the first
-  frame captured at or after it that reaches the recorder and is durably written; a
-  request no frame serves within ``timeout_s`` fails with "no frame".
+- :class:`PhotoDesk`: photo requests in, results out (the MAVLink camera component's
+  ``PhotoService``: it asks the desk directly). A request is served by the first frame
+  captured at or after it that reaches the recorder and is durably written; it waits until
+  then or until the camera cancels it (the camera owns the one timeout of a photo request,
+  ``photo_timeout_s``: the desk has none of its own).
 - :class:`NoticeBoard`: short texts the runtime wants the ground station to see
   (STATUSTEXT), bounded: the oldest go first.
 - :class:`HealthBoard`: the latest ``/health`` snapshot (replaced whole, never mutated).
@@ -110,19 +112,17 @@ class PhotoRequest:
 
 
 class PhotoDesk:
-    """Photo requests and their results (the link asks, the record thread answers)."""
+    """Photo requests and their results (the link's camera asks, the record thread answers):
+    a ``firmware_interface.mavlink.camera.PhotoService``."""
 
-    def __init__(
-        self, clock_ns: Callable[[], int], *, timeout_s: float = 4.0, capacity: int = 64
-    ) -> None:
+    def __init__(self, clock_ns: Callable[[], int], *, capacity: int = 64) -> None:
         self._clock_ns = clock_ns
-        self.timeout_ns = int(timeout_s * 1e9)
         self.capacity = int(capacity)
         self._lock = threading.Lock()
         self._pending: deque[PhotoRequest] = deque()
         self._done: deque[PhotoResult] = deque(maxlen=4 * capacity)  # the link polls often
 
-    def request(self, token: int) -> None:
+    def request_photo(self, token: int) -> None:
         """Ask for a photo; beyond ``capacity`` pending it fails at once ("busy"), never
         silently."""
         with self._lock:
@@ -150,16 +150,15 @@ class PhotoDesk:
         with self._lock:
             self._done.extend(results)
 
-    def expire(self, now_ns: int | None = None) -> None:
-        """Fail the requests no frame served within the timeout."""
-        if not self._pending:
-            return
-        now = self._clock_ns() if now_ns is None else now_ns
+    def cancel_photo(self, token: int) -> None:
+        """The camera gave up on ``token`` (its timeout, which reports the failure): no frame
+        serves it from now on, and nothing more is reported of it. One already taken by a
+        frame (being written) still reports its result: what is in the file is announced."""
         with self._lock:
-            old = [r for r in self._pending if now - r.stamp_ns > self.timeout_ns]
-            for r in old:
-                self._pending.remove(r)
-                self._done.append(PhotoResult(r.token, False, reason="no frame"))
+            for r in self._pending:
+                if r.token == token:
+                    self._pending.remove(r)
+                    return
 
     def fail_all(self, reason: str) -> None:
         with self._lock:
@@ -167,7 +166,7 @@ class PhotoDesk:
                 r = self._pending.popleft()
                 self._done.append(PhotoResult(r.token, False, reason=reason))
 
-    def poll(self) -> list[PhotoResult]:
+    def poll_photos(self) -> list[PhotoResult]:
         with self._lock:
             out = list(self._done)
             self._done.clear()

@@ -101,7 +101,6 @@ class RecordLoop:
         while True:
             self._stamps["record"] = time.monotonic()  # a frame written, or an idle wait
             self._drain_json()
-            self.photos.expire()
             slot = self.record_q.get(timeout_s=0.2)
             if slot is None:
                 if self.record_q.closed:

@@ -11,7 +11,8 @@ It never sees the :class:`~edge.runtime.app.Runtime`. It gets a narrow interface
 Every call a peer's thread makes into the runtime returns at once.
 
 :class:`RuntimeBackend` is the runtime seen by the vehicle link (edge.control's
-``CameraBackend``). :class:`VehicleLink` runs the MAVLink loop in its own thread.
+``CameraBackend``); its ``photo_desk`` is the runtime's PhotoDesk, which the camera
+component asks directly. :class:`VehicleLink` runs the MAVLink loop in its own thread.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from edge.control.backend import HEALTH_KEYS, PhotoResult
+from edge.control.backend import HEALTH_KEYS
 from edge.control.report import SideReport
 from edge.core.config import MavlinkConfig
 from edge.runtime.channels import (
@@ -97,11 +98,9 @@ class RuntimeBackend:
         if self._switch.set(on, reason):
             log.info("recording %s (%s)", "on" if on else "off", reason)
 
-    def request_photo(self, token: int) -> None:
-        self._photos.request(token)
-
-    def poll_photos(self) -> list[PhotoResult]:
-        return self._photos.poll()
+    @property
+    def photo_desk(self) -> PhotoDesk:
+        return self._photos
 
     def notices(self) -> list[tuple[int, str]]:
         return self._notices.drain()

@@ -1,11 +1,16 @@
 """MAVLink Camera Protocol v2 as a state machine, fed decoded commands.
 
 ``CameraProtocol.handle(msg, now_s) -> list[Outbound]`` answers one message;
-``tick(now_s) -> list[Outbound]`` runs what is due (queued shots, interval shots, photo
-timeouts, capture status while capturing); ``photo_done(token, ...)`` takes a photo's
-result when the device has one. No sockets, no pymavlink, no waiting: the device (the
-recorder) sits behind ``CameraDevice``, whose calls all return at once, and the vehicle
-pose behind a ``pose_at`` callable.
+``tick(now_s) -> list[Outbound]`` runs what is due (photo results, photo timeouts, queued
+shots, interval shots, capture status while capturing); ``photo_done(token, ...)`` takes a
+photo's result. No sockets, no pymavlink, no waiting: the device (storage, continuous
+recording) sits behind ``CameraDevice`` and the photos behind ``PhotoService`` (the
+runtime's photo desk, asked directly: a photo request crosses two objects), whose calls all
+return at once, and the vehicle pose behind a ``pose_at`` callable.
+
+A shot's timeout has one owner, this class (``CameraConfig.photo_timeout_s``): the photo
+service keeps a request until a frame serves it or the camera cancels it
+(``cancel_photo``, when its time is up); it never times one out itself.
 
 Contract, per command (anything else addressed to us gets ``UNSUPPORTED``):
 
@@ -15,11 +20,13 @@ Contract, per command (anything else addressed to us gets ``UNSUPPORTED``):
 - ``IMAGE_START_CAPTURE`` (param2 interval s, param3 count, param4 sequence): one shot when
   count is 1, else every interval until count shots (0: until stopped). ACCEPTED goes out
   at once (as Camera Protocol v2 does for photos; never IN_PROGRESS, after which MAVSDK
-  would wait for a final ACK); the shot is a ``device.request_photo(token)`` in ``tick``
-  and CAMERA_IMAGE_CAPTURED follows when ``photo_done`` brings the result. One shot is in
+  would wait for a final ACK); the shot is a ``photos.request_photo(token)`` in ``tick``
+  and CAMERA_IMAGE_CAPTURED follows when its result comes (``photos.poll_photos`` in a
+  later ``tick``, then ``photo_done``). One shot is in
   flight at a time: single shots queue (``max_queued_shots``, then TEMPORARILY_REJECTED);
   an interval shot due while one is in flight is skipped and counted
-  (``counters.skipped_shots``). No result within ``photo_timeout_s``: failed, "no frame".
+  (``counters.skipped_shots``). No result within ``photo_timeout_s``: failed, "no frame"
+  (and ``photos.cancel_photo(token)``: no frame after that serves it).
 - ``IMAGE_STOP_CAPTURE``; ``VIDEO_START_CAPTURE`` / ``VIDEO_STOP_CAPTURE`` switch continuous
   recording; ``SET_CAMERA_MODE`` is accepted (both modes capture both).
 - A resend (same sender and command, and for a single shot the same sequence number, or
@@ -124,9 +131,44 @@ class CameraDevice(Protocol):
         ...
 
     def stop_video(self) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class PhotoResult:
+    """How a ``request_photo(token)`` ended.
+
+    ``ok`` is True only when the frame is durably in the recording file; then ``file_url``
+    names it (``file:///abs/run.mcap#seq=N``), ``stamp_ns`` is its capture time (Unix ns,
+    the clock of ``CameraProtocol``'s ``pose_at``) and ``time_utc_us`` the same in µs (0:
+    take it from ``stamp_ns``). When not ``ok``, ``reason`` says why, short enough for a
+    STATUSTEXT (e.g. "recorder stopped: disk full").
+    """
+
+    token: int
+    ok: bool
+    file_url: str = ""
+    stamp_ns: int = 0
+    time_utc_us: int = 0
+    reason: str = ""
+
+
+class PhotoService(Protocol):
+    """Where the camera asks for photos (the runtime's photo desk,
+    ``edge.runtime.channels.PhotoDesk``). Thread-safe; every call returns at once."""
+
     def request_photo(self, token: int) -> None:
-        """Ask for the next frame to be recorded durably; the result comes back through
-        ``CameraProtocol.photo_done(token, ...)``. Returns at once."""
+        """Ask for the next frame captured from now on to be recorded durably, with its
+        disparity and points; its ``PhotoResult`` (same ``token``) comes out of
+        ``poll_photos`` when known (a request beyond capacity fails at once, "busy")."""
+        ...
+
+    def poll_photos(self) -> list[PhotoResult]:
+        """The photo results finished since the last call (each one once)."""
+        ...
+
+    def cancel_photo(self, token: int) -> None:
+        """The camera gave up on ``token`` (its timeout): no frame serves it from now on. A
+        frame already being written for it still reports its result."""
         ...
 
 
@@ -153,7 +195,9 @@ class CameraConfig:
     resend_window_s: float = 3.0
     status_period_s: float = 1.0  # CAMERA_CAPTURE_STATUS while capturing; 0: on request only
     history: int = 64  # CAMERA_IMAGE_CAPTURED kept for re-sending
-    photo_timeout_s: float = 5.0  # no result by then: the shot failed ("no frame")
+    # no result by then: the shot failed ("no frame") and the photo service drops it; the one
+    # timeout of a photo request (the runtime's photo desk has none of its own)
+    photo_timeout_s: float = 5.0
     max_queued_shots: int = 4  # single shots waiting behind the one in flight
 
     def __post_init__(self) -> None:
@@ -200,6 +244,7 @@ class CameraProtocol:
         self,
         device: CameraDevice,
         *,
+        photos: PhotoService,
         config: CameraConfig,
         next_index: int = 0,
         pose_at: Callable[[int], Pose | None] = lambda _stamp_ns: None,
@@ -209,6 +254,7 @@ class CameraProtocol:
             raise ValueError(f"next_index must be >= 0, got {next_index}")
         self.config = config
         self.device = device
+        self.photos = photos
         self.next_index = next_index
         self.counters = CameraCounters()
         self.system_id: int | None = None  # our system; None: accept any target_system
@@ -277,12 +323,27 @@ class CameraProtocol:
         return msg.target_component == 0 and msg.command in CAMERA_COMMANDS
 
     def tick(self, now_s: float) -> list[Outbound]:
-        """Time out the shot in flight, start the next one, send periodic capture status."""
+        """Take the photo results, time out the shot in flight, start the next one, send
+        periodic capture status."""
         out: list[Outbound] = []
+        try:
+            results = self.photos.poll_photos()
+        except Exception:  # a broken service costs this round's results, never the link
+            self.counters.device_errors += 1
+            results = []
+        for r in results:
+            out += self.photo_done(
+                r.token, ok=r.ok, now_s=now_s, file_url=r.file_url, stamp_ns=r.stamp_ns,
+                time_utc_us=r.time_utc_us or r.stamp_ns // 1000, reason=r.reason,
+            )  # fmt: skip
         fl = self._in_flight
         if fl is not None and now_s - fl.since_s >= self.config.photo_timeout_s:
             self._in_flight = None
             self._timed_out.append(fl.token)
+            try:
+                self.photos.cancel_photo(fl.token)
+            except Exception:
+                self.counters.device_errors += 1
             out += self._failed("no frame", now_s)
         if self._in_flight is None and self._queued_shots > 0:
             self._queued_shots -= 1
@@ -315,8 +376,9 @@ class CameraProtocol:
         time_utc_us: int = 0,
         reason: str = "",
     ) -> list[Outbound]:
-        """The result of ``request_photo(token)``: CAMERA_IMAGE_CAPTURED (and a STATUSTEXT
-        when it failed). ``stamp_ns``: the frame's capture time on ``pose_at``'s clock.
+        """The result of ``request_photo(token)`` (``tick`` passes each polled one here):
+        CAMERA_IMAGE_CAPTURED (and a STATUSTEXT when it failed). ``stamp_ns``: the frame's
+        capture time on ``pose_at``'s clock.
         A success after its shot timed out is still a photo in the file and is announced;
         a late failure was already reported; a token that is not ours is ignored."""
         fl = self._in_flight
@@ -509,7 +571,7 @@ class CameraProtocol:
         self._next_token += 1
         self._in_flight = _InFlight(token, now_s)
         try:
-            self.device.request_photo(token)
+            self.photos.request_photo(token)
         except Exception:  # the recorder refused at once: this shot failed, the link goes on
             self.counters.device_errors += 1
             self._in_flight = None

@@ -33,7 +33,7 @@ from edge.runtime.sink import open_sink  # noqa: E402
 
 CAM = 100
 PHOTOS = 3
-ATTEMPTS = 10  # a photo whose frame is not computed within 4 s fails ("no frame"): retried
+ATTEMPTS = 10  # a photo not in the file within photo_timeout_s (5 s) fails ("no frame"): retried
 
 
 @pytest.fixture

@@ -202,14 +202,14 @@ def test_a_photo_is_the_first_frame_captured_after_the_command(tmp_path: Path) -
     rt.set_recording(False, "photos only")
     asked = t0 + 10**9
     clock.t_ns = asked
-    rt.photos.request(7)  # stamped by the runtime's clock: when the command came
+    rt.photos.request_photo(7)  # stamped by the runtime's clock: when the command came
     img = np.random.default_rng(0).integers(0, 256, (64, 64), dtype=np.uint8)
     ms = 10**6
     cam.frames.put((img, asked - 230 * ms, asked + 20 * ms))  # captured before, arrives after
     cam.frames.put((img, asked + 50 * ms, asked + 60 * ms))  # captured after the command
     cam.frames.put(None)
     summary = rt.run()
-    (result,) = rt.photos.poll()
+    (result,) = rt.photos.poll_photos()
     assert result.ok, result
     assert result.stamp_ns == asked + 50 * ms >= asked  # the moment asked, or after it
     assert result.file_url.endswith("#seq=1")

@@ -20,7 +20,7 @@ from typing import Any
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 
-from edge.control.backend import PhotoResult
+from firmware_interface.mavlink.camera import PhotoResult
 from firmware_interface.mavlink.messages import StorageInfo
 from firmware_interface.mavlink.vehicle import VehicleState
 
@@ -52,8 +52,10 @@ def free_udp_port() -> int:
 
 
 class DirBackend:
-    """A small real CameraBackend: each photo is a JSON file in ``root`` (read back in
-    tests), written when its result is polled, ``photo_delay_s`` after the request;
+    """A small real CameraBackend and its photo desk (``photo_desk`` is itself: the camera
+    asks it directly): each photo is a JSON file in ``root`` (read back in tests), written
+    when its result is polled, ``photo_delay_s`` after the request (a request the camera
+    cancelled, its time up, is dropped: ``cancelled``);
     storage figures are the real ones of the folder's disk. Recording requests apply at
     once and are kept in ``set_calls`` (monotonic s, on, reason)."""
 
@@ -86,6 +88,7 @@ class DirBackend:
         self.fail_photos = ""  # a reason: photos fail with it
         self.pending_notices: list[tuple[int, str]] = []
         self._requests: list[tuple[int, float]] = []  # (token, due monotonic s)
+        self.cancelled: list[int] = []
 
     def healthy(self) -> bool:
         return self.is_healthy
@@ -105,6 +108,15 @@ class DirBackend:
 
     def recording(self) -> bool:
         return self._recording
+
+    @property
+    def photo_desk(self) -> DirBackend:
+        return self
+
+    def cancel_photo(self, token: int) -> None:
+        with self._lock:
+            self.cancelled.append(token)
+            self._requests = [r for r in self._requests if r[0] != token]
 
     def request_photo(self, token: int) -> None:
         with self._lock:

@@ -11,7 +11,12 @@ import pytest
 
 from edge.core.config import MavlinkConfig
 from firmware_interface.mavlink import messages as M
-from firmware_interface.mavlink.camera import CameraConfig, CameraProtocol, CaptureRefused
+from firmware_interface.mavlink.camera import (
+    CameraConfig,
+    CameraProtocol,
+    CaptureRefused,
+    PhotoResult,
+)
 from firmware_interface.mavlink.vehicle import Pose
 
 NAN = math.nan
@@ -36,13 +41,16 @@ def photos(out: list[M.Outbound]) -> list[M.CameraImageCaptured]:
 
 
 class Device:
-    """A real CameraDevice: storage of a real folder, video flags, photo requests kept
-    until the test answers them through ``CameraProtocol.photo_done``."""
+    """A real CameraDevice and PhotoService: storage of a real folder, video flags, photo
+    requests kept until the test answers them through ``CameraProtocol.photo_done`` (or
+    queues results for ``poll_photos``, the camera's own way), cancelled ones counted."""
 
     def __init__(self, root: Path) -> None:
         self.root = root
         root.mkdir(parents=True, exist_ok=True)
         self.requests: list[int] = []
+        self.results: list[PhotoResult] = []  # what poll_photos hands the camera next
+        self.cancelled: list[int] = []
         self.video = False
         self.video_starts = self.video_stops = 0
         self.photos = 0
@@ -62,6 +70,13 @@ class Device:
 
     def request_photo(self, token: int) -> None:
         self.requests.append(token)
+
+    def poll_photos(self) -> list[PhotoResult]:
+        out, self.results = self.results, []
+        return out
+
+    def cancel_photo(self, token: int) -> None:
+        self.cancelled.append(token)  # kept in ``requests``: a frame may be on its way
 
     def answer(
         self, cam: CameraProtocol, now_s: float, ok: bool = True, reason: str = ""
@@ -88,7 +103,7 @@ def dev(tmp_path: Path) -> Device:
 @pytest.fixture
 def cam(dev: Device) -> CameraProtocol:
     pose = Pose(5_000_000_000, 0.0, 0.0, math.pi / 2, 47.5, 8.5, -12.0, -12.0, 12.0)
-    return CameraProtocol(dev, config=CONFIG, next_index=7, pose_at=lambda _t: pose)
+    return CameraProtocol(dev, photos=dev, config=CONFIG, next_index=7, pose_at=lambda _t: pose)
 
 
 def shoot(cam: CameraProtocol, dev: Device, now_s: float, ok: bool = True) -> list[M.Outbound]:
@@ -235,9 +250,10 @@ def test_failed_photo_keeps_the_index_and_says_why(cam: CameraProtocol, dev: Dev
 def test_no_result_in_time_is_no_frame(cam: CameraProtocol, dev: Device) -> None:
     cam.handle(cmd(M.CMD_IMAGE_START_CAPTURE, 0, 0, 1, 1), 0.0)
     cam.tick(0.0)
-    assert photos(cam.tick(4.9)) == []
+    assert photos(cam.tick(4.9)) == [] and dev.cancelled == []
     out = cam.tick(5.0)
     assert photos(out)[0].capture_result == 0
+    assert dev.cancelled == [1]  # the one timeout is the camera's: the desk is told to drop it
     assert [o.text for o in out if isinstance(o, M.StatusText)] == [
         "auv-edge photo failed: no frame"
     ]
@@ -246,6 +262,23 @@ def test_no_result_in_time_is_no_frame(cam: CameraProtocol, dev: Device) -> None
     assert [(p.image_index, p.capture_result) for p in late] == [(7, 1)]
     assert cam.counters.late_results == 1
     assert cam.photo_done(999, ok=True, now_s=7.0) == [] and cam.counters.unknown_results == 1
+
+
+def test_results_come_from_the_photo_service_in_tick(cam: CameraProtocol, dev: Device) -> None:
+    """The camera polls the service itself (two hops: camera -> desk), in the tick that also
+    starts the next queued shot; the UTC time defaults to the capture stamp's."""
+    cam.handle(cmd(M.CMD_IMAGE_START_CAPTURE, 0, 0, 1, 1), 0.0)
+    cam.handle(cmd(M.CMD_IMAGE_START_CAPTURE, 0, 0, 1, 2), 0.0)
+    assert photos(cam.tick(0.0)) == [] and dev.requests == [1]
+    dev.requests.clear()
+    dev.results = [PhotoResult(1, True, file_url="file:///r.mcap#seq=3", stamp_ns=7_000_000_000)]
+    out = cam.tick(0.5)
+    (p,) = photos(out)
+    assert (p.image_index, p.capture_result, p.file_url) == (7, 1, "file:///r.mcap#seq=3")
+    assert p.time_utc_us == 7_000_000 and dev.requests == [2]  # the queued shot, same tick
+    dev.results = [PhotoResult(2, False, reason="not written")]
+    texts = [o.text for o in cam.tick(1.0) if isinstance(o, M.StatusText)]
+    assert texts == ["auv-edge photo failed: not written"] and not cam.photo_pending
 
 
 def test_nan_parameters_mean_not_set(cam: CameraProtocol, dev: Device) -> None:
@@ -307,7 +340,8 @@ class _Broken(Device):
 
 
 def test_device_errors_become_acks_and_failed_photos(tmp_path: Path) -> None:
-    cam = CameraProtocol(_Broken(tmp_path), config=CONFIG)
+    broken = _Broken(tmp_path)
+    cam = CameraProtocol(broken, photos=broken, config=CONFIG)
     assert acks(cam.handle(cmd(M.CMD_VIDEO_START_CAPTURE), 0.0)) == [M.RESULT_FAILED]
     assert cam.counters.device_errors == 1
     assert acks(cam.handle(cmd(M.CMD_VIDEO_STOP_CAPTURE), 0.0)) == [M.RESULT_FAILED]
@@ -322,4 +356,4 @@ def test_config_and_index_validation(dev: Device) -> None:
     with pytest.raises(ValueError):
         CameraConfig(component_id=100, photo_timeout_s=0)
     with pytest.raises(ValueError):
-        CameraProtocol(dev, config=CONFIG, next_index=-1)
+        CameraProtocol(dev, photos=dev, config=CONFIG, next_index=-1)

@@ -39,28 +39,33 @@ def test_switch_history_is_bounded_and_keeps_the_state_of_old_frames() -> None:
 
 def test_photo_desk_serves_frames_captured_after_the_request() -> None:
     clock = FakeClock(1_000)
-    desk = PhotoDesk(clock, timeout_s=2.0)
-    desk.request(7)
+    desk = PhotoDesk(clock)
+    desk.request_photo(7)
     assert desk.take(999) == []  # a frame captured before the request does not serve it
     got = desk.take(1_000)
     assert [r.token for r in got] == [7]
     assert desk.take(2_000) == [] and desk.pending() == 0
 
 
-def test_photo_desk_expires_requests_no_frame_served() -> None:
+def test_photo_desk_has_no_timeout_of_its_own_the_camera_cancels() -> None:
+    """The camera component owns a photo's one timeout: the desk keeps a request however
+    long no frame comes (hours on its clock), until the camera cancels it; then no frame
+    serves it and nothing is reported of it."""
     clock = FakeClock(0)
-    desk = PhotoDesk(clock, timeout_s=1.0)
-    desk.request(1)
+    desk = PhotoDesk(clock)
+    desk.request_photo(1)
     clock.t_ns = 500_000_000
-    desk.request(2)
-    clock.t_ns = 1_200_000_000
-    desk.expire()
-    res = desk.poll()
-    assert [(r.token, r.ok, r.reason) for r in res] == [(1, False, "no frame")]
-    assert desk.pending() == 1
+    desk.request_photo(2)
+    clock.t_ns = 3600 * 10**9
+    assert desk.poll_photos() == [] and desk.pending() == 2  # no "no frame" of its own
+    desk.cancel_photo(1)
+    desk.cancel_photo(99)  # not (or no longer) pending: nothing to do
+    assert desk.pending() == 1 and desk.poll_photos() == []
+    assert [r.token for r in desk.take(clock.t_ns)] == [2]  # 1 is served by no frame
+    desk.request_photo(3)
     desk.fail_all("recording ended")
-    assert [(r.token, r.reason) for r in desk.poll()] == [(2, "recording ended")]
-    assert desk.poll() == []
+    assert [(r.token, r.reason) for r in desk.poll_photos()] == [(3, "recording ended")]
+    assert desk.poll_photos() == []
 
 
 def test_notice_board_is_bounded_and_drains_in_order() -> None:
@@ -102,7 +107,7 @@ def test_switch_is_safe_under_concurrent_use() -> None:
 def test_photo_desk_beyond_capacity_fails_at_once() -> None:
     desk = PhotoDesk(FakeClock(0), capacity=2)
     for token in range(4):
-        desk.request(token)
+        desk.request_photo(token)
     assert desk.pending() == 2
-    assert [(r.token, r.ok, r.reason) for r in desk.poll()] == [(2, False, "busy"),
+    assert [(r.token, r.ok, r.reason) for r in desk.poll_photos()] == [(2, False, "busy"),
                                                                 (3, False, "busy")]  # fmt: skip

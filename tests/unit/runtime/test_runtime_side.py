@@ -107,8 +107,9 @@ def test_backend_switches_and_asks_without_waiting(tmp_path: Path) -> None:
     assert not be.recording()
     be.set_recording(True, "video start")
     assert be.recording() and parts["switch"].reason == "video start"
-    be.request_photo(3)
-    assert parts["photos"].pending() == 1 and be.poll_photos() == []
+    assert be.photo_desk is parts["photos"]  # the camera component asks the desk itself
+    be.photo_desk.request_photo(3)
+    assert parts["photos"].pending() == 1 and be.photo_desk.poll_photos() == []
     parts["notices"].post(4, "uncalibrated")
     assert be.notices() == [(4, "uncalibrated")] and be.notices() == []
     st = be.storage()
@@ -144,8 +145,8 @@ def test_backend_calls_are_safe_from_many_threads(tmp_path: Path, n: int) -> Non
         try:
             for i in range(n):
                 be.set_recording(i % 2 == 0, f"t{k}")
-                be.request_photo(k * n + i)
-                be.poll_photos()
+                be.photo_desk.request_photo(k * n + i)
+                be.photo_desk.poll_photos()
                 be.notices()
         except BaseException as exc:  # pragma: no cover
             errors.append(exc)
