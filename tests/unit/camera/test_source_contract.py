@@ -65,7 +65,8 @@ def _sources(tmp_path: Path) -> dict[type, Any]:
 def test_every_source_class_satisfies_the_protocol(tmp_path: Path) -> None:
     srcs = _sources(tmp_path)
     # every source class of edge.camera is here: a new one has to be added (and checked)
-    assert set(SourceDefaults.__subclasses__()) == set(srcs)
+    ours = {c for c in SourceDefaults.__subclasses__() if c.__module__.startswith("edge.")}
+    assert ours == set(srcs)  # (the tests' own sources derive from it too)
     members = {"name": str, "live": bool, "size": tuple, "calibration": PinholeRig,
                "calibrated": bool, "stall_s": float, "unpaired": int}  # fmt: skip
     # the protocol's data members are exactly these (and the methods are callables)
