@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from fakeclock import FakeClock
 
+from edge.camera import SourceDefaults
 from edge.core.config import Config, with_overrides
 from edge.log.reader import open_recording
 from edge.log.recorder import Recorder
@@ -150,12 +151,13 @@ def test_the_runtime_takes_the_penalty_rule_from_its_config(tmp_path: Path) -> N
     assert not np.array_equal(maps["uniform"], maps["guided"], equal_nan=True)
 
 
-class _Camera:
+class _Camera(SourceDefaults):
     """A live camera driven by the test: each frame comes with its capture stamp, and the
     runtime's clock reads its arrival time once it is delivered (a frame that waited in a
     driver's buffer arrives after it was captured)."""
 
     name, live, calibrated = "scripted", True, False
+    stall_s = Config().camera.opencv.timeout_s  # the runtime's (camera.opencv.timeout_s)
 
     def __init__(self, size: tuple[int, int], clock: FakeClock) -> None:
         import queue
@@ -204,14 +206,14 @@ def test_a_photo_is_the_first_frame_captured_after_the_command(tmp_path: Path) -
     rt.set_recording(False, "photos only")
     asked = t0 + 10**9
     clock.t_ns = asked
-    rt.photos.request(7)  # stamped by the runtime's clock: when the command came
+    rt.photos.request_photo(7)  # stamped by the runtime's clock: when the command came
     img = np.random.default_rng(0).integers(0, 256, (64, 64), dtype=np.uint8)
     ms = 10**6
     cam.frames.put((img, asked - 230 * ms, asked + 20 * ms))  # captured before, arrives after
     cam.frames.put((img, asked + 50 * ms, asked + 60 * ms))  # captured after the command
     cam.frames.put(None)
     summary = rt.run()
-    (result,) = rt.photos.poll()
+    (result,) = rt.photos.poll_photos()
     assert result.ok, result
     assert result.stamp_ns == asked + 50 * ms >= asked  # the moment asked, or after it
     assert result.file_url.endswith("#seq=1")
