@@ -2,6 +2,7 @@
 
     pipe = StereoPipeline((H, W), max_disp=128, cost="cnn")   # everything allocated here
     disp = pipe.process(left, right)                          # float32 (H, W), NaN invalid
+    m = pipe.match(left, right, hint=h)                       # Matched: disparity, mask, ...
 
 Stages: grey conversion -> [segmentation -> per-pixel disparity range [-> target window]]
 -> matching cost (census, the multi-scale CNN's features (tiled), or both fused) -> SGM with
@@ -11,8 +12,11 @@ target's window only (``edge.stereo.window``: the mask's box grown by the halo a
 over the band the frames before measured; ``last_window``), or on the whole frame at the
 full range when the mask is unsure (``last_window`` None). Models are verified
 ``ModelFile`` objects, or names / paths that are
-read and checked once here at construction; images are arrays. The stage timings of the
-last frame are in ``timings`` (seconds), for the health monitor and the benchmarks.
+read and checked once here at construction; images are arrays. :meth:`StereoPipeline.match`
+returns the frame's disparity with its mask, window and stage timings (seconds) as one
+:class:`Matched`; ``process`` returns its disparity (``timings``, ``last_mask`` and
+``last_window`` keep the last frame's, for the benchmarks and tests). The whole frame, from
+the raw pair to its points, is edge.frame's ``FramePipeline``.
 
 Feedback: the only thing a frame takes from the frames before it is the target band (the
 window's disparities). :class:`FrameHint` names it (and the runtime's depth band) in one
@@ -26,7 +30,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -170,6 +174,19 @@ class StageTimes:
         if not (self.coarse_match or self.ranges or self.fine):
             return {}
         return {"coarse_match": self.coarse_match, "ranges": self.ranges, "fine": self.fine}
+
+
+class Matched(NamedTuple):
+    """One frame's stereo (:meth:`StereoPipeline.match`): ``disparity`` float32 (H, W), NaN
+    invalid (the matcher's buffer, valid until the next frame); ``mask`` uint8 (H, W), the
+    target's (the segmenter's buffer; None without segmentation); ``window`` the target's
+    (None: the whole frame at the full range); ``timings`` the pipeline's :class:`StageTimes`
+    (its fields were this frame's, until the next)."""
+
+    disparity: np.ndarray
+    mask: np.ndarray | None
+    window: Window | None
+    timings: StageTimes
 
 
 # The runtime's defaults (edge.core.config) for what the CLI, the evaluation and the
@@ -347,9 +364,20 @@ class StereoPipeline:
         hint: FrameHint | None = None,
     ) -> np.ndarray:
         """Rectified uint8 pair (grey or BGR) -> float32 (H, W), NaN invalid (the matcher's
-        buffer, valid until the next call). ``hint``: the frame's recorded feedback (its
-        ``target_band``, within ``min_disp .. max_disp - 1``), which replaces the pipeline's
-        own before this frame; None: the frames before decide (:meth:`feedback`)."""
+        buffer, valid until the next call): :meth:`match`'s disparity."""
+        return self.match(left, right, disp_range, hint).disparity
+
+    def match(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        disp_range: tuple[np.ndarray, np.ndarray] | None = None,
+        hint: FrameHint | None = None,
+    ) -> Matched:
+        """Rectified uint8 pair (grey or BGR) -> the frame's :class:`Matched`. ``hint``: the
+        frame's recorded feedback (its ``target_band``, within ``min_disp .. max_disp - 1``),
+        which replaces the pipeline's own before this frame; None: the frames before decide
+        (:meth:`feedback`). ``disp_range``: each pixel's (lo, hi), instead of the mask's."""
         if hint is not None:
             self.check_hint(hint)
             self.band.band = hint.target_band
@@ -362,8 +390,9 @@ class StereoPipeline:
         t1 = time.perf_counter()
         t.grey = t1 - t0
         win = None
+        mask: np.ndarray | None = None  # the target's, when segmented this frame
         if self.segmenter is not None and disp_range is None:
-            self.last_mask = self.segmenter(gl)
+            mask = self.last_mask = self.segmenter(gl)
             if self.window:
                 win = self._plan(self.last_mask)
                 if win is not None:
@@ -392,14 +421,14 @@ class StereoPipeline:
         if win is not None and self.last_mask is not None:
             self.band.update(disp, self.last_mask)
         t.match = time.perf_counter() - t2
-        return disp
+        return Matched(disp, mask, win, t)
 
     def _process_levels(
         self,
         left: np.ndarray,
         right: np.ndarray,
         disp_range: tuple[np.ndarray, np.ndarray] | None,
-    ) -> np.ndarray:
+    ) -> Matched:
         """levels >= 2: the target's mask and window as with one level (they decide where
         and over which band the fine level searches), the coarse level over the whole frame,
         then each full-size pixel in its range (``edge.coarse``)."""
@@ -413,11 +442,12 @@ class StereoPipeline:
         t1 = time.perf_counter()
         t.grey = t1 - t0
         win = None
+        mask: np.ndarray | None = None  # the target's, when segmented this frame
         target = None
         band = self.band.full
         unsure = False
         if self.segmenter is not None and disp_range is None:
-            self.last_mask = self.segmenter(gl)
+            mask = self.last_mask = self.segmenter(gl)
             target = self.last_mask
             if self.window:
                 win = self._plan(self.last_mask)
@@ -457,7 +487,7 @@ class StereoPipeline:
         t6 = time.perf_counter()
         t.fine = t6 - t5
         t.match = t6 - t3
-        return disp
+        return Matched(disp, mask, win, t)
 
 
 __all__ = [
@@ -471,6 +501,7 @@ __all__ = [
     "FUSED_GUIDED",
     "FUSED_PARAMS",
     "FrameHint",
+    "Matched",
     "StageTimes",
     "StereoPipeline",
     "default_params",
