@@ -7,7 +7,7 @@ image, as the net was trained on luma), Hp and Wp the frame's size rounded up to
 multiple of 4 by edge replication. Input float32 grey / 255; output clipped and rounded back
 to uint8. The runtime restores the left image as the stereo
 stages saw it (rectified, colour or grey as recorded) and the points take their colours
-from the restored image (edge.runtime.compute ``FrameCompute.compute``).
+from the restored image (edge.frame ``FramePipeline.process``).
 """
 
 from __future__ import annotations
