@@ -90,6 +90,11 @@ class SimRig:
     ``size`` = (H, W); ``fps``: frames per second of the sequence (sets the motion per
     frame); ``kind``: "fish" or "diver"; ``bubbles``: changing bubble conditions (True) or a
     clear view; ``depth_range_m``: the target's depth swing (m); ``focal_px`` default 0.9 W.
+    ``target_length_m`` / ``target_tilt_deg`` (a fish; None: drawn at random, the default):
+    its total length (m) and the angle (deg) of its body axis to the image plane (about: the
+    sprite is a billboard, so off the image's centre its perspective adds a few degrees;
+    :meth:`true_axis` has the rendered axis), for measurements against a known size; the
+    rest of the scene is the one the seed draws either way.
     """
 
     def __init__(
@@ -106,6 +111,8 @@ class SimRig:
         proj_baseline_m: float = 0.05,
         focal_px: float | None = None,
         noise_sigma: float = 1.0,
+        target_length_m: float | None = None,
+        target_tilt_deg: float | None = None,
     ) -> None:
         h, w = int(size[0]), int(size[1])
         if not (32 <= h <= 4096 and 32 <= w <= 4096):
@@ -155,6 +162,8 @@ class SimRig:
             rng,
             focal_px=self.focal_px,
             depth_range_m=(self._z_ref * 0.999, self._z_ref * 1.001),
+            size_m=target_length_m,
+            axis_tilt_rad=None if target_tilt_deg is None else math.radians(target_tilt_deg),
         )
         ys, xs = np.nonzero(layer.alpha > 0.01)
         if len(xs) == 0:
@@ -167,6 +176,7 @@ class SimRig:
         self._sprite_alpha = np.ascontiguousarray(layer.alpha[y0:y1, x0:x1])
         self._sprite_rel = np.ascontiguousarray(layer.depth_m[y0:y1, x0:x1] - layer.depth0_m)
         self._sprite_centre = (0.5 * (x1 - x0), 0.5 * (y1 - y0))
+        self._sprite_axis = None if layer.axis_px is None else layer.axis_px - (x0, y0)
         # motion: periods of the path (s), drawn once
         self._periods = rng.uniform([9.0, 7.0, 11.0], [14.0, 10.0, 16.0])
         self._phases = rng.uniform(0, 2 * np.pi, 3)
@@ -186,6 +196,31 @@ class SimRig:
         cy = h * (0.5 + 0.22 * math.sin(2 * math.pi * t / py + fy))
         z = lo + (hi - lo) * 0.5 * (1 + math.sin(2 * math.pi * t / pz + fz))
         return cx, cy, z
+
+    def true_axis(self, index: int) -> np.ndarray:
+        """A fish's body axis at frame ``index`` in the left camera frame: float64 (2, 3),
+        the snout and the tail's end on the axis (m, x right, y down, z forward, principal
+        point at the image centre); the distance between them is the rendered fish's total
+        length. ValueError for a diver (no axis)."""
+        if self._sprite_axis is None:
+            raise ValueError("only a fish has a body axis")
+        h, w = self.size
+        cx, cy, z = self.pose(index)
+        s = self._z_ref / z
+        sx, sy = self._sprite_centre
+        f = self.focal_px
+        out = np.empty((2, 3))
+        for k, (u, v) in enumerate(self._sprite_axis):
+            rel = cv2.getRectSubPix(self._sprite_rel, (1, 1), (float(u), float(v)))[0, 0]
+            depth = max(z + float(rel), 0.3)
+            x, y = cx + s * (u - sx), cy + s * (v - sy)
+            out[k] = ((x - (w - 1) / 2) * depth / f, (y - (h - 1) / 2) * depth / f, depth)
+        return out
+
+    def true_length_m(self, index: int) -> float:
+        """The fish's total length (m) as rendered at frame ``index`` (see :meth:`true_axis`)."""
+        a = self.true_axis(index)
+        return float(np.linalg.norm(a[1] - a[0]))
 
     def bubble_condition(self, index: int) -> BubbleCondition | None:
         """The bubble condition in force at frame ``index`` (changes every few seconds)."""

@@ -39,7 +39,8 @@ TargetKind = Literal["fish", "diver"]
 TARGET_KINDS: tuple[TargetKind, ...] = ("fish", "diver")
 _SHIFT = 4  # cv2 drawing: 4 fractional bits (1/16 px)
 _MIN_DEPTH_M = 0.3
-_Drawn = tuple[np.ndarray, np.ndarray, np.ndarray, float]  # alpha, colour, bulge, radius (px)
+# alpha, colour, bulge, radius (px), the body axis's end points (canvas px; None: no axis)
+_Drawn = tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray | None]
 
 _FISH_COLOURS = np.array(
     [[0.75, 0.78, 0.80], [0.90, 0.75, 0.20], [0.95, 0.45, 0.15], [0.25, 0.45, 0.85],
@@ -68,6 +69,9 @@ class TargetLayer:
     alpha: np.ndarray
     depth_m: np.ndarray
     depth0_m: float
+    # a fish's body axis on the canvas: float64 (2, 2), rows (x, y) px of the snout and of the
+    # tail's end on the axis (its length is the fish's total length); None for a diver
+    axis_px: np.ndarray | None = None
 
 
 def _pts(p: np.ndarray) -> np.ndarray:
@@ -135,16 +139,17 @@ def _box(h: int, w: int, cx: float, cy: float, reach: float) -> tuple[int, int, 
 def _fish(
     shape: tuple[int, int], cx: float, cy: float, size_px: float, rng: np.random.Generator
 ) -> _Drawn:
-    """-> (alpha, colour, bulge) on the canvas and the bulge radius (px)."""
+    """-> (alpha, colour, bulge) on the canvas, the bulge radius (px) and the body axis."""
     h, w = shape
     parts, hb = _fish_parts(size_px, rng)
     angle = rng.normal(0.0, 0.35) + (math.pi if rng.random() < 0.5 else 0.0)
     flip = 1.0 if rng.random() < 0.5 else -1.0
     m = _rot(angle) @ np.diag([1.0, flip])
+    axis = np.array([[-size_px / 2, 0.0], [size_px / 2, 0.0]]) @ m.T + np.array([cx, cy])
     x0, x1, y0, y1 = _box(h, w, cx, cy, 0.6 * size_px + hb)
     alpha, colour, bulge = np.zeros((h, w), np.float32), np.zeros((h, w, 3), np.float32), None
     if x0 >= x1 or y0 >= y1:
-        return alpha, colour, np.zeros((h, w), np.float32), hb
+        return alpha, colour, np.zeros((h, w), np.float32), hb, axis
     bh, bw = y1 - y0, x1 - x0
     cov = np.zeros((bh, bw), np.uint8)
     origin = np.array([cx - x0, cy - y0])
@@ -175,13 +180,13 @@ def _fish(
     colour[y0:y1, x0:x1] = np.clip(tex, 0.0, 1.0)
     bulge = np.zeros((h, w), np.float32)
     bulge[y0:y1, x0:x1] = b
-    return alpha, colour, bulge, hb
+    return alpha, colour, bulge, hb, axis
 
 
 def _diver(
     shape: tuple[int, int], cx: float, cy: float, size_px: float, rng: np.random.Generator
 ) -> _Drawn:
-    """-> (alpha, colour, bulge) on the canvas and the bulge radius (px)."""
+    """-> (alpha, colour, bulge) on the canvas, the bulge radius (px) and no axis."""
     h, w = shape
     s = size_px
     roll = rng.uniform(-np.pi, np.pi) if rng.random() < 0.6 else rng.normal(0.0, 0.3)
@@ -221,7 +226,7 @@ def _diver(
     alpha, colour = np.zeros((h, w), np.float32), np.zeros((h, w, 3), np.float32)
     bulge = np.zeros((h, w), np.float32)
     if x0 >= x1 or y0 >= y1:
-        return alpha, colour, bulge, torso_r
+        return alpha, colour, bulge, torso_r, None
     bh, bw = y1 - y0, x1 - x0
     origin = np.array([cx - x0, cy - y0])
     cov = np.zeros((bh, bw), np.uint8)
@@ -251,7 +256,7 @@ def _diver(
     alpha[y0:y1, x0:x1] = cov.astype(np.float32) / 255.0
     colour[y0:y1, x0:x1] = np.clip(tex, 0.0, 1.0)
     bulge[y0:y1, x0:x1] = b
-    return alpha, colour, bulge, torso_r
+    return alpha, colour, bulge, torso_r, None
 
 
 _SIZE_M = {"fish": (0.15, 0.8), "diver": (1.6, 2.0)}
@@ -266,11 +271,17 @@ def sample_target(
     *,
     focal_px: float,
     depth_range_m: tuple[float, float] = (0.6, 6.0),
+    size_m: float | None = None,
+    axis_tilt_rad: float | None = None,
 ) -> TargetLayer:
     """Draw one target of ``kind`` on a canvas of ``canvas_shape`` = (H, Wc) pixels.
 
     Its centre lies over the left image (columns 0 .. ``image_width``), possibly partly out of
     view; its base depth is clipped to ``depth_range_m`` (m). Deterministic for an ``rng`` state.
+    ``size_m``: the physical size (m; a fish's total length) instead of the random one;
+    ``axis_tilt_rad``: a fish's body plane tilted about its own axis's normal, so the axis
+    makes this angle with the image plane (instead of a random tilt). Either given, the rng
+    draws the same numbers (the rest of the target is the one it would have drawn).
     """
     if kind not in TARGET_KINDS:
         raise ValueError(f"kind must be one of {TARGET_KINDS}, got {kind!r}")
@@ -280,22 +291,27 @@ def sample_target(
     lo, hi = depth_range_m
     if not (0 < lo < hi):
         raise ValueError(f"depth_range_m must be (lo, hi) with 0 < lo < hi, got {depth_range_m}")
-    size_m = rng.uniform(*_SIZE_M[kind])
+    drawn_m = rng.uniform(*_SIZE_M[kind])
+    size_m = drawn_m if size_m is None else float(size_m)
     size_px = rng.uniform(*_SIZE_FRAC[kind]) * min(h, image_width)
     z0 = float(np.clip(focal_px * size_m / size_px, lo, hi))
     size_px = focal_px * size_m / z0
     cx = rng.uniform(0.1, 0.9) * image_width
     cy = rng.uniform(0.15, 0.85) * h
     draw = _fish if kind == "fish" else _diver
-    alpha, colour, bulge, radius = draw((h, wc), cx, cy, size_px, rng)
+    alpha, colour, bulge, radius, axis = draw((h, wc), cx, cy, size_px, rng)
     # thickness: the bulge radius in metres at that depth (a body about as thick as it is wide)
     thickness_m = 0.8 * radius * z0 / focal_px
     slope = np.tan(rng.uniform(0.0, 0.5)) * z0 / focal_px  # m per px of the tilted plane
     ang = rng.uniform(0, 2 * np.pi)
+    if axis_tilt_rad is not None and axis is not None:
+        (ax, ay), (bx, by) = axis
+        ang = math.atan2(by - ay, bx - ax)
+        slope = math.tan(axis_tilt_rad) * z0 / focal_px
     yy, xx = np.mgrid[0:h, 0:wc].astype(np.float32)
     plane = slope * (math.cos(ang) * (xx - cx) + math.sin(ang) * (yy - cy))
     depth = np.maximum(z0 + plane - thickness_m * bulge, _MIN_DEPTH_M).astype(np.float32)
-    return TargetLayer(kind, colour, alpha, depth, z0)
+    return TargetLayer(kind, colour, alpha, depth, z0, axis)
 
 
 @dataclass(frozen=True, slots=True)
