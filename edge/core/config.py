@@ -464,6 +464,63 @@ class LiveConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class MeasureConfig:
+    """The target's measurement (edge.measure, ``auv-edge measure``): per frame, the length,
+    height, range and bearing of each mask component of at least ``min_area_px`` pixels;
+    per target, the unflagged frames combined. ``refine``: each component is a seed, the
+    target's silhouette is the pixels around it whose disparity is within ``refine_tol`` (a
+    share) of the seed's disparity plane (the segmenter's mask is coarse); a silhouette over
+    ``max_area_share`` of the frame is the background's (not a target). Flags: the mask
+    within ``edge_margin_px`` of the border or out of the right view (cut), fewer than
+    ``min_points`` depth samples or ``min_end_points`` at an end (sparse), the axis more
+    than ``max_oblique_deg`` off the image plane (oblique).
+    ``erode_px``: the mask's rim left out of the depth samples; ``end_zone``: the share of
+    the length at each end whose ``end_quantile`` of disparity (towards its rim: the body
+    bulges towards the camera) is the end's depth. Uncertainty: ``sigma_d_px`` the
+    disparity's precision (px, measured on the rig, BENCHMARKS.md issue 28), one sample in
+    ``corr_px`` independent, ``mask_edge_px`` the mask's edge (px, one sigma). Frames join a
+    target when their centroids are within ``max_jump_m`` and their lengths within a ratio
+    of ``max_size_ratio``, at most ``max_gap_s`` apart."""
+
+    min_area_px: int = 400
+    refine: bool = True
+    refine_tol: float = 0.15
+    max_area_share: float = 0.5
+    edge_margin_px: int = 2
+    min_points: int = 200
+    min_end_points: int = 10
+    max_oblique_deg: float = 35.0
+    erode_px: int = 1
+    end_zone: float = 0.05
+    end_quantile: float = 0.1
+    sigma_d_px: float = 0.2
+    corr_px: float = 25.0
+    mask_edge_px: float = 2.0
+    max_jump_m: float = 0.3
+    max_size_ratio: float = 1.5
+    max_gap_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        _range("measure.min_area_px", self.min_area_px, 1, 10_000_000)
+        _range("measure.refine_tol", self.refine_tol, 0.01, 1.0)
+        _range("measure.max_area_share", self.max_area_share, 0.01, 1.0)
+        _range("measure.end_quantile", self.end_quantile, 0.0, 1.0)
+        _range("measure.edge_margin_px", self.edge_margin_px, 1, 100)
+        _range("measure.min_points", self.min_points, 3, 10_000_000)
+        _range("measure.min_end_points", self.min_end_points, 1, 100_000)
+        _range("measure.max_oblique_deg", self.max_oblique_deg, 0.0, 90.0)
+        _range("measure.erode_px", self.erode_px, 0, 50)
+        _check("measure.end_zone", 0.0 < self.end_zone <= 0.5,
+               f"must be > 0 and <= 0.5; got {self.end_zone!r}")  # fmt: skip
+        _range("measure.sigma_d_px", self.sigma_d_px, 0.0, 10.0)
+        _range("measure.corr_px", self.corr_px, 1.0, 10_000.0)
+        _range("measure.mask_edge_px", self.mask_edge_px, 0.0, 50.0)
+        _range("measure.max_jump_m", self.max_jump_m, 0.001, 100.0)
+        _range("measure.max_size_ratio", self.max_size_ratio, 1.0, 100.0)
+        _range("measure.max_gap_s", self.max_gap_s, 0.0, 3600.0)
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     schema_version: int = SCHEMA_VERSION
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -476,6 +533,7 @@ class Config:
     projector: ProjectorConfig = field(default_factory=ProjectorConfig)
     live: LiveConfig = field(default_factory=LiveConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
+    measure: MeasureConfig = field(default_factory=MeasureConfig)
 
     def __post_init__(self) -> None:
         _check(
@@ -610,6 +668,7 @@ __all__ = [
     "Config",
     "LiveConfig",
     "MavlinkConfig",
+    "MeasureConfig",
     "OpenCVConfig",
     "PointsConfig",
     "ProjectorConfig",

@@ -1,0 +1,353 @@
+"""One frame's measurement of each target: length, height, range and bearing, with sigmas.
+
+    cam = MeasureCamera(focal_px, cx, cy, baseline_m, sigma_cal_px)
+    found = measure_frame(disparity, mask, cam, cfg.measure)      # list[FrameMeasurement]
+
+Inputs: ``disparity`` float32 (H, W), NaN invalid, left view reference, rectified;
+``mask`` uint8 (H, W), nonzero = target (the segmenter's); ``cam`` the rectified pinhole.
+Each connected component of the mask of at least ``min_area_px`` pixels is one target.
+
+Method (a stereo-video length, as a person clicks snout and tail):
+
+1. Depth samples: the component eroded by ``erode_px`` (its rim's disparities mix the
+   background in), where the disparity is finite; outliers are removed against a robust
+   plane of disparity (a 3-D plane is affine in disparity): a residual beyond 4 robust
+   sigmas (1.4826 MAD, at least 1 px) is dropped. Those are the frame's points, in metres.
+2. The axis: the principal axis of the points (PCA), through their centroid; its image is
+   the line through the centroid's pixel along the axis's projection.
+3. The end points: the component's pixels projected on that line; the extremes (+- half a
+   pixel: the pixel's own extent) are the ends. Not percentiles of the points: a fish tapers
+   to its snout and its tail's tips, so the 1st..99th percentile of the projections cuts
+   a few per cent off every fish; the mask's outliers are gone already (the component is
+   connected), and the depth's outliers (step 1) do not move the ends, only their depth.
+4. The ends' depth: the plane of step 1 at the end pixel, plus the median residual of the
+   points in the last ``end_zone`` of the extent at that end (a snout's or tail's own depth:
+   the body's middle bulges towards the camera; the plane carries a tilted target's slope
+   to the very end, where the zone's median alone would sit ``end_zone`` / 2 inside it);
+   ``end_quantile`` (0.1) of the residuals, not their median: the occluding contour lies at
+   the body's mid-plane, farther than the bulging surface inside it. The 3-D ends are the
+   end pixels back-projected at those depths; the length is their distance, the oblique
+   angle the axis's angle to the image plane.
+5. Height: the component's extent across the axis (in the image) at the points' median
+   depth. Range: the distance of the points' centroid; bearing: its azimuth (right +) and
+   elevation (up +).
+
+Uncertainty (one sigma). The disparity's precision ``sigma_d_px`` (a setting: measured on
+the rig against its ground truth, BENCHMARKS.md issue 28) or the end zone's own scatter
+(1.4826 MAD) when larger, for a median over the zone's n points of which one in
+``corr_px`` is independent (SGM and the median filter smooth neighbours together):
+sigma_d_end = 1.2533 s / sqrt(n / corr_px); then sigma_Z = Z^2 sigma_d / (f B) at each end.
+The calibration's band error ``sigma_cal_px`` (its reprojection RMS) is a disparity offset
+common to both ends (it scales the target, it does not average out). The mask's edge
+(``mask_edge_px``) moves each end along the axis by Z / f x that. They are combined through
+the length's derivatives (independent terms in quadrature). Range and height likewise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from edge.core.config import MeasureConfig
+
+FLAG_EDGE = "edge"  # the mask touches the image border: the target is cut
+FLAG_SPARSE = "sparse"  # too few valid points (or at an end)
+FLAG_OBLIQUE = "oblique"  # the axis's angle to the image plane is beyond the limit
+FLAGS = (FLAG_EDGE, FLAG_SPARSE, FLAG_OBLIQUE)
+
+
+@dataclass(frozen=True, slots=True)
+class MeasureCamera:
+    """The rectified left camera: focal length and principal point (px), baseline (m), and
+    the calibration band's stated error (px, its reprojection RMS; 0: an ideal pinhole)."""
+
+    focal_px: float
+    cx: float
+    cy: float
+    baseline_m: float
+    sigma_cal_px: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.focal_px > 0 and self.baseline_m > 0 and self.sigma_cal_px >= 0):
+            raise ValueError(
+                f"need focal_px > 0, baseline_m > 0, sigma_cal_px >= 0; got {self.focal_px}, "
+                f"{self.baseline_m}, {self.sigma_cal_px}"
+            )
+
+    def ray(self, x: float, y: float) -> np.ndarray:
+        """The ray (Z = 1) through pixel (x, y): float64 (3,)."""
+        return np.array([(x - self.cx) / self.focal_px, (y - self.cy) / self.focal_px, 1.0])
+
+
+@dataclass(frozen=True, slots=True)
+class FrameMeasurement:
+    """One target in one frame. Lengths m, angles rad (``oblique_deg`` degrees), sigmas one
+    standard deviation. ``ends_m``: float64 (2, 3) the axis's end points, ``centroid_m``
+    (3,), both in the left camera frame (x right, y down, z forward); ``ends_px``: (2, 2)
+    their pixels (x, y); ``n_points``: depth samples, ``n_end``: the fewer of the two ends';
+    ``area_px``: the component's pixels; ``flags``: a subset of :data:`FLAGS` (empty: good)."""
+
+    length_m: float
+    sigma_length_m: float
+    height_m: float
+    sigma_height_m: float
+    range_m: float
+    sigma_range_m: float
+    azimuth_rad: float
+    elevation_rad: float
+    sigma_bearing_rad: float
+    oblique_deg: float
+    ends_m: np.ndarray
+    ends_px: np.ndarray
+    centroid_m: np.ndarray
+    n_points: int
+    n_end: int
+    area_px: int
+    flags: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """Unflagged: the frame counts in its target's estimate."""
+        return not self.flags
+
+
+def _check(disparity: np.ndarray, mask: np.ndarray) -> None:
+    if disparity.ndim != 2 or disparity.dtype != np.float32:
+        raise ValueError(
+            f"disparity must be float32 (H, W), got {disparity.dtype} {disparity.shape}"
+        )
+    if mask.shape != disparity.shape or mask.dtype != np.uint8:
+        raise ValueError(f"mask must be uint8 {disparity.shape}, got {mask.dtype} {mask.shape}")
+
+
+def _robust_plane(x: np.ndarray, y: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(inliers bool, coefficients (a, b, c)) of d against a robust affine plane
+    d ~ a x + b y + c (refitted three times on the points within 4 robust sigmas)."""
+    keep = np.ones(d.size, bool)
+    a = np.stack([x, y, np.ones_like(x)], 1)
+    coef = np.array([0.0, 0.0, float(np.median(d))])
+    for _ in range(3):
+        coef, *_ = np.linalg.lstsq(a[keep], d[keep], rcond=None)
+        r = d - a @ coef
+        mad = float(np.median(np.abs(r[keep] - np.median(r[keep]))))
+        new = np.abs(r) <= max(4.0 * 1.4826 * mad, 1.0)
+        if new.sum() < 3:
+            break
+        keep = new
+    return keep, coef
+
+
+def _zone_disparity(
+    d: np.ndarray, cfg: MeasureConfig, sigma_d: float, q: float = 0.5
+) -> tuple[float, float]:
+    """The ``q`` quantile of a zone's disparities and its sigma (px), see the module
+    docstring (the median's sigma: a quantile nearer 0.5 than 0.1 is about as precise)."""
+    med = float(np.quantile(d, q))
+    scatter = 1.4826 * float(np.median(np.abs(d - med)))
+    s = max(sigma_d, scatter)
+    n_eff = max(1.0, d.size / cfg.corr_px)
+    return med, 1.2533 * s / math.sqrt(n_eff)
+
+
+def refine_component(
+    comp: np.ndarray, disparity: np.ndarray, cfg: MeasureConfig
+) -> np.ndarray | None:
+    """The target's silhouette from the disparity, seeded by a mask component (bool (H, W)):
+    the pixels whose disparity is within ``refine_tol`` (a share of the target's disparity)
+    of the robust disparity plane of the seed's near layer (its disparities within twice
+    that of their 75th percentile: a coarse seed spills onto the background), closed over
+    small holes (3 px), the connected part that overlaps the seed most. None when the seed
+    has fewer than 3 valid disparities. The U-Net's mask is coarse (rendered frames' IoU
+    about 0.4, BENCHMARKS.md issue 16); the disparity's silhouette follows the target's
+    edge to a pixel or two, except thin fin tips beside the occluded band (4-8 px lost)."""
+    ys, xs = np.nonzero(comp & (disparity > 0))
+    if ys.size < 3:
+        return None
+    d = disparity[ys, xs].astype(np.float64)
+    # the near layer: a coarse seed spills onto the background behind the target
+    ref = float(np.quantile(d, 0.75))
+    near_layer = np.abs(d - ref) <= 2.0 * cfg.refine_tol * ref
+    if near_layer.sum() < 3:
+        return None
+    xs, ys, d = xs[near_layer], ys[near_layer], d[near_layer]
+    keep, plane = _robust_plane(xs.astype(np.float64), ys.astype(np.float64), d)
+    tol = cfg.refine_tol * float(np.median(d[keep]))
+    h, w = disparity.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    expect = plane[0] * xx + plane[1] * yy + plane[2]
+    with np.errstate(invalid="ignore"):
+        near = (np.abs(disparity - expect) <= tol).astype(np.uint8)
+    near = cv2.morphologyEx(
+        near, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+    )
+    n, labels = cv2.connectedComponents(near, connectivity=8)
+    if n < 2:
+        return None
+    overlap = np.bincount(labels[comp], minlength=n)
+    overlap[0] = 0
+    best = int(np.argmax(overlap))
+    return None if overlap[best] == 0 else labels == best
+
+
+def _measure_component(
+    comp: np.ndarray,
+    box: tuple[int, int, int, int],
+    disparity: np.ndarray,
+    cam: MeasureCamera,
+    cfg: MeasureConfig,
+) -> FrameMeasurement | None:
+    h, w = disparity.shape
+    x0, y0, bw, bh = box
+    flags: list[str] = []
+    sub = comp[y0 : y0 + bh, x0 : x0 + bw].astype(np.uint8)
+    if cfg.erode_px > 0:
+        k = 2 * cfg.erode_px + 1
+        inner = cv2.erode(np.pad(sub, 1), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))[
+            1:-1, 1:-1
+        ]
+    else:
+        inner = sub
+    dsub = disparity[y0 : y0 + bh, x0 : x0 + bw]
+    ys, xs = np.nonzero((inner > 0) & (dsub > 0))  # NaN compares False
+    d = dsub[ys, xs].astype(np.float64)
+    xs_f, ys_f = xs.astype(np.float64) + x0, ys.astype(np.float64) + y0
+    if d.size < 3:
+        return None
+    # cut: at the border, or so far left that the right view misses it (x - d < 0)
+    mg = cfg.edge_margin_px
+    if x0 - float(d.max()) < mg or y0 < mg or x0 + bw > w - mg or y0 + bh > h - mg:
+        flags.append(FLAG_EDGE)
+    keep, plane = _robust_plane(xs_f, ys_f, d)
+    xs_f, ys_f, d = xs_f[keep], ys_f[keep], d[keep]
+    if d.size < 3:
+        return None
+    f, fb = cam.focal_px, cam.focal_px * cam.baseline_m
+    z = fb / d
+    pts = np.stack([(xs_f - cam.cx) * z / f, (ys_f - cam.cy) * z / f, z], 1)
+    centroid = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - centroid, full_matrices=False)
+    axis3 = vt[0]
+    # the axis's image direction at the centroid
+    pc = np.array([cam.cx + f * centroid[0] / centroid[2], cam.cy + f * centroid[1] / centroid[2]])
+    q = centroid + 0.05 * axis3
+    pq = np.array([cam.cx + f * q[0] / q[2], cam.cy + f * q[1] / q[2]])
+    u = pq - pc
+    nu = float(np.hypot(*u))
+    u = np.array([1.0, 0.0]) if nu == 0 else u / nu
+    v = np.array([-u[1], u[0]])
+    my, mx = np.nonzero(sub)
+    mxf, myf = mx.astype(np.float64) + x0 - pc[0], my.astype(np.float64) + y0 - pc[1]
+    t = mxf * u[0] + myf * u[1]
+    s = mxf * v[0] + myf * v[1]
+    t_lo, t_hi = float(t.min()) - 0.5, float(t.max()) + 0.5
+    extent = t_hi - t_lo
+    tp = (xs_f - pc[0]) * u[0] + (ys_f - pc[1]) * u[1]
+    zone = cfg.end_zone * extent
+    sigma_d = cfg.sigma_d_px
+    ends_px = np.empty((2, 2))
+    ends = np.empty((2, 3))
+    rays = np.empty((2, 3))
+    sig_z = np.empty(2)
+    n_end = d.size
+    for k, (sel, te) in enumerate(((tp <= t_lo + zone, t_lo), (tp >= t_hi - zone, t_hi))):
+        n_k = int(sel.sum())
+        n_end = min(n_end, n_k)
+        if n_k == 0:
+            return None
+        ends_px[k] = pc + te * u
+        # the zone's offset from the plane (its own bulge), the plane's tilt to the very end
+        at_end = float(plane[0] * ends_px[k, 0] + plane[1] * ends_px[k, 1] + plane[2])
+        res = d[sel] - (plane[0] * xs_f[sel] + plane[1] * ys_f[sel] + plane[2])
+        dk, sdk = _zone_disparity(res, cfg, sigma_d, cfg.end_quantile)
+        zk = fb / (dk + at_end)
+        rays[k] = cam.ray(*ends_px[k])
+        ends[k] = rays[k] * zk
+        sig_z[k] = zk * zk * sdk / fb
+    diff = ends[1] - ends[0]
+    length = float(np.linalg.norm(diff))
+    e = diff / length if length > 0 else np.zeros(3)
+    # dL/dZ_k along each end's ray; the calibration's offset moves both ends together
+    g = np.array([-(e @ rays[0]), e @ rays[1]])
+    z_ends = ends[:, 2]
+    cal = float(g @ (z_ends * z_ends / fb)) * cam.sigma_cal_px
+    edge = z_ends / f * cfg.mask_edge_px
+    var_l = float(np.sum((g * sig_z) ** 2) + cal * cal + np.sum(edge * edge))
+    oblique = math.degrees(math.asin(min(1.0, abs(float(e[2]))))) if length > 0 else 0.0
+    # height: the extent across the axis at the median depth
+    d_med, sd_med = _zone_disparity(d, cfg, sigma_d)
+    z_med = fb / d_med
+    h_px = float(s.max() - s.min()) + 1.0
+    height = h_px * z_med / f
+    sz_med = z_med * z_med * math.hypot(sd_med, cam.sigma_cal_px) / fb
+    sig_h = math.hypot(height * sz_med / z_med, math.sqrt(2.0) * z_med / f * cfg.mask_edge_px)
+    rng = float(np.linalg.norm(centroid))
+    az = math.atan2(float(centroid[0]), float(centroid[2]))
+    el = math.atan2(-float(centroid[1]), math.hypot(float(centroid[0]), float(centroid[2])))
+    sig_b = math.hypot(cam.sigma_cal_px, 0.5) / f
+    if d.size < cfg.min_points or n_end < cfg.min_end_points:
+        flags.append(FLAG_SPARSE)
+    if oblique > cfg.max_oblique_deg:
+        flags.append(FLAG_OBLIQUE)
+    return FrameMeasurement(
+        length_m=length,
+        sigma_length_m=math.sqrt(var_l),
+        height_m=height,
+        sigma_height_m=sig_h,
+        range_m=rng,
+        sigma_range_m=sz_med * float(centroid[2]) / rng,
+        azimuth_rad=az,
+        elevation_rad=el,
+        sigma_bearing_rad=sig_b,
+        oblique_deg=oblique,
+        ends_m=ends,
+        ends_px=ends_px,
+        centroid_m=centroid,
+        n_points=int(d.size),
+        n_end=int(n_end),
+        area_px=int(sub.sum()),
+        flags=tuple(fl for fl in FLAGS if fl in flags),
+    )
+
+
+def measure_frame(
+    disparity: np.ndarray, mask: np.ndarray, cam: MeasureCamera, cfg: MeasureConfig
+) -> list[FrameMeasurement]:
+    """Every target of one frame (see the module docstring), largest first; a component
+    with fewer than 3 valid disparities gives none."""
+    _check(disparity, mask)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(
+        (mask > 0).astype(np.uint8), connectivity=8
+    )
+    order = sorted(range(1, n), key=lambda i: -int(stats[i, cv2.CC_STAT_AREA]))
+    out = []
+    taken = np.zeros(mask.shape, bool)  # refined silhouettes already measured
+    for i in order:
+        if stats[i, cv2.CC_STAT_AREA] < cfg.min_area_px:
+            break
+        comp = labels == i
+        if cfg.refine:
+            refined = refine_component(comp, disparity, cfg)
+            if refined is None or np.any(refined & taken):
+                continue  # no depth, or the same target as a larger seed's
+            comp = refined
+            taken |= comp
+        ys, xs = np.nonzero(comp)
+        if ys.size < cfg.min_area_px or ys.size > cfg.max_area_share * mask.size:
+            continue  # too small, or the background's layer (a seed on the background)
+        box = (
+            int(xs.min()),
+            int(ys.min()),
+            int(xs.max() - xs.min() + 1),
+            int(ys.max() - ys.min() + 1),
+        )
+        found = _measure_component(comp, box, disparity, cam, cfg)
+        if found is not None:
+            out.append(found)
+    return out
+
+
+__all__ = ["FLAGS", "FLAG_EDGE", "FLAG_OBLIQUE", "FLAG_SPARSE", "FrameMeasurement",
+           "MeasureCamera", "measure_frame"]  # fmt: skip
