@@ -44,6 +44,9 @@ PROJECTOR_STATUS = "/projector/status"
 STEREO_BAND = "/stereo/band"
 CAMERA_CAPTURE = "/camera/capture"
 RUN_CONFIG = "/run/config"
+# the target's measured axis and length (foxglove.SceneUpdate, edge.measure.scene); issue 28:
+# built, not yet recorded (the recorder and the live view register it)
+MEASUREMENT = "/stereo/measurement"
 
 FRAME_TOPICS = (
     LEFT_IMAGE, RIGHT_IMAGE, LEFT_CALIBRATION, RIGHT_CALIBRATION, DISPARITY, POINTS, LEFT_RESTORED,
