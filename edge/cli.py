@@ -35,6 +35,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "edge.commands.live",
     "edge.commands.doctor",
     "edge.commands.batch",
+    "edge.commands.measure",
 )
 SAMPLE_DIR = Path(__file__).resolve().parent / "data" / "middlebury2003_cones"
 
