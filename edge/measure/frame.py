@@ -5,11 +5,14 @@
 
 Inputs: ``disparity`` float32 (H, W), NaN invalid, left view reference, rectified;
 ``mask`` uint8 (H, W), nonzero = target (the segmenter's); ``cam`` the rectified pinhole.
-Each connected component of the mask of at least ``min_area_px`` pixels is one target.
+Each connected component of the mask of at least ``min_area_px`` pixels is one target's
+seed; with ``refine`` (the default) the target's silhouette is taken from the disparity
+around it (:func:`refine_component`: the segmenter's mask is coarse), and a silhouette over
+``max_area_share`` of the frame is the background, not a target.
 
 Method (a stereo-video length, as a person clicks snout and tail):
 
-1. Depth samples: the component eroded by ``erode_px`` (its rim's disparities mix the
+1. Depth samples: the silhouette eroded by ``erode_px`` (its rim's disparities mix the
    background in), where the disparity is finite; outliers are removed against a robust
    plane of disparity (a 3-D plane is affine in disparity): a residual beyond 4 robust
    sigmas (1.4826 MAD, at least 1 px) is dropped. Those are the frame's points, in metres.
@@ -20,26 +23,33 @@ Method (a stereo-video length, as a person clicks snout and tail):
    to its snout and its tail's tips, so the 1st..99th percentile of the projections cuts
    a few per cent off every fish; the mask's outliers are gone already (the component is
    connected), and the depth's outliers (step 1) do not move the ends, only their depth.
-4. The ends' depth: the plane of step 1 at the end pixel, plus the median residual of the
-   points in the last ``end_zone`` of the extent at that end (a snout's or tail's own depth:
-   the body's middle bulges towards the camera; the plane carries a tilted target's slope
-   to the very end, where the zone's median alone would sit ``end_zone`` / 2 inside it);
-   ``end_quantile`` (0.1) of the residuals, not their median: the occluding contour lies at
-   the body's mid-plane, farther than the bulging surface inside it. The 3-D ends are the
-   end pixels back-projected at those depths; the length is their distance, the oblique
-   angle the axis's angle to the image plane.
+4. The ends' depth: the plane of step 1 at the end pixel, plus the ``end_quantile`` (0.1)
+   of the residuals of the points in the last ``end_zone`` of the extent at that end (a
+   snout's or tail's own depth; the plane carries a tilted target's slope to the very end,
+   where the zone alone would sit ``end_zone`` / 2 inside it). A low quantile, not the
+   median: the occluding contour lies at the body's mid-plane, farther than the surface
+   bulging towards the camera inside it (the median read 1.3 % short on the rig's GT).
+   The 3-D ends are the end pixels back-projected at those depths; the length is their
+   distance, the oblique angle the axis's angle to the image plane.
 5. Height: the component's extent across the axis (in the image) at the points' median
    depth. Range: the distance of the points' centroid; bearing: its azimuth (right +) and
    elevation (up +).
 
-Uncertainty (one sigma). The disparity's precision ``sigma_d_px`` (a setting: measured on
-the rig against its ground truth, BENCHMARKS.md issue 28) or the end zone's own scatter
-(1.4826 MAD) when larger, for a median over the zone's n points of which one in
+5b. Cut: the silhouette within ``edge_margin_px`` of the border, or so far left that the
+   right view misses it (x - d < 0): flag ``edge``. Fewer than ``min_points`` depth samples
+   or ``min_end_points`` in an end zone: ``sparse``. The axis more than ``max_oblique_deg``
+   off the image plane: ``oblique``. A flagged frame is measured, not averaged.
+
+Uncertainty (one sigma). The disparity's precision ``sigma_d_px`` (a setting, estimated from
+the data: the matcher's disparity on the rig against its ground truth, 0.12-0.21 px robust
+sigma, BENCHMARKS.md issue 28) or the end zone's own scatter (1.4826 MAD) when larger, for a
+median (the quantile's sigma taken as the median's) over the zone's n points of which one in
 ``corr_px`` is independent (SGM and the median filter smooth neighbours together):
 sigma_d_end = 1.2533 s / sqrt(n / corr_px); then sigma_Z = Z^2 sigma_d / (f B) at each end.
 The calibration's band error ``sigma_cal_px`` (its reprojection RMS) is a disparity offset
-common to both ends (it scales the target, it does not average out). The mask's edge
-(``mask_edge_px``) moves each end along the axis by Z / f x that. They are combined through
+common to both ends (it scales the target, it does not average out). The silhouette's edge
+(``mask_edge_px``, 2 px: the disparity's silhouette against the true one on the rig) moves
+each end along the axis by Z / f x that. They are combined through
 the length's derivatives (independent terms in quadrature). Range and height likewise.
 """
 
