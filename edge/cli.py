@@ -29,6 +29,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "edge.commands.live",
     "edge.commands.doctor",
     "edge.commands.batch",
+    "edge.commands.measure",
 )
 
 
