@@ -1,6 +1,6 @@
 """The target's measured length against its known length on the simulated rig (issue 28).
 
-    PYTHONPATH=. .venv/bin/python bench/measure.py [--targets 6] [--frames 6] \
+    .venv/bin/python -m bench.measure [--targets 6] [--frames 6] \
         [--pipeline whole|default] [--ranges 0.55 0.75 0.95] [--tilts 0 20] [--json OUT]
 
 Per cell (range, tilt of the fish's axis to the image plane, bubbles off / on): ``--targets``
@@ -27,19 +27,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-from edge.core.config import Config  # noqa: E402
-from edge.measure.frame import MeasureCamera, measure_frame  # noqa: E402
-from edge.measure.track import combine  # noqa: E402
-from edge.sim.rig import SimRig  # noqa: E402
+from edge.core.config import Config
+from edge.measure.frame import MeasureCamera, measure_frame
+from edge.measure.track import combine
+from edge.sim.rig import SimRig
 
 SIZE = (480, 640)
 
@@ -120,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bubbles", choices=("both", "off", "on"), default="both")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args(argv)
-    from edge.runtime.app import build_pipeline
+    from edge.runtime.compose import build_pipeline
 
     cfg = Config()
     seg = None

@@ -92,6 +92,10 @@ BENCHES: dict[str, Bench] = {
     "texture_mesh": Bench(
         "texture_mesh", "Texture recovery and meshes: time per frame",
         ("--repeats", "1", "--meshes", "2", "--json", OUT)),
+    "measure": Bench(
+        "measure", "Issue 28: the target's length against known sizes (simulated rig)",
+        ("--targets", "1", "--frames", "2", "--ranges", "0.75", "--tilts", "0",
+         "--bubbles", "off", "--json", OUT)),
     "fsync": Bench(
         "fsync", "Recorder fsync: the cost of a chunk's fsync",
         ("--frames", "2", "--rounds", "1", "--json", OUT)),

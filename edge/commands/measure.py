@@ -117,7 +117,7 @@ class _Rectify:
 
 
 def cmd_measure(args: argparse.Namespace) -> int:
-    from edge.commands.runtime import _overrides
+    from edge.core.overrides import parse_overrides
     from edge.log.reader import open_recording
     from edge.log.schemas import DISPARITY, LEFT_CALIBRATION, LEFT_IMAGE, RIGHT_IMAGE, STEREO_HINT
     from edge.measure.frame import MeasureCamera, measure_frame
@@ -138,7 +138,7 @@ def cmd_measure(args: argparse.Namespace) -> int:
         )
     recorded = rec.config
     cfg = from_recorded(recorded) if recorded is not None else Config()
-    cfg = with_overrides(cfg, _overrides(args.set))
+    cfg = with_overrides(cfg, parse_overrides(args.set))
     mcfg = cfg.measure
     rect = _Rectify(cfg)
     output = args.output or default_output(args.input)
@@ -174,7 +174,7 @@ def cmd_measure(args: argparse.Namespace) -> int:
                 continue
             left, right = rect.pair(fr.left, fr.right, band)
             if pipe is None:
-                from edge.runtime.app import build_pipeline
+                from edge.runtime.compose import build_pipeline
 
                 st = dataclasses.replace(cfg.stereo, segment=False)
                 pipe = build_pipeline(st, left.shape[:2])

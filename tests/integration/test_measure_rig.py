@@ -22,11 +22,10 @@ from edge.log.recorder import Recorder
 from edge.log.records import CalibrationRecord, FrameRecord
 from edge.measure.frame import FLAG_EDGE, FLAG_OBLIQUE, MeasureCamera, measure_frame
 from edge.measure.track import combine
-from edge.runtime.app import build_pipeline
+from edge.runtime.compose import build_pipeline
 from edge.sim.rig import SimRig
 from edge.stereo.postprocess import to_grey_into
 
-pytestmark = pytest.mark.slow
 SIZE = (480, 640)
 CFG = Config()
 
