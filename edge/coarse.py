@@ -16,8 +16,9 @@ its checks (the left-right check and the uniqueness decide "narrow" against "wid
 :func:`edge.stereo.pyramid.fine_ranges`) and has no fill and no median (a filled pixel
 would claim a surface the coarse level did not see).
 
-The fine level's matcher and its call are :func:`fine_matcher` and :func:`fine_compute`:
-the one place that knows which kernel searches the per-pixel ranges.
+The fine level's matcher and its call are ``edge.pipeline``'s ``_fine_matcher`` and
+``_fine_compute``: the one place that knows which kernel searches the per-pixel ranges
+(this module imports nothing of the pipeline's).
 """
 
 from __future__ import annotations
@@ -30,13 +31,12 @@ import numpy as np
 
 from edge.stereo import SGMParams, StereoMatcher
 from edge.stereo.fused import FusedCost
+from edge.stereo.matcher import workspace_for
 from edge.stereo.pyramid import coarse_range, coarse_shape, downsample, fine_ranges
-from edge.stereo.ranges import RangeBudget, fit_ranges
 from edge.stereo.window import TargetBand, Window
 
 if TYPE_CHECKING:
     from edge.infer import ModelFile
-    from edge.pipeline import StereoPipeline
 
 
 # the nearest coherent surface (CoarseLevel.surface): a cluster of the coarse disparities
@@ -89,8 +89,6 @@ class CoarseLevel:
             self.extractor = FeatureExtractor(model, (h, w), None, SessionConfig(threads=threads))
             self.extractor.warm_up()  # ORT's arena sized for every window's tile now
             feature_dim = self.extractor.feature_dim
-        from edge.pipeline import workspace_for
-
         self.matcher = StereoMatcher(
             (h, w), self.max_disp, self.min_disp, paths=paths,
             params=replace(params, fill=False, median=0),
@@ -221,51 +219,4 @@ class CoarseLevel:
         return own + fx + self.matcher.workspace_bytes
 
 
-def fine_matcher(p: StereoPipeline, params: SGMParams) -> StereoMatcher:
-    """The full-size level's matcher of pipeline ``p`` (levels >= 2) with ``params``: the
-    ragged matcher (``edge.stereo.ragged``), its workspace sized by the range budget (W x
-    ``range_mean_width`` per row, not W x D). The fused fine cost reads the coarse
-    features at stride 2 (nearest; levels 2 only). Measured on the training scenes
-    (bench/tune/coarse.py, 2:2:12 with mean width 32): census 15.19 % clean / 21.79 % with
-    bubbles, fused at stride 2 17.42 / 22.38, fused with the features up-sampled
-    bilinearly and normalised 17.27 / 22.39 (not kept): census is the fine cost."""
-    D = p.max_disp - p.min_disp
-    K = min(p.range_max_width or D, D)
-    budget = RangeBudget(max_width=K, mean_width=min(p.range_mean_width, K))
-    fused = p.fine_cost == "fused"
-    if fused and p.levels != 2:
-        raise ValueError(
-            f"fine_cost fused reads the features at stride 2: levels 2, not {p.levels}"
-        )
-    assert p.coarse is not None
-    fx = p.coarse.extractor
-    from edge.pipeline import FUSED_COST, workspace_for
-
-    return StereoMatcher(
-        p.shape, p.max_disp, p.min_disp, paths=p.paths, params=params, ranges=budget,
-        workspace_mb=workspace_for(p.workspace_mb, p.shape, budget.mean_width),
-        n_workers=p.strips,
-        feature_dim=fx.feature_dim if fused and fx is not None else 0,
-        fused=(p.fused or FUSED_COST) if fused else None, feature_stride=2 if fused else 1,
-    )  # fmt: skip
-
-
-def fine_compute(
-    p: StereoPipeline,
-    gl: np.ndarray,
-    gr: np.ndarray,
-    disp_range: tuple[np.ndarray, np.ndarray],
-) -> np.ndarray:
-    """The full-size disparity of pipeline ``p`` in the per-pixel ranges ``disp_range``
-    (empty outside the target: the window needs no crop of its own): fitted to the range budget in
-    place (the widest ranges of an over-full row narrowed about their centres), then the
-    ragged match."""
-    m = p.matcher
-    assert m.ranges is not None and p.coarse is not None
-    lo, hi = disp_range
-    fit_ranges(lo, hi, m.ranges.max_width, m.ranges.row_capacity(p.shape[1]))
-    feats = p.coarse.fine_features() if m.fused is not None else None
-    return m.compute(gl, gr, disp_range=(lo, hi), features=feats)
-
-
-__all__ = ["CoarseLevel", "fine_compute", "fine_matcher"]
+__all__ = ["CoarseLevel"]

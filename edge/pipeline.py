@@ -37,6 +37,8 @@ import numpy as np
 from edge.core.config import DEFAULT_CNN, DEFAULT_SEG, StereoConfig
 from edge.stereo import SGMParams, StereoMatcher
 from edge.stereo.fused import FusedCost
+from edge.stereo.matcher import WORKSPACE_REFERENCE, workspace_for  # noqa: F401 (re-exported)
+from edge.stereo.ranges import RangeBudget, fit_ranges
 from edge.stereo.window import MARGIN_PX, TargetBand, Window, plan_window
 
 if TYPE_CHECKING:
@@ -90,19 +92,6 @@ def default_params(cost: str, penalties: str = "uniform") -> SGMParams:
         return _DEFAULTS[(cost, penalties)]
     except KeyError:
         raise ValueError(f"no settings for cost {cost!r} with {penalties!r} penalties") from None
-
-
-# stereo.workspace_mb bounds a matcher of up to this many pixel-disparities (640 x 480 x 128,
-# the rig's frame); a larger one gets it scaled by its own H x W x D (ragged: x the range
-# budget's mean width), so a 1280x960 frame with 256 disparities runs with the default
-WORKSPACE_REFERENCE = 640 * 480 * 128
-
-
-def workspace_for(workspace_mb: float, shape: tuple[int, int], n_disp: int) -> float:
-    """The budget (MB) of a matcher of ``shape`` (H, W) searching ``n_disp`` disparities
-    per pixel (the full range, or a ragged level's mean width): ``workspace_mb`` up to
-    ``WORKSPACE_REFERENCE`` pixel-disparities, proportionally more above."""
-    return workspace_mb * max(1.0, shape[0] * shape[1] * n_disp / WORKSPACE_REFERENCE)
 
 
 def _verified(model: str | Path | ModelFile) -> ModelFile:
@@ -300,7 +289,7 @@ class StereoPipeline:
     def _init_levels(self) -> None:
         """levels >= 2 (after the segmenter and the window's feedback): the coarse level
         (features, matcher) and the fine matcher."""
-        from edge.coarse import CoarseLevel, fine_matcher
+        from edge.coarse import CoarseLevel
 
         H, W = self.shape
         if self.fine_cost == "fused" and self.cost != "fused":
@@ -328,7 +317,7 @@ class StereoPipeline:
         cw, ch = fine.census_window
         fx = self.coarse.extractor
         self.halo = max(cw // 2, ch // 2, self.coarse.s * (fx.halo if fx is not None else 4))
-        self.matcher = fine_matcher(self, fine)
+        self.matcher = _fine_matcher(self, fine)
 
     def feedback(self) -> tuple[int, int] | None:
         """The target band the next frame's window is planned over (None: the full range):
@@ -432,8 +421,6 @@ class StereoPipeline:
         """levels >= 2: the target's mask and window as with one level (they decide where
         and over which band the fine level searches), the coarse level over the whole frame,
         then each full-size pixel in its range (``edge.coarse``)."""
-        from edge.coarse import fine_compute
-
         assert self.coarse is not None
         t = self.timings
         t0 = time.perf_counter()
@@ -481,13 +468,58 @@ class StereoPipeline:
             disp_range = c.ranges(band, self.fine_radius, self.edge_radius, target)
         t5 = time.perf_counter()
         t.ranges = t5 - t4
-        disp = fine_compute(self, gl, gr, disp_range)
+        disp = _fine_compute(self, gl, gr, disp_range)
         if win is not None and self.last_mask is not None and not unsure:
             self.band.update(disp, self.last_mask)
         t6 = time.perf_counter()
         t.fine = t6 - t5
         t.match = t6 - t3
         return Matched(disp, mask, win, t)
+
+
+def _fine_matcher(p: StereoPipeline, params: SGMParams) -> StereoMatcher:
+    """The full-size level's matcher of pipeline ``p`` (levels >= 2) with ``params``: the
+    ragged matcher (``edge.stereo.ragged``), its workspace sized by the range budget (W x
+    ``range_mean_width`` per row, not W x D). The fused fine cost reads the coarse
+    features at stride 2 (nearest; levels 2 only). Measured on the training scenes
+    (bench/tune/coarse.py, 2:2:12 with mean width 32): census 15.19 % clean / 21.79 % with
+    bubbles, fused at stride 2 17.42 / 22.38, fused with the features up-sampled
+    bilinearly and normalised 17.27 / 22.39 (not kept): census is the fine cost."""
+    D = p.max_disp - p.min_disp
+    K = min(p.range_max_width or D, D)
+    budget = RangeBudget(max_width=K, mean_width=min(p.range_mean_width, K))
+    fused = p.fine_cost == "fused"
+    if fused and p.levels != 2:
+        raise ValueError(
+            f"fine_cost fused reads the features at stride 2: levels 2, not {p.levels}"
+        )
+    assert p.coarse is not None
+    fx = p.coarse.extractor
+    return StereoMatcher(
+        p.shape, p.max_disp, p.min_disp, paths=p.paths, params=params, ranges=budget,
+        workspace_mb=workspace_for(p.workspace_mb, p.shape, budget.mean_width),
+        n_workers=p.strips,
+        feature_dim=fx.feature_dim if fused and fx is not None else 0,
+        fused=(p.fused or FUSED_COST) if fused else None, feature_stride=2 if fused else 1,
+    )  # fmt: skip
+
+
+def _fine_compute(
+    p: StereoPipeline,
+    gl: np.ndarray,
+    gr: np.ndarray,
+    disp_range: tuple[np.ndarray, np.ndarray],
+) -> np.ndarray:
+    """The full-size disparity of pipeline ``p`` in the per-pixel ranges ``disp_range``
+    (empty outside the target: the window needs no crop of its own): fitted to the range budget in
+    place (the widest ranges of an over-full row narrowed about their centres), then the
+    ragged match."""
+    m = p.matcher
+    assert m.ranges is not None and p.coarse is not None
+    lo, hi = disp_range
+    fit_ranges(lo, hi, m.ranges.max_width, m.ranges.row_capacity(p.shape[1]))
+    feats = p.coarse.fine_features() if m.fused is not None else None
+    return m.compute(gl, gr, disp_range=(lo, hi), features=feats)
 
 
 __all__ = [

@@ -164,7 +164,7 @@ class StereoConfig:
     threads: int = 2
     tile_rows: int = 480  # one feature window for a 480-row frame
     # bound on a matcher's buffers up to 640x480 px x 128 disparities; a larger frame or
-    # range scales it by H x W x D (edge.pipeline.workspace_for): no setting to raise
+    # range scales it by H x W x D (edge.stereo.matcher.workspace_for): no setting to raise
     workspace_mb: float = 160.0
     # with segment: features, cost, SGM and checks only in the target's window (its box,
     # halo and margin, over its disparity band); an unsure mask runs the whole frame

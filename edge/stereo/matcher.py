@@ -144,6 +144,19 @@ class SGMParams:
         return np.maximum(np.rint(tab), 1).astype(np.int16)
 
 
+# stereo.workspace_mb bounds a matcher of up to this many pixel-disparities (640 x 480 x 128,
+# the rig's frame); a larger one gets it scaled by its own H x W x D (ragged: x the range
+# budget's mean width), so a 1280x960 frame with 256 disparities runs with the default
+WORKSPACE_REFERENCE = 640 * 480 * 128
+
+
+def workspace_for(workspace_mb: float, shape: tuple[int, int], n_disp: int) -> float:
+    """The budget (MB) of a matcher of ``shape`` (H, W) searching ``n_disp`` disparities
+    per pixel (the full range, or a ragged level's mean width): ``workspace_mb`` up to
+    ``WORKSPACE_REFERENCE`` pixel-disparities, proportionally more above."""
+    return workspace_mb * max(1.0, shape[0] * shape[1] * n_disp / WORKSPACE_REFERENCE)
+
+
 def plan_strips(
     height: int,
     row_bytes: int,
