@@ -26,6 +26,7 @@ frame slot and publishes what it says.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
@@ -194,6 +195,16 @@ class FramePipeline:
         self._rect = (np.zeros(shape, np.uint8), np.zeros(shape, np.uint8))
         self._rect_colour = np.zeros((*shape, 3), np.uint8)
         return BandSelector(calset, window=cal.median_frames, margin_m=cal.hysteresis_m)
+
+    def band_of(self, cal: Any) -> int | None:
+        """The depth band whose rectified pinhole is ``cal``'s (a recorded calibration
+        record: ``K``, ``baseline_m``; the first such band when bands share one), or None
+        (no record, or no band matches)."""
+        if cal is not None:
+            for b, rig in enumerate(self.band_rigs):
+                if np.allclose(rig.K, cal.K) and math.isclose(rig.baseline_m, cal.baseline_m):
+                    return b
+        return None
 
     def rig(self, depth_band: int | None) -> PinholeRig | None:
         """The rig of a frame rectified with ``depth_band`` (None: not rectified, the

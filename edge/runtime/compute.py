@@ -16,7 +16,6 @@ the pipeline's pace and lose nothing, so a run of them is reproducible as a whol
 
 from __future__ import annotations
 
-import math
 import statistics
 import threading
 import time
@@ -82,12 +81,7 @@ class FrameCompute:
         if self.stage.feedback.selector is None:
             return None
         assert slot.info is not None
-        cal = self.source.recorded_calibration(slot.info.index)
-        if cal is not None:
-            for b, rig in enumerate(self.stage.band_rigs):
-                if np.allclose(rig.K, cal.K) and math.isclose(rig.baseline_m, cal.baseline_m):
-                    return b
-        return None
+        return self.stage.band_of(self.source.recorded_calibration(slot.info.index))
 
     def _hint(self, slot: FrameSlot) -> FrameHint:
         """What this frame takes from the frames before it: in a replay, the hint recorded
