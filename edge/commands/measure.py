@@ -27,6 +27,7 @@ import argparse
 import csv
 import dataclasses
 import sys
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 def default_output(path: Path) -> Path:
     """IN.mcap -> IN-measure.csv (a folder: <folder>-measure.csv beside it)."""
     return path.with_name(path.stem + "-measure.csv")
+
+
+def _write_csv(path: Path, columns: Sequence[str], rows: Iterable[dict[str, Any]]) -> None:
+    """A header and ``rows`` to ``path`` (a path the user names: written in place, as the
+    other commands' outputs, so ``-o /dev/stdout`` works)."""
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, columns)
+        w.writeheader()
+        w.writerows(rows)
 
 
 def targets_path(output: Path) -> Path:
@@ -199,15 +209,9 @@ def cmd_measure(args: argparse.Namespace) -> int:
             found_rows.append((tid, fr.stamp_ns, m))
     summaries = summarise(found_rows)
     output.parent.mkdir(parents=True, exist_ok=True)
-    with open(output, "w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, FRAME_COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    _write_csv(output, FRAME_COLUMNS, rows)
     tpath = targets_path(output)
-    with open(tpath, "w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, TARGET_COLUMNS)
-        w.writeheader()
-        w.writerows(target_row(s, start_ns) for s in summaries)
+    _write_csv(tpath, TARGET_COLUMNS, [target_row(s, start_ns) for s in summaries])
     used = sum(r["used"] == "1" for r in rows)
     say(f"{n_frames} frames, {len(rows)} measurements ({used} unflagged), {len(summaries)} targets")
     for s in summaries:
