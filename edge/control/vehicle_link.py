@@ -15,8 +15,10 @@ beat of ArduSub's 1 Hz) is "link lost", seen by the policy on the next step even
 transport is down or reconnecting, so recording stops within 3 s of the last heartbeat.
 STATUSTEXT "recording: ..." / "stopped: ..." go out only when the recording request really
 changes.
-While the link is closed, the news (STATUSTEXT, CAMERA_IMAGE_CAPTURED) waits in a short
-backlog for it and the rest (heartbeats, health, ACKs: stale by then) is dropped.
+
+While the link is closed, or listens (``udpin``, ``tcpin``) and no peer has spoken since it
+opened, the news (STATUSTEXT, CAMERA_IMAGE_CAPTURED) waits in a short backlog for one and the
+rest (heartbeats, health, ACKs: stale by then) is dropped.
 
 The image index is saved in the round that used one; a save that fails (its folder on a
 disk that is full, read-only or gone) is a warning to the GCS, once per outage, and is
@@ -123,6 +125,8 @@ COMMAND_BURST = 40  # the command guard's bucket per sender (at ``mavlink.comman
 HEARTBEAT_PERIOD_S = 1.0
 HEALTH_PERIOD_S = 1.0
 TIMESYNC_PERIOD_S = 10.0
+TIMESYNC_RETRY_S = 1.0  # ... this after a reply while none came back within the trusted trip
+TIMESYNC_PENDING = 4  # requests whose (late) reply is still taken
 MAX_READS_PER_STEP = 256
 POLL_PERIOD_S = 0.01
 THREAD_NICE = 10  # the link thread's niceness above the pipeline's (0: same)
@@ -289,7 +293,7 @@ class VehicleLinkLoop:
         self._next_timesync = t0
         self._next_open = t0
         self._backoff_s = 0.5
-        self._pending_ts: set[int] = set()
+        self._pending_ts: deque[int] = deque(maxlen=TIMESYNC_PENDING)  # requests' ts1, ns
         self._health: Mapping[str, float] = {}
         self._cpu_history: deque[int] = deque(maxlen=10)  # ONBOARD_COMPUTER_STATUS, newest first
         self._boot_s = t0
@@ -336,7 +340,7 @@ class VehicleLinkLoop:
 
     def _flush(self, now: float) -> None:
         out, self._out = self._out, []
-        if not self.link.is_open:
+        if not self.link.has_peer:  # closed, or listening with no one heard since it opened
             for msg in out:
                 if isinstance(msg, (StatusText, CameraImageCaptured)):
                     if len(self._backlog) == self._backlog.maxlen:
@@ -485,8 +489,10 @@ class VehicleLinkLoop:
             if msg.tc1 == 0:  # a request: answer with our clock
                 self._emit(TimesyncOut(tc1=now_ns, ts1=msg.ts1))
             elif msg.ts1 in self._pending_ts:
-                self._pending_ts.discard(msg.ts1)
+                self._pending_ts.remove(msg.ts1)
                 self.tracker.timesync_reply(msg, now_ns)
+                if not self.tracker.timesync_settled:  # a long round trip: ask again soon
+                    self._next_timesync = min(self._next_timesync, now + TIMESYNC_RETRY_S)
             return
         if isinstance(msg, Heartbeat):
             before = self.tracker.autopilot_sysid
@@ -545,7 +551,7 @@ class VehicleLinkLoop:
             self._send_health(now)
         if now >= self._next_timesync and self.tracker.autopilot_sysid and self.link.is_open:
             self._next_timesync = now + TIMESYNC_PERIOD_S
-            self._pending_ts = {now_ns}
+            self._pending_ts.append(now_ns)
             self._emit(TimesyncOut(tc1=0, ts1=now_ns))
 
     def _send_health(self, now: float) -> None:

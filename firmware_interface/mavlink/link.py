@@ -197,6 +197,20 @@ class MavlinkLink:
     def is_open(self) -> bool:
         return self._conn is not None
 
+    @property
+    def has_peer(self) -> bool:
+        """Open, and a send reaches someone: a listening socket (``udpin``, ``tcpin``)
+        opened afresh has no peer to send to until one speaks or connects (pymavlink's
+        ``udpin`` writes to every address heard, ``tcpin`` to the accepted client)."""
+        conn = self._conn
+        if conn is None:
+            return False
+        if self.url.device.startswith("udpin:"):
+            return bool(conn.clients)
+        if self.url.device.startswith("tcpin:"):
+            return conn.port is not None
+        return True
+
     def open(self, *, log_failure: bool = True) -> None:
         """Open the connection (MavlinkIOError when the OS refuses it). ``log_failure`` False:
         the caller reports a failure itself (a start that fails says so once, not twice)."""

@@ -7,6 +7,15 @@ which never steps). Autopilot times (``time_boot_ms``) are mapped onto it with t
 from TIMESYNC when known, else from SYSTEM_TIME, else the receive time is used;
 ``VehicleState.on_clock`` moves a state onto another clock (the recording's Unix ns).
 
+TIMESYNC: a reply to a request sent at local ``t0`` and received at ``t3`` puts the offset
+in ``[tc1 - t3, tc1 - t0]``, within half the round trip of its midpoint, however the delay
+splits between the two ways. So the offset taken is the midpoint of the reply with the
+shortest round trip among the last ``TIMESYNC_SAMPLES``: a reply that waited seconds in a
+busy queue (a loaded companion computer, a saturated radio) cannot move it. A first reply
+longer than ``TIMESYNC_TRUSTED_RTT_NS`` waits for ``TIMESYNC_SETTLE`` of them (the loop asks
+again at once meanwhile; ``timesync_settled``). A reply whose interval does not overlap the
+held one means the autopilot's clock restarted (a reboot): the history starts again.
+
 Depth, in this order:
 
 1. ArduSub's own: ``-GLOBAL_POSITION_INT.relative_alt``. ArduSub's EKF takes its height
@@ -25,6 +34,7 @@ Depth, in this order:
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 
 from firmware_interface.mavlink.messages import (
@@ -47,6 +57,11 @@ STANDARD_HPA = 1013.25
 MAX_AIR_HPA = 1085.0  # above the highest sea-level air pressure ever recorded (1084.8)
 SURFACE_SAMPLES = 5
 AUTOPILOT_DEPTH_S = 3.0
+TIMESYNC_SAMPLES = 8  # TIMESYNC replies kept: the offset is the shortest round trip's
+TIMESYNC_TRUSTED_RTT_NS = 250_000_000  # a first reply within this is taken (offset +-125 ms)
+TIMESYNC_SETTLE = 3  # ... else the shortest of this many replies is
+TIMESYNC_MAX_RTT_NS = 10_000_000_000  # a reply 10 s late says nothing useful
+TIMESYNC_DRIFT_NS = 10_000_000  # two crystals over the samples' span: still one clock
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,6 +166,7 @@ class VehicleTracker:
         self._temp_c = math.nan
         self._offset_ns: int | None = None  # autopilot boot ns - local ns
         self._offset_from_timesync = False
+        self._ts_samples: deque[tuple[int, int]] = deque(maxlen=TIMESYNC_SAMPLES)  # (rtt, offset)
         self._unix_us = 0
         self._link_was_ok = False
 
@@ -225,14 +241,29 @@ class VehicleTracker:
         return (press_abs_hpa - self.surface_hpa) * 100.0 / (self.water_density_kg_m3 * G)
 
     def timesync_reply(self, msg: Timesync, now_ns: int) -> None:
-        """A TIMESYNC reply to our request sent at local ``msg.ts1`` ns: offset = tc1 - mid."""
+        """A TIMESYNC reply to our request sent at local ``msg.ts1`` ns, received at
+        ``now_ns``: one sample of the offset (the module's docstring says which is kept)."""
         if msg.tc1 == 0 or msg.ts1 <= 0 or msg.ts1 > now_ns:
             return
         rtt = now_ns - msg.ts1
-        if rtt > 10_000_000_000:  # a reply 10 s late says nothing useful
+        if rtt > TIMESYNC_MAX_RTT_NS:
             return
-        self._offset_ns = msg.tc1 - (msg.ts1 + rtt // 2)
-        self._offset_from_timesync = True
+        offset = msg.tc1 - (msg.ts1 + rtt // 2)
+        if self._ts_samples:
+            best_rtt, best = min(self._ts_samples)
+            if abs(offset - best) > (rtt + best_rtt) // 2 + TIMESYNC_DRIFT_NS:
+                self._ts_samples.clear()  # disjoint intervals: the autopilot's clock restarted
+        self._ts_samples.append((rtt, offset))
+        best_rtt, best = min(self._ts_samples)
+        if best_rtt <= TIMESYNC_TRUSTED_RTT_NS or len(self._ts_samples) >= TIMESYNC_SETTLE:
+            self._offset_ns = best
+            self._offset_from_timesync = True
+
+    @property
+    def timesync_settled(self) -> bool:
+        """True once a TIMESYNC offset is held from a reply within the trusted round trip
+        (the loop then asks at its normal period, not again at once)."""
+        return bool(self._ts_samples) and min(self._ts_samples)[0] <= TIMESYNC_TRUSTED_RTT_NS
 
     def _heartbeat(self, msg: Heartbeat, now_ns: int) -> None:
         if msg.compid != 1 or msg.autopilot == MAV_AUTOPILOT_INVALID:

@@ -39,11 +39,18 @@ S = 1_000_000_000
 
 
 class Listener:
-    """A pymavlink ground station on the camera's port: keeps every STATUSTEXT from it."""
+    """A pymavlink ground station on the camera's port: keeps every STATUSTEXT from it.
+
+    ``heard`` is set by the camera's first message: a ``udpin`` camera sends to the peers
+    it has heard from, so a STATUSTEXT sent before that reaches only the others (as a real
+    ground station that connects late misses it)."""
 
     def __init__(self, port: int) -> None:
         self.conn = connect(f"udpout:127.0.0.1:{port}", 255, 190)
         self.texts: list[str] = []
+        self.heard = threading.Event()
+        # the Unix clock minus the monotonic one, through the run (a stepped wall clock)
+        self.shifts = [time.time_ns() - time.monotonic_ns()]
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
@@ -55,7 +62,11 @@ class Listener:
                 next_hb = time.monotonic() + 1.0
                 self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)
             m = self.conn.recv_match(blocking=True, timeout=0.05)
-            if m is not None and m.get_type() == "STATUSTEXT" and m.get_srcComponent() == 100:
+            self.shifts.append(time.time_ns() - time.monotonic_ns())
+            if m is None or m.get_srcComponent() != 100:
+                continue
+            self.heard.set()
+            if m.get_type() == "STATUSTEXT":
                 self.texts.append(m.text)
 
     def close(self) -> None:
@@ -86,6 +97,7 @@ def test_the_runtime_says_why(tmp_path: Path, caplog: pytest.LogCaptureFixture) 
     gcs = Listener(port)
     try:  # the first frame may wait for Numba to compile (a fresh clone, a busy machine)
         poll(lambda: rt.summary.frames_processed >= 1, 300, "the first frame")
+        poll(gcs.heard.is_set, 30, "the camera knows the ground station")
         with FakeAutopilot(f"udpout:127.0.0.1:{port}", depth_m=4.0, armed=True) as ap:
             poll(rt.recording.is_set, 60, "recording in the depth window")
             poll(lambda: rt.summary.frames_recorded >= 2, 60, "frames recorded")
@@ -94,6 +106,8 @@ def test_the_runtime_says_why(tmp_path: Path, caplog: pytest.LogCaptureFixture) 
             why = "depth 0.60 m above window 1 m"
             poll(lambda: rt.last_health.get("recording_reason") == why, 10, "health's reason")
             assert rt.last_health["link"]["capture"] == why  # the policy's, as it is now
+            start = "auv-edge recording: armed in depth window, 4.00 m"
+            poll(lambda: start in gcs.texts, 10, "the first STATUSTEXT")
             poll(lambda: f"auv-edge stopped: {why}" in gcs.texts, 10, "the STATUSTEXT")
             ap.heartbeats = False
             lost = poll(lambda: rt.last_health["faults"].get("autopilot"), 20, "autopilot fault")
@@ -136,11 +150,14 @@ def test_the_runtime_says_why(tmp_path: Path, caplog: pytest.LogCaptureFixture) 
     # /vehicle/state: time_boot_ms * 1e6 - clock_offset_ns is the recording's stamp. The
     # autopilot's clock is monotonic - boot_s, the recording's is Unix (monotonic + shift),
     # so the true offset is -(boot_s + shift); TIMESYNC measures it within half a round trip
-    # (the autopilot answers every 50 ms), so 0.25 s is 10x slack
+    # (the autopilot answers every 50 ms), so 0.25 s is 10x slack. The shift is the one
+    # the run saw: a wall clock stepped meanwhile (NTP, a virtual machine resumed) moves the
+    # recording's clock and the offset with it
     offsets = [m["clock_offset_ns"] for m in states if m["clock_offset_ns"] is not None]
     assert offsets, "no clock offset recorded"
-    shift = time.time_ns() - time.monotonic_ns()
-    truth = -(int(boot_s * 1e9) + shift)
-    worst = max(abs(o - truth) for o in offsets)
-    print(f"\n/vehicle/state clock_offset_ns: {len(offsets)} offsets, worst {worst / 1e6:.1f} ms")
+    lo = -(int(boot_s * 1e9) + max(gcs.shifts))
+    hi = -(int(boot_s * 1e9) + min(gcs.shifts))
+    worst = max(max(lo - o, o - hi, 0) for o in offsets)
+    print(f"\n/vehicle/state clock_offset_ns: {len(offsets)} offsets, worst {worst / 1e6:.1f} ms"
+          f" (the wall clock moved {(hi - lo) / 1e6:.1f} ms during the run)")  # fmt: skip
     assert worst < 0.25 * S

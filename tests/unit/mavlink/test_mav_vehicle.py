@@ -119,6 +119,42 @@ def test_boot_times_map_onto_the_local_clock() -> None:
     assert t.pose_at(61 * S).stamp_ns == 60_500_000_000  # type: ignore[union-attr]
 
 
+def reply(t: VehicleTracker, true_offset_ns: int, sent_ns: int, out_ns: int, back_ns: int) -> None:
+    """A TIMESYNC round trip: asked at ``sent_ns``, ``out_ns`` to the autopilot (which
+    answers with its clock, ``local + true_offset_ns``), ``back_ns`` back."""
+    tc1 = sent_ns + out_ns + true_offset_ns
+    t.timesync_reply(M.Timesync(1, 1, tc1=tc1, ts1=sent_ns), sent_ns + out_ns + back_ns)
+
+
+def test_a_reply_that_waited_in_a_queue_does_not_move_the_offset() -> None:
+    """The offset is the midpoint of the shortest round trip kept: a reply 2 s late (1.9 s
+    of it in the camera's queue) is off by 0.95 s and is not taken over a 20 ms one; a first
+    reply that long waits for three; a reboot (intervals that do not overlap) starts again."""
+    MS, truth = 1_000_000, 100 * S
+    t = tracker(autopilot_sysid=1)
+    reply(t, truth, 10 * S, 100 * MS, 1_900 * MS)  # 2 s, most of it on the way back
+    assert t.state(13 * S).clock_offset_ns is None and not t.timesync_settled
+    reply(t, truth, 11 * S, 1_400 * MS, 300 * MS)  # 1.7 s: +550 ms
+    assert t.state(13 * S).clock_offset_ns is None
+    reply(t, truth, 12 * S, 1_000 * MS, 1_200 * MS)  # three long ones: the shortest is taken
+    got = t.state(15 * S).clock_offset_ns
+    assert got is not None and got - truth == 550 * MS and not t.timesync_settled
+    reply(t, truth, 20 * S, 15 * MS, 5 * MS)  # a good one: within 10 ms (half of 20)
+    assert abs(t.state(21 * S).clock_offset_ns - truth) <= 10 * MS  # type: ignore[operator]
+    assert t.timesync_settled
+    reply(t, truth, 30 * S, 50 * MS, 1_950 * MS)  # later late ones change nothing
+    reply(t, truth, 40 * S, 1_990 * MS, 10 * MS)
+    assert abs(t.state(41 * S).clock_offset_ns - truth) <= 10 * MS  # type: ignore[operator]
+    rebooted = truth - 95 * S  # the autopilot restarted: its clock is 95 s behind
+    reply(t, rebooted, 50 * S, 10 * MS, 10 * MS)
+    assert abs(t.state(51 * S).clock_offset_ns - rebooted) <= 10 * MS  # type: ignore[operator]
+    # a first reply within the trusted round trip is taken at once
+    t2 = tracker(autopilot_sysid=1)
+    reply(t2, truth, 10 * S, 100 * MS, 100 * MS)
+    assert abs(t2.state(11 * S).clock_offset_ns - truth) <= 100 * MS  # type: ignore[operator]
+    assert t2.timesync_settled
+
+
 def test_quaternion_and_validation() -> None:
     t = tracker(autopilot_sysid=1)
     t.feed(M.Attitude(1, 1, 0, 0.0, 0.0, math.pi), 0)

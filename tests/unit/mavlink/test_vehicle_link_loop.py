@@ -32,6 +32,7 @@ from edge.control.policy import CapturePolicyConfig
 from edge.control.vehicle_link import ImageIndexStore, VehicleLinkLoop
 from edge.core.config import MavlinkConfig
 from edge.core.errors import ConfigError, FormatError, LinkError
+from firmware_interface.mavlink import messages as M
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -547,3 +548,43 @@ def test_autopilot_time_maps_onto_the_recording_clock(tmp_path: Path) -> None:
     finally:
         ap.close()
         loop.close()
+
+
+def test_news_from_a_fresh_udpin_socket_waits_for_a_peer(tmp_path: Path) -> None:
+    """A listening link (``udpin``) opened afresh (a reopen after an I/O error) has heard
+    no one: a STATUSTEXT then waits in the backlog and reaches the first peer to speak,
+    instead of going to an empty set of addresses."""
+    port = free_udp_port()
+    be = DirBackend(tmp_path / "rec")
+    loop = VehicleLinkLoop(cfg(port, tmp_path), be)
+    loop.open()
+    gcs = connect(f"udpout:127.0.0.1:{port}", 255, 190)
+    try:
+        assert not loop.link.has_peer  # listening, nobody heard yet
+        be.pending_notices.append((M.SEVERITY_INFO, "news before anyone spoke"))
+        loop.step()
+        assert loop.counters.dropped_while_down >= 1  # the heartbeat, stale by then: dropped
+        gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
+        got = wait_for_step(loop, gcs, of_type("STATUSTEXT"))
+        assert got is not None and got.text == "auv-edge news before anyone spoke"
+        loop.link.reopen()  # a fresh socket on the same port: no one heard again
+        assert not loop.link.has_peer
+        be.pending_notices.append((M.SEVERITY_INFO, "news after a reopen"))
+        loop.step()
+        gcs.mav.heartbeat_send(6, 8, 0, 0, 4)
+        got = wait_for_step(loop, gcs, of_type("STATUSTEXT"))
+        assert got is not None and got.text == "auv-edge news after a reopen"
+    finally:
+        gcs.close()
+        loop.close()
+
+
+def wait_for_step(loop: VehicleLinkLoop, conn: Any, pred: Any, timeout_s: float = 5.0) -> Any:
+    """Step ``loop`` until ``conn`` receives a message ``pred`` accepts (None after 5 s)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        loop.step()
+        m = conn.recv_match(blocking=True, timeout=0.02)
+        if m is not None and m.get_type() != "BAD_DATA" and pred(m):
+            return m
+    return None
