@@ -38,7 +38,7 @@ from edge.camera import PinholeRig
 from edge.core.config import CalibrationConfig, PointsConfig, TextureConfig
 from edge.pipeline import FrameHint, StereoPipeline
 from edge.stereo.points import PointCloudBuilder
-from edge.stereo.postprocess import masked_median
+from edge.stereo.postprocess import masked_median, masked_median_in
 
 if TYPE_CHECKING:
     from edge.geometry.calibration import CalibrationSet
@@ -279,15 +279,30 @@ class FramePipeline:
         self, disp: np.ndarray, mask: np.ndarray | None, rig: PinholeRig
     ) -> tuple[float, float | None]:
         """(valid ratio, target range in m or None) from the target's median disparity, by
-        a histogram: no per-frame copy of the selection."""
+        a histogram: no per-frame copy of the selection.
+
+        With a segmenter (``mask`` not None) the target is the mask's nearest cluster of
+        disparities (the target band's rule, :meth:`TargetBand.cluster`): the coarse mask
+        also covers the background behind the target (the demo's first frame, before the
+        band narrows the search to the target, read the background's 4.09 m for a target
+        at 0.92 m), and a frame whose mask is empty has no target, so no range (it read
+        the whole frame's median). Without a segmenter the whole frame is the target."""
         use = mask if mask is not None else self._no_mask
         masked = mask is not None and bool(use.any())
         dm, n = masked_median(disp, use, masked, float(self.pipeline.min_disp), self._hist)
         denom = float(np.count_nonzero(use)) if masked else float(disp.size)
+        ratio = n / denom
+        if mask is not None:
+            if not masked:
+                return ratio, None  # the segmenter saw no target
+            lo, hi, n_cluster = self.pipeline.band.cluster(disp, mask)
+            if n_cluster == 0:
+                return ratio, None
+            dm, n = masked_median_in(disp, mask, lo, hi, self._hist)
         target_m = None
         if self.calibrated and n and dm > 0:
             target_m = rig.focal_px * rig.baseline_m / dm
-        return n / denom, target_m
+        return ratio, target_m
 
     def _band_change(self, band: int | None, new_band: int | None) -> dict[str, Any] | None:
         """The /stereo/band message (but its seq) when the depth band moves, else None."""

@@ -198,6 +198,34 @@ class MedianFilter:
 
 
 @njit(cache=True, boundscheck=False)
+def masked_median_in(disp, mask, d_lo, d_hi, hist):  # pragma: no cover
+    """(median, count) of the finite disparities where ``mask`` is nonzero and
+    ``d_lo <= d < d_hi + 1`` (whole px, inclusive: a cluster of 1 px bins), from a histogram
+    of 1/16 px bins from ``d_lo`` (``hist`` int64 scratch of at least 16 (d_hi - d_lo + 1)
+    bins); the lower median as its bin's centre; NaN, 0 when no pixel counts."""
+    nb = 16 * (d_hi - d_lo + 1)
+    hist[:nb] = 0
+    H, W = disp.shape
+    n = 0
+    for y in range(H):
+        for x in range(W):
+            v = disp[y, x]
+            if mask[y, x] == 0 or np.isnan(v) or v < d_lo or v >= d_hi + 1:
+                continue
+            hist[min(int((v - d_lo) * 16.0), nb - 1)] += 1
+            n += 1
+    if n == 0:
+        return np.nan, 0
+    half = (n + 1) // 2
+    acc = 0
+    for b in range(nb):
+        acc += hist[b]
+        if acc >= half:
+            return d_lo + (b + 0.5) / 16.0, n
+    return d_lo + (nb - 0.5) / 16.0, n
+
+
+@njit(cache=True, boundscheck=False)
 def masked_median(disp, mask, use_mask, d0, hist):  # pragma: no cover
     """(median, count) of the valid disparities (where ``mask`` is nonzero when
     ``use_mask``), from a histogram of ``hist.size`` bins of 1/16 px starting at ``d0``

@@ -194,6 +194,16 @@ class TargetBand:
     def reset(self) -> None:
         self.band = None
 
+    def cluster(self, disp: np.ndarray, mask: np.ndarray) -> tuple[int, int, int]:
+        """The target's cluster of ``mask``'s valid disparities by the band's rule (the
+        nearest part with ``min_share`` of them; the background behind the target stays
+        out): (lo, hi) absolute whole px, inclusive, and its pixel count (0: none). Uses
+        the band's scratch (one thread, as :meth:`update`)."""
+        lo, hi, n = _quantiles(
+            disp, mask, self.full[0], self._hist, 0.0, 1.0, self.gap, self.min_share
+        )
+        return int(lo) + self.full[0], int(hi) + self.full[0], int(n)
+
     def update(self, disp: np.ndarray, mask: np.ndarray) -> tuple[int, int] | None:
         """disp float32 (H, W) NaN invalid, mask uint8 (H, W) -> the next band (or None)."""
         used = self.current()

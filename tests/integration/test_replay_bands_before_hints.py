@@ -65,7 +65,9 @@ def test_a_subset_recorded_before_hints_replays_each_frame_in_its_recorded_band(
 ) -> None:
     cal = tmp_path / "cal.toml"
     _bands_of_their_own_focal(cal)
-    keep = {0, 2, 9}  # the start band, then frames after it moved at frame 1, unrecorded
+    # a frame, then frames after the band moved at frame 2, which is not recorded (the sim's
+    # bands here: 2, 1, 1, 2, 3, 4, ...: the target's range moves them)
+    keep = {1, 3, 9}
     cfg = with_overrides(Config(), {
         "camera.width": W, "camera.height": H, "camera.sim.realtime": False,
         "stereo.cost": "census", "stereo.window": False, "stereo.max_disp": 48,
@@ -81,9 +83,9 @@ def test_a_subset_recorded_before_hints_replays_each_frame_in_its_recorded_band(
     counts = src.message_counts()
     assert STEREO_HINT not in counts and counts[LEFT_IMAGE] == len(keep)
     kept = [bands[s] for s in sorted(keep)]
-    # the band moved after frame 1, which is not in the file: a replay's own selector, fed
-    # frame 0 only, would rectify frame 2 with frame 1's band
-    assert bands[2] != bands[1] == bands[0], bands
+    # the band moved after frame 2, which is not in the file: a replay's own selector, fed
+    # frame 1 only, would rectify frame 3 with frame 2's band
+    assert bands[3] != bands[2] == bands[1], bands
     code = main(["replay", str(summary.files[0]), "-o", str(tmp_path / "out.mcap"), "--quiet",
                  "--json"])  # fmt: skip
     out = capsys.readouterr()

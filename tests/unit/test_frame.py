@@ -79,7 +79,7 @@ def test_a_frame_is_its_stages_composed_by_hand(tmp_path: Path) -> None:
     pts = PointCloudBuilder(SHAPE, stride=2, max_depth_m=3.0, min_neighbours=3,
                             neighbour_tol_px=1.0)  # fmt: skip
     rig = SimRig(SHAPE, seed=4, depth_range_m=(0.5, 0.95))
-    moves, bands, counts = [], [], []
+    moves, bands, counts, seen_frames = [], [], [], []
     for i in range(10):
         f = rig.frame(i)
         hint = frames.feedback.own()
@@ -108,15 +108,22 @@ def test_a_frame_is_its_stages_composed_by_hand(tmp_path: Path) -> None:
         assert list(res.stats) == STATS
         names = ["rectify", *(x.name for x in fields(StageTimes)), "points", "total"]
         assert list(res.timings) == list(res.stats["timings_ms"]) == names
-        # the target's range: its lower median disparity (a 1/16 px histogram's bin centre);
-        # an empty mask: the whole frame's
-        inside = m.mask > 0 if m.mask.any() else np.ones(SHAPE, bool)
+        # the target's range: the lower median disparity (a 1/16 px histogram's bin centre)
+        # of the mask's nearest cluster (the target band's rule); an empty mask: none
+        seen = bool(m.mask.any())
+        inside = m.mask > 0 if seen else np.ones(SHAPE, bool)
         vals = np.sort(m.disparity[inside & np.isfinite(m.disparity)])
         assert res.valid_ratio == len(vals) / np.count_nonzero(inside)
-        assert res.target_m is not None
-        med = vals[(len(vals) + 1) // 2 - 1]
-        assert abs(r.focal_px * r.baseline_m / res.target_m - med) <= 1 / 32 + 1e-6
-        assert res.stats["target_range_m"] == round(res.target_m, 3)
+        if seen:
+            assert res.target_m is not None
+            lo, hi, _ = alone.band.cluster(m.disparity, m.mask)
+            vals = vals[(vals >= lo) & (vals < hi + 1)]
+            med = vals[(len(vals) + 1) // 2 - 1]
+            assert abs(r.focal_px * r.baseline_m / res.target_m - med) <= 1 / 32 + 1e-6
+            assert res.stats["target_range_m"] == round(res.target_m, 3)
+        else:
+            assert res.target_m is None and res.stats["target_range_m"] is None
+        seen_frames.append(seen)
         after = frames.feedback.own().depth_band
         if res.band_change is None:
             assert after == hint.depth_band
@@ -128,6 +135,7 @@ def test_a_frame_is_its_stages_composed_by_hand(tmp_path: Path) -> None:
             assert list(res.band_change) == ["band", "previous", "distance_m", "median_depth_m"]
     assert moves, f"the depth band never moved: {bands}"
     assert min(counts) > 0, counts
+    assert any(seen_frames), "the segmenter saw the target in no frame"
 
 
 def test_a_recorded_hint_replaces_the_frames_before_and_a_misfit_says_why(
@@ -162,6 +170,30 @@ def test_a_recorded_hint_replaces_the_frames_before_and_a_misfit_says_why(
     res = plain.process(f.left, f.right, _colour(f.left))
     assert res.rig == plain.source_rig and "band" not in res.stats and res.band_change is None
     assert res.left is f.left  # nothing to rectify with
+
+
+def test_the_target_range_is_the_target_s_not_the_background_s_nor_an_empty_mask_s() -> None:
+    """The demo's first frame read 4.09 m for a fish at 0.92 m: its coarse mask also covers
+    the background behind the fish, and the whole mask's median was the background's. The
+    range is the mask's nearest cluster's (the target band's rule); an empty mask (no target
+    seen) gives no range, not the whole frame's."""
+    frames = _frames(None)
+    rig = frames.source_rig
+    disp = np.full(SHAPE, 14.0, np.float32)  # the background, at fB / 14 = 1.03 m
+    mask = np.zeros(SHAPE, np.uint8)
+    mask[20:100, 10:150] = 1  # the mask: 11200 px, two thirds background
+    disp[40:80, 30:120] = 60.0 + np.linspace(-0.5, 0.5, 90, dtype=np.float32)  # the target
+    disp[0:10, :] = np.nan
+    ratio, target_m = frames._target(disp, mask, rig)
+    assert ratio == 1.0
+    assert target_m is not None
+    fb = rig.focal_px * rig.baseline_m
+    assert abs(fb / target_m - 60.0) <= 1 / 32 + 1e-6, fb / target_m  # not 14 px
+    ratio, target_m = frames._target(disp, np.zeros(SHAPE, np.uint8), rig)
+    assert target_m is None  # nothing seen: no range (it read the whole frame's 14 px)
+    assert ratio == np.isfinite(disp).mean()
+    ratio, target_m = frames._target(disp, None, rig)  # no segmenter: the frame's median
+    assert target_m is not None and abs(fb / target_m - 14.0) <= 1 / 32 + 1e-6
 
 
 def test_uncalibrated_frames_make_no_metric_output() -> None:
