@@ -4,8 +4,12 @@
     auv-edge export IN --ply DIR             one binary PLY per frame with a point cloud
     auv-edge export IN --mesh DIR [--fuse N] one coloured Poisson mesh (PLY) per frame, from
                                              it and the N - 1 frames before it ([mesh] extra)
-    auv-edge report IN -o DIR [--mesh]       DIR/report.html, self-contained (--mesh: a mesh
-                                             thumbnail per sampled frame, [mesh] extra)
+    auv-edge report IN -o DIR [--mesh] [--no-measure] [--set KEY=VALUE]
+                                             DIR/report.html, self-contained (--mesh: a mesh
+                                             thumbnail per sampled frame, [mesh] extra); the
+                                             target's measurement (auv-edge measure's: its
+                                             length plot, the per-target table, the axis on
+                                             the left thumbnails) unless --no-measure
     auv-edge info IN [--stream]              files, topics, message counts, duration
 
 ``IN`` is a file or a folder of rotated files (export, report, info). A truncated file is an
@@ -49,6 +53,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--mesh", action="store_true", help="a mesh thumbnail per sampled frame (needs [mesh])"
     )
+    p.add_argument(
+        "--no-measure", action="store_true",
+        help="no target measurement (it reruns the segmenter on every frame)",
+    )  # fmt: skip
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override for the measurement (as auv-edge measure)")  # fmt: skip
     p.set_defaults(handler=_cmd_report)
 
     i = sub.add_parser("info", help="summarize a recording: files, topics, counts, duration")
@@ -107,8 +117,35 @@ def _cmd_report(args: argparse.Namespace) -> int:
             return None if mesh is None else render_thumbnail(mesh)
 
     rec = open_recording(args.input, stream=args.stream)
-    print(f"wrote {write_report(rec, args.output, mesh_thumbnail=thumb)}")
+    view = None if args.no_measure else _measurement(rec, args)
+    print(f"wrote {write_report(rec, args.output, mesh_thumbnail=thumb, measurement=view)}")
     return 0
+
+
+def _measurement(rec: Any, args: argparse.Namespace) -> Any:
+    """The report's MeasurementView: auv-edge measure's measurement of ``rec``, or one that
+    says why there is none (the recording lacks what it needs, or it failed)."""
+    import sys
+
+    from edge.core.errors import EdgeError
+    from edge.core.overrides import parse_overrides
+    from edge.log.report import MeasurementView
+    from edge.runtime.measure import measure_recording, measurement_view, missing_topics
+
+    missing = missing_topics(rec.message_counts())
+    if missing:
+        return MeasurementView(missing=f"the recording has no {', '.join(missing)} (a "
+                               "target's size needs the disparity, the rectified calibration "
+                               "and the left image)")  # fmt: skip
+    try:
+        result = measure_recording(
+            rec, parse_overrides(args.set),
+            say=lambda t: print(f"{args.input}: {t}", file=sys.stderr),
+        )  # fmt: skip
+    except EdgeError as exc:
+        print(f"{args.input}: not measured: {exc}", file=sys.stderr)
+        return MeasurementView(missing=str(exc))
+    return measurement_view(result)
 
 
 def _cmd_info(args: argparse.Namespace) -> int:

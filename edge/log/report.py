@@ -3,7 +3,16 @@
 Plots over time (seconds from the first message): frame rate (from frame stamps, and the
 ``fps`` field of /health when present), latency per stage (``latency_ms`` of /health), target
 range (``target_range_m``) and valid disparity ratio (``valid_ratio``), then a strip of
-disparity thumbnails. A field absent from every /health message is shown as "no data".
+sampled frames, each its left image beside its disparity. A field absent from every /health
+message is shown as "no data"; a line is broken where a value is missing (a frame without a
+target has no range: no point, and no line across it).
+
+The target's measurement (issue 28; the caller measures, the report only draws a
+:class:`MeasurementView`, which knows nothing of how): a plot of each target's length over
+time (per-frame values with their one-sigma bars, hollow when flagged, and the per-target
+estimate with its 95 % interval as a band), a table per target, and the measured axis drawn
+on the left thumbnails (its end points and the length as text). Without a measurement the
+section says why (the recording lacks what a measurement needs).
 
 ``batch_section(rows)`` is the fleet job's table (one row per recording: frames, reproduced
 bit for bit, valid ratio, target range statistics; edge.fleet.job), ``write_batch_report``
@@ -22,18 +31,76 @@ import html
 import json
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from edge.log.reader import Recording
 from edge.log.records import RecordedFrame
-from edge.log.schemas import DISPARITY, HEALTH, LEFT_IMAGE, LEFT_RESTORED, POINTS
+from edge.log.schemas import DISPARITY, HEALTH, LEFT_IMAGE, LEFT_RESTORED, POINTS, STEREO_HINT
 
 MeshThumbnail = Callable[[RecordedFrame], "np.ndarray | None"]
 
 _COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2")
 Series = dict[str, tuple[Sequence[float], Sequence[float]]]
+THUMB_WIDTH = 320  # px, the sampled frames' thumbnails (two to a row)
+
+
+@dataclass(frozen=True, slots=True)
+class AxisMark:
+    """One target's measured axis on one frame: its end points (x, y) in the left image's
+    pixels (the disparity's frame), the text drawn beside it, flagged or counted."""
+
+    target_id: int
+    a_px: tuple[float, float]
+    b_px: tuple[float, float]
+    text: str
+    flagged: bool
+
+
+@dataclass(frozen=True, slots=True)
+class LengthPoint:
+    """One frame's length of one target (m, its one sigma), ``t_s`` from the start; ``used``:
+    unflagged, so counted in the target's estimate."""
+
+    target_id: int
+    t_s: float
+    length_m: float
+    sigma_m: float
+    used: bool
+
+
+@dataclass(frozen=True, slots=True)
+class LengthEstimate:
+    """One target's combined length (m) and 95 % interval over [first_s, last_s] (NaN: no
+    unflagged frame)."""
+
+    target_id: int
+    value_m: float
+    lo_m: float
+    hi_m: float
+    first_s: float
+    last_s: float
+
+
+@dataclass(slots=True)
+class MeasurementView:
+    """What the report draws of a measurement (built by the caller: edge.runtime.measure).
+
+    ``points`` and ``estimates``: the length plot; ``table``: one row per target (column
+    name -> text, in order); ``axes``: each measured frame's axes by its seq; ``left``: the
+    left image of a frame in the disparity's frame (rectified with its band; None: the image
+    as recorded); ``notes``: how it was measured; ``missing``: non-empty when the recording
+    could not be measured (then the rest is empty), saying why."""
+
+    points: list[LengthPoint] = field(default_factory=list)
+    estimates: list[LengthEstimate] = field(default_factory=list)
+    table: list[dict[str, str]] = field(default_factory=list)
+    axes: dict[int, list[AxisMark]] = field(default_factory=dict)
+    left: Callable[[RecordedFrame], np.ndarray] | None = None
+    notes: list[str] = field(default_factory=list)
+    missing: str = ""
 
 
 def _fmt(v: float) -> str:
@@ -42,8 +109,8 @@ def _fmt(v: float) -> str:
 
 def svg_plot(title: str, unit: str, series: Series, width: int = 720, height: int = 220) -> str:
     """A line plot as an inline ``<svg>``: ``series`` maps a name to (t_s, values)."""
-    pts = {k: (np.asarray(t, float), np.asarray(y, float)) for k, (t, y) in series.items()}
-    pts = {k: (t[np.isfinite(y)], y[np.isfinite(y)]) for k, (t, y) in pts.items()}
+    raw = {k: (np.asarray(t, float), np.asarray(y, float)) for k, (t, y) in series.items()}
+    pts = {k: (t[np.isfinite(y)], y[np.isfinite(y)]) for k, (t, y) in raw.items()}
     pts = {k: v for k, v in pts.items() if v[0].size}
     head = f"<h3>{html.escape(title)}</h3>"
     if not pts:
@@ -77,17 +144,29 @@ def svg_plot(title: str, unit: str, series: Series, width: int = 720, height: in
             f"<text x='{xx:.1f}' y='{height - 12}' text-anchor='middle'>{_fmt(tv)} s</text>"
         )
     parts.append(f"<text x='4' y='{mt + 10}'>{html.escape(unit)}</text>")
-    for i, (name, (t, y)) in enumerate(pts.items()):
+    for i, name in enumerate(pts):
         c = _COLOURS[i % len(_COLOURS)]
-        xy = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(sx(t), sy(y), strict=True))
-        parts.append(f"<polyline fill='none' stroke='{c}' stroke-width='1.5' points='{xy}'/>")
+        for t, y in _runs(*raw[name]):  # a missing value breaks the line
+            if t.size == 1:
+                parts.append(f"<circle cx='{float(sx(t)[0]):.1f}' cy='{float(sy(y)[0]):.1f}' "
+                             f"r='2' fill='{c}'/>")  # fmt: skip
+                continue
+            xy = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(sx(t), sy(y), strict=True))
+            parts.append(f"<polyline fill='none' stroke='{c}' stroke-width='1.5' points='{xy}'/>")
         lx = ml + 8 + 110 * i
         parts.append(f"<text x='{lx}' y='{mt + ph + 26}' fill='{c}'>{html.escape(name)}</text>")
     parts.append("</svg>")
     return head + "".join(parts)
 
 
-def _thumbnail(disp: np.ndarray, width: int = 200) -> str:
+def _runs(t: np.ndarray, y: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The runs of consecutive finite values of y (and their t)."""
+    ok = np.isfinite(y)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], ok.astype(np.int8), [0]))))
+    return [(t[a:b], y[a:b]) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _thumbnail(disp: np.ndarray, width: int = THUMB_WIDTH) -> str:
     import cv2
 
     d = np.asarray(disp, dtype=np.float32)
@@ -149,6 +228,125 @@ def _texture_section(
             rows.append(f"<div><p>{html.escape(cap)}</p>{''.join(figs)}</div>")
     body = "".join(rows) or "<p class='nodata'>no restored images or meshes</p>"
     return f"<h3>Texture recovery and meshes</h3>{body}"
+
+
+def _left_thumbnail(image: np.ndarray, marks: Sequence[AxisMark], width: int = THUMB_WIDTH) -> str:
+    """The left image ``width`` px wide with each mark's axis drawn: a line between its end
+    points, a dot at each, its text beside the first (green counted, orange flagged)."""
+    import cv2
+
+    rgb = image if image.ndim == 3 else np.repeat(image[:, :, None], 3, axis=2)
+    k = width / image.shape[1]
+    h = max(1, round(image.shape[0] * k))
+    small = cv2.resize(np.ascontiguousarray(rgb[:, :, ::-1]), (width, h),
+                       interpolation=cv2.INTER_AREA)  # fmt: skip
+    for m in marks:
+        c = (0, 140, 255) if m.flagged else (60, 220, 40)  # BGR
+        a = (round(m.a_px[0] * k), round(m.a_px[1] * k))
+        b = (round(m.b_px[0] * k), round(m.b_px[1] * k))
+        cv2.line(small, a, b, c, 1, cv2.LINE_AA)
+        for p in (a, b):
+            cv2.circle(small, p, 2, c, -1, cv2.LINE_AA)
+        top = min(a, b, key=lambda p: p[1])
+        org = (max(0, min(top[0], width - 6 * len(m.text))), max(9, top[1] - 4))
+        cv2.putText(small, m.text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.33, (0, 0, 0), 2,
+                    cv2.LINE_AA)  # fmt: skip
+        cv2.putText(small, m.text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.33, c, 1, cv2.LINE_AA)
+    ok, png = cv2.imencode(".png", small)
+    return base64.b64encode(png.tobytes()).decode("ascii") if ok else ""
+
+
+def svg_length_plot(view: MeasurementView, width: int = 720, height: int = 260) -> str:
+    """Each target's length over time as an inline ``<svg>``: per-frame values with their
+    one-sigma bars (filled: counted; hollow: flagged), the target's estimate as a line over
+    its frames and its 95 % interval as a band."""
+    head = "<h3>Target length</h3>"
+    pts = [p for p in view.points if math.isfinite(p.length_m)]
+    if not pts:
+        return head + "<p class='nodata'>no target measured</p>"
+    ml, mr, mt, mb = 56, 12, 10, 30
+    t = np.array([p.t_s for p in pts])
+    ys = [p.length_m - p.sigma_m for p in pts] + [p.length_m + p.sigma_m for p in pts]
+    ys += [v for e in view.estimates for v in (e.lo_m, e.hi_m) if math.isfinite(v)]
+    t0, t1 = float(t.min()), float(t.max())
+    t1 = t1 if t1 > t0 else t0 + 1.0
+    y0, y1 = min(ys), max(ys)
+    pad = 0.05 * (y1 - y0) if y1 > y0 else 0.05 * max(abs(y1), 1e-3)
+    y0, y1 = max(0.0, y0 - pad), y1 + pad
+    pw, ph = width - ml - mr, height - mt - mb
+
+    def sx(v: float) -> float:
+        return ml + (v - t0) / (t1 - t0) * pw
+
+    def sy(v: float) -> float:
+        return mt + ph - (min(max(v, y0), y1) - y0) / (y1 - y0) * ph
+
+    parts = [
+        f"<svg xmlns='http://www.w3.org/2000/svg' width='{width}' height='{height}' "
+        "role='img' aria-label='Target length' class='length-plot'>",
+        f"<rect x='{ml}' y='{mt}' width='{pw}' height='{ph}' fill='none' stroke='#999'/>",
+    ]
+    for frac in (0.0, 0.5, 1.0):
+        yv, tv = y0 + frac * (y1 - y0), t0 + frac * (t1 - t0)
+        parts.append(f"<text x='{ml - 4}' y='{sy(yv) + 4:.1f}' text-anchor='end'>{yv:.3f}</text>")
+        parts.append(
+            f"<text x='{sx(tv):.1f}' y='{height - 12}' text-anchor='middle'>{_fmt(tv)} s</text>"
+        )
+    parts.append(f"<text x='4' y='{mt + 10}'>m</text>")
+    ids = sorted({p.target_id for p in pts} | {e.target_id for e in view.estimates})
+    colour = {tid: _COLOURS[i % len(_COLOURS)] for i, tid in enumerate(ids)}
+    for e in view.estimates:
+        if not math.isfinite(e.value_m):
+            continue
+        c = colour[e.target_id]
+        xa, xb = sx(e.first_s), max(sx(e.last_s), sx(e.first_s) + 2)
+        ya, yb = sy(e.hi_m), sy(e.lo_m)
+        parts.append(f"<rect class='ci' data-target='{e.target_id}' x='{xa:.1f}' y='{ya:.1f}' "
+                     f"width='{xb - xa:.1f}' height='{max(yb - ya, 0.5):.1f}' fill='{c}' "
+                     "fill-opacity='0.15' stroke='none'/>")  # fmt: skip
+        ye = sy(e.value_m)
+        parts.append(f"<line class='estimate' x1='{xa:.1f}' y1='{ye:.1f}' x2='{xb:.1f}' "
+                     f"y2='{ye:.1f}' stroke='{c}' stroke-width='1.5'/>")  # fmt: skip
+    for p in pts:
+        c = colour[p.target_id]
+        x = sx(p.t_s)
+        ya, yb = sy(p.length_m + p.sigma_m), sy(p.length_m - p.sigma_m)
+        parts.append(f"<line class='sigma' x1='{x:.1f}' y1='{ya:.1f}' x2='{x:.1f}' "
+                     f"y2='{yb:.1f}' stroke='{c}'/>")  # fmt: skip
+        fill = c if p.used else "white"
+        parts.append(f"<circle class='{'used' if p.used else 'flagged'}' cx='{x:.1f}' "
+                     f"cy='{sy(p.length_m):.1f}' r='2.5' fill='{fill}' stroke='{c}'/>")  # fmt: skip
+    for i, tid in enumerate(ids[:6]):  # the legend's room: six names, then "..."
+        lx = ml + 8 + 100 * i
+        name = f"target {tid}" if i < 5 or len(ids) == 6 else f"... ({len(ids)} targets)"
+        parts.append(f"<text x='{lx}' y='{mt + ph + 26}' fill='{colour[tid]}'>{name}</text>")
+    parts.append("</svg>")
+    legend = ("<p class='legend'>dots: per-frame length with its one-sigma bar (hollow: "
+              "flagged, not counted); line and band: the target's estimate and its 95 % "
+              "interval</p>")  # fmt: skip
+    return head + "".join(parts) + legend
+
+
+def _measurement_section(view: MeasurementView | None) -> str:
+    head = "<h2>Target measurement</h2>"
+    if view is None:
+        return head + "<p class='nodata'>not measured</p>"
+    if view.missing:
+        return head + f"<p class='nodata'>not measured: {html.escape(view.missing)}</p>"
+    notes = "".join(f"<li>{html.escape(n)}</li>" for n in view.notes)
+    out = head + (f"<ul class='notes'>{notes}</ul>" if notes else "")
+    out += svg_length_plot(view)
+    if view.table:
+        cols = list(view.table[0])
+        th = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+        body = "".join(
+            "<tr>" + "".join(f"<td>{html.escape(r.get(c, ''))}</td>" for c in cols) + "</tr>"
+            for r in view.table
+        )
+        out += f"<table class='targets'><tr>{th}</tr>{body}</table>"
+    else:
+        out += "<p class='nodata'>no target found in any frame</p>"
+    return out
 
 
 def _health_series(rec: Recording, t0: int) -> dict[str, Series]:
@@ -226,10 +424,13 @@ def write_report(
     thumbnails: int = 8,
     *,
     mesh_thumbnail: MeshThumbnail | None = None,
+    measurement: MeasurementView | None = None,
 ) -> Path:
     """Write ``<out_dir>/report.html`` (one file, no external resources) and return its path.
     ``mesh_thumbnail(frame)``: an RGB picture of the frame's mesh, or None (frames sampled as
-    the disparity thumbnails are, decoded with their left, restored and points)."""
+    the disparity thumbnails are, decoded with their left, restored and points).
+    ``measurement``: the target's measurement to draw (None: the section says "not
+    measured")."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = recording.start_ns
@@ -244,15 +445,19 @@ def write_report(
     n_disp = recording.message_counts().get(DISPARITY, 0)
     pick = set(np.linspace(0, n_disp - 1, min(thumbnails, n_disp)).round().astype(int).tolist())
     thumbs: list[str] = []
-    for i, fr in enumerate(recording.frames(topics={DISPARITY})):
+    axes = measurement.axes if measurement is not None else {}
+    left_of = measurement.left if measurement is not None else None
+    for i, fr in enumerate(recording.frames(topics={DISPARITY, LEFT_IMAGE, STEREO_HINT})):
         if i in pick and fr.disparity is not None:
-            b64 = _thumbnail(fr.disparity)
             cap = f"seq {fr.seq}, t = {(fr.stamp_ns - t0) / 1e9:.2f} s"
-            thumbs.append(
-                f"<figure><img alt='disparity {html.escape(cap)}' "
-                f"src='data:image/png;base64,{b64}'/><figcaption>{html.escape(cap)}</figcaption>"
-                "</figure>"
-            )
+            figs = []
+            if fr.left is not None:
+                left = left_of(fr) if left_of is not None else fr.left
+                marks = axes.get(fr.seq, [])
+                what = "left, measured axis" if marks else "left"
+                figs.append(_figure(what, cap, _left_thumbnail(left, marks)))
+            figs.append(_figure("disparity", cap, _thumbnail(fr.disparity)))
+            thumbs.append(f"<div class='frame'><p>{html.escape(cap)}</p>{''.join(figs)}</div>")
 
     counts = recording.message_counts()
     schemas = recording.schema_names()
@@ -279,7 +484,8 @@ def write_report(
 body{{font-family:sans-serif;margin:1.5em;max-width:960px}} svg text{{font-size:11px}}
 table{{border-collapse:collapse}} td,th{{border:1px solid #ccc;padding:2px 8px}}
 figure{{display:inline-block;margin:4px}} figcaption{{font-size:11px}}
-.nodata{{color:#888}} .warn{{color:#b00}}
+.nodata{{color:#888}} .warn{{color:#b00}} .frame p{{margin:2px 4px;font-size:12px}}
+.legend{{font-size:11px;color:#555}}
 </style></head><body>
 <h1>auv-edge recording</h1>
 <ul>{files}</ul>
@@ -291,7 +497,8 @@ figure{{display:inline-block;margin:4px}} figcaption{{font-size:11px}}
 {svg_plot("Stage latency", "ms", hs["latency"])}
 {svg_plot("Target range", "m", hs["range"])}
 {svg_plot("Valid disparity ratio", "ratio", hs["valid"])}
-<h3>Disparity</h3>
+{_measurement_section(measurement)}
+<h3>Frames: left image and disparity</h3>
 {"".join(thumbs) or "<p class='nodata'>no disparity recorded</p>"}
 {_texture_section(recording, t0, thumbnails, mesh_thumbnail)}
 </body></html>

@@ -21,7 +21,7 @@ import dataclasses
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from edge.log.schemas import DISPARITY, LEFT_CALIBRATION, LEFT_IMAGE, RIGHT_IMAG
 from edge.measure.frame import FrameMeasurement, MeasureCamera, measure_frame
 from edge.measure.table import FRAME_COLUMNS, TARGET_COLUMNS, frame_row, target_row
 from edge.measure.track import TargetSummary, TargetTracker, summarise
+
+if TYPE_CHECKING:
+    from edge.log.report import MeasurementView
 
 
 def missing_topics(counts: dict[str, int], rematch: bool = False) -> list[str]:
@@ -216,6 +219,51 @@ def measure_recording(
     return out
 
 
+def measurement_view(result: RecordingMeasurement) -> MeasurementView:
+    """What ``auv-edge report`` draws of ``result`` (edge.log.report.MeasurementView): the
+    length plot's points and bands, the per-target table, each frame's axes on the left
+    image rectified as the disparity was (its band)."""
+    from edge.log.report import AxisMark, LengthEstimate, LengthPoint, MeasurementView
+    from edge.measure.scene import label
+
+    t0 = result.start_ns
+    view = MeasurementView(notes=list(result.notes))
+    flags: dict[int, dict[str, int]] = {}
+    for f in result.frames:
+        t = (f.stamp_ns - t0) / 1e9
+        marks = []
+        for tid, m in f.targets:
+            view.points.append(LengthPoint(tid, t, m.length_m, m.sigma_length_m, m.ok))
+            a, b = m.ends_px[0], m.ends_px[1]
+            marks.append(AxisMark(tid, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])),
+                                  label(m, tid), not m.ok))  # fmt: skip
+            for fl in m.flags:
+                flags.setdefault(tid, {}).setdefault(fl, 0)
+                flags[tid][fl] += 1
+        if marks:
+            view.axes[f.seq] = marks
+    for s in result.summaries:
+        ln, ht = s.length, s.height
+        first, last = (s.first_ns - t0) / 1e9, (s.last_ns - t0) / 1e9
+        view.estimates.append(LengthEstimate(s.target_id, ln.value, ln.lo, ln.hi, first, last))
+        why = ", ".join(f"{k} {n}" for k, n in sorted(flags.get(s.target_id, {}).items()))
+        none = s.n_used == 0
+        view.table.append({
+            "target": str(s.target_id),
+            "seen (s)": f"{first:.2f} - {last:.2f}",
+            "frames used": f"{s.n_used} of {s.n_frames}",
+            "frames flagged (why)": f"{s.n_frames - s.n_used}" + (f" ({why})" if why else ""),
+            "length (m)": "-" if none else f"{ln.value:.3f} +- {ln.se:.3f}",
+            "95 % interval (m)": "-" if none else f"{ln.lo:.3f} - {ln.hi:.3f}",
+            "height (m)": "-" if none else f"{ht.value:.3f} +- {ht.se:.3f}",
+            "range (m)": "-" if none else f"{s.range_m:.3f}",
+        })  # fmt: skip
+    rect = result.rectify
+    if rect is not None and rect.rectifier is not None:
+        view.left = lambda fr: rect.left(np.asarray(fr.left), rect.band(fr.hint))
+    return view
+
+
 def _write_csv(path: Path, columns: Sequence[str], rows: Iterable[dict[str, Any]]) -> None:
     """A header and ``rows`` to ``path`` (a path the user names: written in place, as the
     other commands' outputs, so ``-o /dev/stdout`` works)."""
@@ -240,6 +288,6 @@ def write_measurement(result: RecordingMeasurement, output: Path) -> tuple[Path,
 
 
 __all__ = [
-    "MeasuredFrame", "RecordingMeasurement", "Rectify", "measure_recording", "missing_topics",
-    "targets_path", "write_measurement",
+    "MeasuredFrame", "RecordingMeasurement", "Rectify", "measure_recording",
+    "measurement_view", "missing_topics", "targets_path", "write_measurement",
 ]  # fmt: skip

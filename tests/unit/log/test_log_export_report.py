@@ -61,10 +61,27 @@ def test_report_is_one_self_contained_page(tmp_path: Path, recording: Path) -> N
         assert f"<h3>{title}</h3><svg" in page
     assert "rectify" in page and "sgm" in page
     assert not re.search(r"(src|href)=['\"]https?:", page)  # nothing fetched from outside
-    thumbs = re.findall(r"data:image/png;base64,([A-Za-z0-9+/=]+)", page)
-    assert len(thumbs) == 5
-    img = cv2.imdecode(np.frombuffer(base64.b64decode(thumbs[0]), np.uint8), cv2.IMREAD_COLOR)
-    assert img is not None and img.shape[1] == 200
+    img_re = r"<img alt='(\w+)[^']*' src='data:image/png;base64,([A-Za-z0-9+/=]+)'"
+    thumbs = re.findall(img_re, page)
+    assert [a for a, _ in thumbs] == ["left", "disparity"] * 5  # each left beside its disparity
+    for _, b64 in thumbs[:2]:
+        img = cv2.imdecode(np.frombuffer(base64.b64decode(b64), np.uint8), cv2.IMREAD_COLOR)
+        assert img is not None and img.shape[1] == 320
+    assert "<h2>Target measurement</h2><p class='nodata'>not measured</p>" in page
+
+
+def test_a_missing_value_is_no_point_and_breaks_the_line() -> None:
+    """A frame without target has no range (None in /health): nothing is drawn there, and
+    the line does not bridge it."""
+    t = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    y = [float("nan"), 0.9, 0.91, float("nan"), 0.92, float("nan")]
+    svg = svg_plot("Target range", "m", {"r": (t, y)})
+    lines = re.findall(r"<polyline[^>]*points='([^']*)'", svg)
+    dots = re.findall(r"<circle cx='([\d.]+)'", svg)
+    assert len(lines) == 1 and len(lines[0].split()) == 2 and len(dots) == 1
+    xs = [float(p.split(",")[0]) for p in lines[0].split()] + [float(d) for d in dots]
+    # t = 1, 2, 4 on an axis from t = 1 to 4 (56 .. 708 px): none at t = 0, 3 or 5
+    assert xs == pytest.approx([56.0, 56 + 652 / 3, 708.0], abs=0.1)
 
 
 def test_svg_plot_without_data_says_so() -> None:
