@@ -1,7 +1,7 @@
 """``auv-edge batch``: many recordings through the replay path on Ray (edge.fleet).
 
     auv-edge batch INPUTS... -o OUTDIR [--set KEY=VALUE ...] [--address auto|ray://host:port]
-                   [--workers N] [--range-frames N] [--quiet]
+                   [--workers N] [--range-frames N] [--measure] [--quiet]
 
 INPUTS are recordings or folders of them. Each recording's frames are cut at MCAP chunk
 boundaries into ranges, replayed by Ray workers (one pipeline each, ``--set`` as in
@@ -9,8 +9,11 @@ boundaries into ranges, replayed by Ray workers (one pipeline each, ``--set`` as
 makes a re-run skip what is done, ``OUTDIR/summary.csv`` and ``OUTDIR/report.html`` hold the
 per-recording table. Without ``--address`` a local Ray instance is started with
 ``--workers`` workers (default: the CPUs over ``stereo.threads``). Needs the ``fleet`` extra
-(``pip install 'auv-edge[fleet]'``). Exit 0 when every range is done, 2 on bad input or a
-range that failed for good (the manifest keeps what was done).
+(``pip install 'auv-edge[fleet]'``). ``--measure``: each output measured as ``auv-edge
+measure`` does (``OUTDIR/<recording>-measure.csv`` and ``-measure-targets.csv``), the
+fleet's per-target table in ``OUTDIR/measure-summary.csv`` and the report. Exit 0 when
+every range is done, 2 on bad input or a range that failed for good (the manifest keeps
+what was done).
 """
 
 from __future__ import annotations
@@ -36,6 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--range-frames", type=int, default=16,
         help="frames per range at least (whole MCAP chunks; default 16)",
     )  # fmt: skip
+    b.add_argument(
+        "--measure", action="store_true",
+        help="measure each output's target (auv-edge measure's CSVs, a fleet summary)",
+    )  # fmt: skip
     b.add_argument("--quiet", action="store_true", help="no progress line")
     b.set_defaults(handler=cmd_batch)
 
@@ -59,7 +66,7 @@ class _Progress:
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
-    from edge.fleet.job import run_batch
+    from edge.fleet.job import MEASURE_SUMMARY, run_batch
     from edge.fleet.ray_exec import RayExecutor
     from edge.log.report import write_batch_report
 
@@ -78,10 +85,13 @@ def cmd_batch(args: argparse.Namespace) -> int:
     progress = _Progress(args.quiet)
     rows = run_batch(
         args.inputs, args.output, overrides, executor,
-        min_frames=args.range_frames, progress=progress,
+        min_frames=args.range_frames, progress=progress, measure=args.measure,
     )  # fmt: skip
     progress.line.close()
-    report = write_batch_report(rows, args.output)
+    measured = None
+    if args.measure:
+        measured = _read_csv(Path(args.output) / MEASURE_SUMMARY)
+    report = write_batch_report(rows, args.output, measured)
     frames = sum(int(r["frames"]) for r in rows)
     for r in rows:
         print(
@@ -90,8 +100,21 @@ def cmd_batch(args: argparse.Namespace) -> int:
         )
     print(f"{frames} frames in {len(rows)} recordings, {time.monotonic() - t0:.1f} s")
     print(f"summary    {Path(args.output) / 'summary.csv'}")
+    if measured is not None:
+        for r in measured:
+            ln = f"{float(r['length_m']):.3f} m" if r["length_m"] else "no unflagged frame"
+            print(f"{r['recording']:<24} target {r['target_id']:>3}  "
+                  f"{r['n_used']}/{r['n_frames']} frames  length {ln}")  # fmt: skip
+        print(f"measured   {Path(args.output) / MEASURE_SUMMARY}")
     print(f"report     {report}")
     return 0
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
 
 
 __all__ = ["cmd_batch", "register"]

@@ -1,7 +1,11 @@
 """run_batch: a job over many recordings (plan -> skip done -> execute -> merge -> summary).
 
 Inputs are recordings (a file) or folders of them (each run in a folder: its rotated files);
-each run's output is ``OUTDIR/<run>.mcap``. The executor is anything with ``run(tasks,
+each run's output is ``OUTDIR/<run>.mcap``. With ``measure`` each merged output is measured
+(edge.runtime.measure, as ``auv-edge measure``): ``OUTDIR/<run>-measure.csv`` and
+``OUTDIR/<run>-measure-targets.csv`` beside it, and the fleet's per-target summary,
+``OUTDIR/measure-summary.csv`` (:data:`MEASURE_SUMMARY_FIELDS`: the recording, then the
+targets CSV's columns). The executor is anything with ``run(tasks,
 on_result)`` used as a context manager (edge.fleet.ray_exec.RayExecutor); the driver alone
 writes the manifest, after every range, so an interrupted job resumes where it stopped.
 """
@@ -28,6 +32,16 @@ SUMMARY_FIELDS = (
     "recording", "frames", "ranges", "reproduced", "identical", "valid_ratio",
     "target_frames", "target_min_m", "target_median_m", "target_max_m", "output",
 )  # fmt: skip
+
+
+MEASURE_SUMMARY = "measure-summary.csv"
+
+
+def measure_summary_fields() -> tuple[str, ...]:
+    """The fleet's measurement summary columns: ``recording``, then the per-target CSV's."""
+    from edge.measure.table import TARGET_COLUMNS
+
+    return ("recording", *TARGET_COLUMNS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,10 +142,12 @@ def run_batch(
     *,
     min_frames: int = 16,
     progress: Callable[[int, int, int, int], None] | None = None,
+    measure: bool = False,
 ) -> list[dict[str, Any]]:
     """Run the job; returns the summary rows (also in ``OUTDIR/summary.csv``).
     ``executor(plans)`` makes the executor (called only when some range is not done yet);
-    ``progress(ranges_done, ranges, frames_done, frames)`` after every range."""
+    ``progress(ranges_done, ranges, frames_done, frames)`` after every range; ``measure``:
+    each output measured (module docstring; :func:`measure_outputs`)."""
     import numba
 
     from edge.log.merge import merge_parts
@@ -177,6 +193,29 @@ def run_batch(
     for p in plans:
         _clean_tmp(outdir / "parts" / p.name)
     _write_csv(outdir / "summary.csv", rows)
+    if measure:
+        measure_outputs(outdir, [outdir / str(r["output"]) for r in rows])
+    return rows
+
+
+def measure_outputs(outdir: Path, outputs: Sequence[Path]) -> list[dict[str, Any]]:
+    """Measure each output recording under its recorded config (edge.runtime.measure: the
+    function ``auv-edge measure`` calls): its two CSVs beside it, and the fleet's per-target
+    rows in ``OUTDIR/measure-summary.csv`` (returned). An output that cannot be measured
+    (no disparity, calibration or left image) has no CSVs and no rows; the error names it."""
+    from edge.log.reader import open_recording
+    from edge.runtime.measure import measure_recording, write_measurement
+
+    rows: list[dict[str, Any]] = []
+    for out in outputs:
+        result = measure_recording(open_recording(out))
+        write_measurement(result, out.with_name(out.stem + "-measure.csv"))
+        rows.extend({"recording": out.stem, **r} for r in result.target_rows())
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, measure_summary_fields(), lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    write_text_atomic(Path(outdir) / MEASURE_SUMMARY, buf.getvalue())
     return rows
 
 
@@ -248,11 +287,14 @@ class Rate:
 
 
 __all__ = [
+    "MEASURE_SUMMARY",
     "SUMMARY_FIELDS",
     "Rate",
     "RunPlan",
     "find_runs",
     "frames_stand_alone",
+    "measure_outputs",
+    "measure_summary_fields",
     "plan_job",
     "run_batch",
 ]

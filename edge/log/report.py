@@ -398,8 +398,33 @@ def batch_section(rows: Sequence[dict[str, object]]) -> str:
     )
 
 
-def write_batch_report(rows: Sequence[dict[str, object]], out_dir: Path | str) -> Path:
-    """Write ``<out_dir>/report.html`` with :func:`batch_section`; returns its path."""
+def _table(rows: Sequence[dict[str, object]]) -> str:
+    cols = list(rows[0])
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(r.get(c, '')))}</td>" for c in cols) + "</tr>"
+        for r in rows
+    )
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def measure_batch_section(rows: Sequence[dict[str, object]] | None) -> str:
+    """The fleet's per-target measurement table (``batch --measure``; None: not asked)."""
+    if rows is None:
+        return ""
+    head = "<h2>Target measurement</h2>"
+    if not rows:
+        return head + "<p class='nodata'>no target found in any recording</p>"
+    return head + f"<p>{len(rows)} targets</p>" + _table(rows)
+
+
+def write_batch_report(
+    rows: Sequence[dict[str, object]],
+    out_dir: Path | str,
+    measured: Sequence[dict[str, object]] | None = None,
+) -> Path:
+    """Write ``<out_dir>/report.html`` with :func:`batch_section` (and
+    :func:`measure_batch_section` of ``measured``); returns its path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     page = f"""<!DOCTYPE html>
@@ -411,6 +436,7 @@ table{{border-collapse:collapse}} td,th{{border:1px solid #ccc;padding:2px 8px}}
 </style></head><body>
 <h1>auv-edge batch</h1>
 {batch_section(rows)}
+{measure_batch_section(measured)}
 </body></html>
 """
     path = out / "report.html"

@@ -224,3 +224,47 @@ def test_batch_of_windowed_recordings_equals_their_replays(
     else:
         assert len(ranges) > 2  # cut at chunks (about 2 frames each): every frame has its hint
     assert all(e["identical"] == e["frames"] and not e["different"] for e in ranges.values())
+
+
+def test_batch_measure_writes_each_recordings_csvs_and_a_fleet_summary(
+    recordings: tuple[Path, dict[str, Path]],
+    cluster: None,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``--measure`` on two recordings: each output's two CSVs beside it, equal to
+    ``auv-edge measure`` of that output (one function), and the fleet's per-target table
+    (each recording's targets, named) in measure-summary.csv and the report."""
+    import csv
+
+    from edge.fleet.job import measure_summary_fields
+    from edge.measure.table import FRAME_COLUMNS
+
+    inp, _ = recordings
+    out = tmp_path / "out"
+    two = [inp / "dive0.mcap", inp / "dive1.mcap"]
+    args = ["batch", *map(str, two), "-o", str(out), "--workers", "2", "--measure"]
+    assert main(args) == 0
+    cap = capsys.readouterr()
+    assert f"measured   {out / 'measure-summary.csv'}" in cap.out
+    with open(out / "measure-summary.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        assert tuple(reader.fieldnames or ()) == measure_summary_fields()
+        summary = list(reader)
+    n_targets = 0
+    for name in ("dive0", "dive1"):
+        frames_csv = out / f"{name}-measure.csv"
+        targets_csv = out / f"{name}-measure-targets.csv"
+        assert frames_csv.read_text().splitlines()[0] == ",".join(FRAME_COLUMNS)
+        ref = tmp_path / "ref" / f"{name}.csv"
+        assert main(["measure", str(out / f"{name}.mcap"), "-o", str(ref), "--quiet"]) == 0
+        assert frames_csv.read_bytes() == ref.read_bytes()
+        assert targets_csv.read_bytes() == ref.with_name(f"{name}-targets.csv").read_bytes()
+        with open(targets_csv, newline="") as f:
+            mine = list(csv.DictReader(f))
+        assert [{k: v for k, v in r.items() if k != "recording"} for r in summary
+                if r["recording"] == name] == mine  # fmt: skip
+        n_targets += len(mine)
+    assert len(summary) == n_targets > 0, "no target measured in either recording"
+    page = (out / "report.html").read_text()
+    assert "<h2>Target measurement</h2>" in page and f"<p>{n_targets} targets</p>" in page
