@@ -30,7 +30,7 @@ import base64
 import html
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -398,7 +398,7 @@ def batch_section(rows: Sequence[dict[str, object]]) -> str:
     )
 
 
-def _table(rows: Sequence[dict[str, object]]) -> str:
+def _table(rows: Sequence[Mapping[str, object]]) -> str:
     cols = list(rows[0])
     head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
     body = "".join(
@@ -408,7 +408,7 @@ def _table(rows: Sequence[dict[str, object]]) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def measure_batch_section(rows: Sequence[dict[str, object]] | None) -> str:
+def measure_batch_section(rows: Sequence[Mapping[str, object]] | None) -> str:
     """The fleet's per-target measurement table (``batch --measure``; None: not asked)."""
     if rows is None:
         return ""
@@ -421,7 +421,7 @@ def measure_batch_section(rows: Sequence[dict[str, object]] | None) -> str:
 def write_batch_report(
     rows: Sequence[dict[str, object]],
     out_dir: Path | str,
-    measured: Sequence[dict[str, object]] | None = None,
+    measured: Sequence[Mapping[str, object]] | None = None,
 ) -> Path:
     """Write ``<out_dir>/report.html`` with :func:`batch_section` (and
     :func:`measure_batch_section` of ``measured``); returns its path."""
