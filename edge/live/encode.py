@@ -19,6 +19,9 @@ from edge.log.schemas import TopicSpec
 
 FRAME_TOPICS = (schemas.LEFT_IMAGE, schemas.DISPARITY, schemas.POINTS)
 JSON_TOPICS = (schemas.HEALTH, schemas.VEHICLE_STATE, schemas.STEREO_BAND)
+# topics handed over already encoded, as recorded (the runtime's /stereo/measurement: a
+# foxglove.SceneUpdate, edge.measure.scene), forwarded as they are at the image's rate
+MESSAGE_TOPICS = (schemas.MEASUREMENT,)
 
 
 def live_specs(cfg: LiveConfig) -> dict[str, TopicSpec]:
@@ -33,6 +36,7 @@ def live_specs(cfg: LiveConfig) -> dict[str, TopicSpec]:
         schemas.DISPARITY: disparity,
         schemas.POINTS: schemas.TOPICS[schemas.POINTS],
         **{t: schemas.TOPICS[t] for t in JSON_TOPICS},
+        **{t: schemas.TOPICS[t] for t in MESSAGE_TOPICS},
     }
 
 
@@ -44,6 +48,7 @@ def live_rates(cfg: LiveConfig) -> dict[str, float]:
         schemas.HEALTH: cfg.health_hz,
         schemas.VEHICLE_STATE: cfg.state_hz,
         schemas.STEREO_BAND: cfg.state_hz,
+        schemas.MEASUREMENT: cfg.image_hz,  # the axis is drawn over the image
     }
 
 
@@ -87,4 +92,6 @@ class LiveEncoder:
         raise ValueError(f"not a live frame topic: {topic!r}")
 
 
-__all__ = ["FRAME_TOPICS", "JSON_TOPICS", "LiveEncoder", "live_rates", "live_specs"]
+__all__ = [
+    "FRAME_TOPICS", "JSON_TOPICS", "MESSAGE_TOPICS", "LiveEncoder", "live_rates", "live_specs",
+]  # fmt: skip

@@ -6,7 +6,8 @@ thread) swaps *ready* with its *read* buffer under the same lock. Three buffer s
 allocated here from the frame size and ``max_points``: the producer never waits on the
 consumer, and a frame overwritten before it was taken is a counted drop. Clouds are
 decimated while copied (every k-th point, at most ``max_points``). JSON messages keep the
-latest per topic (an overwritten one is a drop too).
+latest per topic (an overwritten one is a drop too), as do encoded messages (``put_message``:
+bytes as recorded, e.g. /stereo/measurement's SceneUpdate).
 """
 
 from __future__ import annotations
@@ -45,12 +46,20 @@ def _frame(shape: tuple[int, int], max_points: int) -> LiveFrame:
 class Mailbox:
     """Latest-only hand-over of frames (``shape`` (H, W)) and JSON messages (per topic)."""
 
-    def __init__(self, shape: tuple[int, int], max_points: int, json_topics: tuple[str, ...]):
+    def __init__(
+        self,
+        shape: tuple[int, int],
+        max_points: int,
+        json_topics: tuple[str, ...],
+        message_topics: tuple[str, ...] = (),
+    ):
         if max_points < 1:
             raise ValueError(f"max_points must be >= 1, got {max_points}")
         self.shape = shape
         self.max_points = max_points
         self.json_topics = frozenset(json_topics)
+        self.message_topics = frozenset(message_topics)
+        self._messages: dict[str, tuple[int, bytes]] = {}
         self._lock = threading.Lock()
         self._write, self._ready, self._read = (_frame(shape, max_points) for _ in range(3))
         self._fresh = False
@@ -92,6 +101,22 @@ class Mailbox:
             if topic in self._json:
                 self.dropped += 1
             self._json[topic] = (stamp_ns, obj)
+
+    def put_message(self, topic: str, stamp_ns: int, data: bytes) -> None:
+        """Keep the latest encoded message of a live topic (others are ignored); ``data`` is
+        sent as it is (bytes: immutable, not copied)."""
+        if topic not in self.message_topics:
+            return
+        with self._lock:
+            if topic in self._messages:
+                self.dropped += 1
+            self._messages[topic] = (stamp_ns, data)
+
+    def take_messages(self) -> list[tuple[str, int, bytes]]:
+        with self._lock:
+            out = [(t, s, d) for t, (s, d) in self._messages.items()]
+            self._messages.clear()
+        return out
 
     def take_frame(self) -> LiveFrame | None:
         """The newest frame not taken yet (valid until the next call), or None."""

@@ -3,6 +3,7 @@
     live = LiveServer(cfg.live, (H, W), max_disp=cfg.stereo.max_disp, commands=None)
     live.start()                     # the SDK on loopback, the gate on [live] host:port
     live.mailbox.put_frame(...)      # the producer's side (edge.live.mailbox)
+    live.mailbox.put_message(MEASUREMENT, stamp_ns, scene_bytes)   # forwarded as recorded
     live.stats()                     # {"live": {...}} for health (any thread)
     live.close()
 
@@ -28,7 +29,14 @@ from typing import Any, Protocol, cast
 from edge.core.config import LiveConfig
 from edge.core.errors import ConfigError
 from edge.live.budget import Budget
-from edge.live.encode import FRAME_TOPICS, JSON_TOPICS, LiveEncoder, live_rates, live_specs
+from edge.live.encode import (
+    FRAME_TOPICS,
+    JSON_TOPICS,
+    MESSAGE_TOPICS,
+    LiveEncoder,
+    live_rates,
+    live_specs,
+)
 from edge.live.gate import Gate
 from edge.live.mailbox import Mailbox
 
@@ -120,7 +128,7 @@ class LiveServer:
         self.cfg = cfg
         self.clock_s = clock_s
         self.specs = live_specs(cfg)
-        self.mailbox = Mailbox(shape, cfg.max_points, JSON_TOPICS)
+        self.mailbox = Mailbox(shape, cfg.max_points, JSON_TOPICS, MESSAGE_TOPICS)
         self.budget = Budget(cfg.max_kbps, live_rates(cfg))
         self.encoder = LiveEncoder(cfg, shape, max_disp)
         self._stats_lock = threading.Lock()  # budget counters: the live thread writes
@@ -213,6 +221,7 @@ class LiveServer:
     def _run(self) -> None:
         frame = None
         pending: dict[str, tuple[int, dict[str, Any]]] = {}
+        encoded: dict[str, bytes] = {}  # MESSAGE_TOPICS: the latest, sent as it is
         fresh: set[str] = set()
         while not self._stop.is_set():
             self._wake.wait(_TICK_S)
@@ -223,6 +232,8 @@ class LiveServer:
                 fresh = set(FRAME_TOPICS)
             for topic, stamp, obj in self.mailbox.take_json():
                 pending[topic] = (stamp, obj)
+            for topic, _, data in self.mailbox.take_messages():
+                encoded[topic] = data
             now = self.clock_s()
             try:
                 if frame is not None:
@@ -233,6 +244,9 @@ class LiveServer:
                     stamp, obj = pending[topic]
                     if self._serve(topic, now, partial(_json_bytes, obj)):
                         del pending[topic]
+                for topic in list(encoded):
+                    if self._serve(topic, now, partial(bytes, encoded[topic])):
+                        del encoded[topic]
             except Exception as exc:  # a bad frame must not end the live view
                 self.errors += 1
                 log.warning("live view: %s: %s", type(exc).__name__, exc)

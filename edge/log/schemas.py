@@ -21,6 +21,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.descriptor import FileDescriptor
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 
@@ -204,6 +205,7 @@ TOPICS: dict[str, TopicSpec] = {
         _proto(LEFT_RESTORED, RawImage),
         _proto(POINTS, PointCloud),
         _proto(TF, FrameTransform),
+        _proto(MEASUREMENT, SceneUpdate),
         _json(STEREO_HINT, "auv_edge.FrameHint", HINT_SCHEMA),
         _json(VEHICLE_STATE, "auv_edge.VehicleState", VEHICLE_STATE_SCHEMA),
         _json(HEALTH, "auv_edge.Health", HEALTH_SCHEMA),

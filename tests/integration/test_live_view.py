@@ -18,10 +18,12 @@ import socket
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 pytest.importorskip("foxglove", reason="the live view needs foxglove-sdk (extra [live])")
@@ -344,3 +346,55 @@ def test_live_serves_a_recording_at_its_own_pace(tmp_path: Path) -> None:
     assert by_topic.get(schemas.LEFT_IMAGE, 0) >= 3  # 2 Hz over ~4 s
     assert by_topic.get(schemas.HEALTH, 0) >= 2 and by_topic.get(schemas.POINTS, 0) >= 2
     assert "served" in out.decode()
+
+
+def test_the_measurement_is_forwarded_as_recorded() -> None:
+    """/stereo/measurement (a foxglove.SceneUpdate, edge.measure.scene) handed to the live
+    view already encoded reaches a subscribed client byte for byte, on a channel with the
+    recording's schema. The runtime's live step (measure.live) is another helper's: the
+    SceneUpdate here is published by the test, as the record thread's tap would."""
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    from edge.measure.frame import FrameMeasurement
+    from edge.measure.scene import measurement_scene
+
+    ends = np.array([[-0.15, 0.0, 0.8], [0.15, 0.02, 0.82]])
+    m = FrameMeasurement(
+        length_m=0.301, sigma_length_m=0.004, height_m=0.1, sigma_height_m=0.003,
+        range_m=0.81, sigma_range_m=0.002, azimuth_rad=0.0, elevation_rad=0.0,
+        sigma_bearing_rad=0.001, oblique_deg=2.0, ends_m=ends,
+        ends_px=np.array([[100.0, 120.0], [400.0, 125.0]]), centroid_m=ends.mean(axis=0),
+        n_points=900, n_end=40, area_px=5000,
+    )  # fmt: skip
+    data = measurement_scene(123_000_000, [(1, m)]).SerializeToString()
+    with LiveServer(LiveConfig(port=0), (24, 32), max_disp=16) as srv:
+        c = WsClient(srv.port)
+        adv = c.json_until("advertise")
+        ch = next(ch for ch in adv["channels"] if ch["topic"] == schemas.MEASUREMENT)
+        assert ch["schemaName"] == "foxglove.SceneUpdate" and ch["encoding"] == "protobuf"
+        c.send_json({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": ch["id"]}]})
+        done = threading.Event()
+
+        def feed() -> None:  # as the record thread's tap: the latest, frame after frame
+            while not done.wait(0.05):
+                srv.mailbox.put_message(schemas.MEASUREMENT, 123_000_000, data)
+                srv.notify()
+
+        feeder = threading.Thread(target=feed, name="feed")
+        feeder.start()
+        got = None
+        try:
+            while got is None:  # the client's socket times out after 30 s
+                opcode, msg = c.frame()
+                if opcode == 2 and msg[0] == 1 and int.from_bytes(msg[1:5], "little") == 7:
+                    got = msg[13:]
+        finally:
+            done.set()
+            feeder.join()
+            c.close()
+    assert got == data, "no /stereo/measurement message reached the client"
+    scene = SceneUpdate.FromString(got)
+    assert scene.entities[0].id == "target-1" and scene.entities[0].texts[0].text.startswith(
+        "#1 0.301 m"
+    )
+    assert srv.stats()["live"]["topics"][schemas.MEASUREMENT]["sent"] >= 1

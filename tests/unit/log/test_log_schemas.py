@@ -12,9 +12,9 @@ from edge.log import codec, schemas
 
 
 def test_every_topic_is_described_once() -> None:
-    assert set(schemas.FRAME_TOPICS) | set(schemas.JSON_TOPICS) | {schemas.TF} == set(
-        schemas.TOPICS
-    )
+    # /stereo/measurement: the live view's (edge.live.encode.MESSAGE_TOPICS) and the frame's
+    described = set(schemas.FRAME_TOPICS) | set(schemas.JSON_TOPICS) | {schemas.TF}
+    assert described | {schemas.MEASUREMENT} == set(schemas.TOPICS)
     for topic in schemas.JSON_TOPICS:
         spec = schemas.TOPICS[topic]
         assert (spec.schema_encoding, spec.message_encoding) == ("jsonschema", "json")
