@@ -202,13 +202,21 @@ def measure_outputs(outdir: Path, outputs: Sequence[Path]) -> list[dict[str, Any
     """Measure each output recording under its recorded config (edge.runtime.measure: the
     function ``auv-edge measure`` calls): its two CSVs beside it, and the fleet's per-target
     rows in ``OUTDIR/measure-summary.csv`` (returned). An output that cannot be measured
-    (no disparity, calibration or left image) has no CSVs and no rows; the error names it."""
+    (no disparity, calibration or left image: an uncalibrated rig) has no CSVs and no rows,
+    and says so on stderr; the others are measured."""
+    import sys
+
     from edge.log.reader import open_recording
-    from edge.runtime.measure import measure_recording, write_measurement
+    from edge.runtime.measure import measure_recording, missing_topics, write_measurement
 
     rows: list[dict[str, Any]] = []
     for out in outputs:
-        result = measure_recording(open_recording(out))
+        rec = open_recording(out)
+        missing = missing_topics(rec.message_counts())
+        if missing:
+            print(f"{out}: not measured, it has no {', '.join(missing)}", file=sys.stderr)
+            continue
+        result = measure_recording(rec)
         write_measurement(result, out.with_name(out.stem + "-measure.csv"))
         rows.extend({"recording": out.stem, **r} for r in result.target_rows())
     buf = io.StringIO()

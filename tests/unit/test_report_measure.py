@@ -103,3 +103,27 @@ def test_a_recording_without_what_a_measurement_needs_says_so(tmp_path: Path) ->
     page = (tmp_path / "rep" / "report.html").read_text()
     assert "not measured: the recording has no /stereo/disparity" in page
     assert "class='length-plot'" not in page
+
+
+def test_batch_measure_skips_an_output_it_cannot_measure_and_names_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """edge.fleet.job.measure_outputs (batch --measure after the merge): a recording without
+    disparity gets no CSVs and no summary rows, and is named; the other is measured."""
+    from edge.fleet.job import MEASURE_SUMMARY, measure_outputs
+
+    good = _record(tmp_path / "a")
+    bad = _record(tmp_path / "b", disparity=False)
+    out = tmp_path / "out"
+    out.mkdir()
+    paths = [out / "good.mcap", out / "bad.mcap"]
+    paths[0].write_bytes(good.read_bytes())
+    paths[1].write_bytes(bad.read_bytes())
+    rows = measure_outputs(out, paths)
+    err = capsys.readouterr().err
+    assert f"{paths[1]}: not measured, it has no /stereo/disparity" in err
+    assert rows and {r["recording"] for r in rows} == {"good"}
+    assert (out / "good-measure.csv").is_file() and (out / "good-measure-targets.csv").is_file()
+    assert not (out / "bad-measure.csv").exists()
+    with open(out / MEASURE_SUMMARY, newline="") as f:
+        assert list(csv.DictReader(f)) == rows
