@@ -4,7 +4,7 @@
     auv-edge export IN --ply DIR             one binary PLY per frame with a point cloud
     auv-edge export IN --mesh DIR [--fuse N] one coloured Poisson mesh (PLY) per frame, from
                                              it and the N - 1 frames before it ([mesh] extra)
-    auv-edge report IN -o DIR [--mesh] [--no-measure] [--set KEY=VALUE]
+    auv-edge report IN -o DIR [--mesh] [--no-measure | --rematch] [--set KEY=VALUE]
                                              DIR/report.html, self-contained (--mesh: a mesh
                                              thumbnail per sampled frame, [mesh] extra); the
                                              target's measurement (auv-edge measure's: its
@@ -59,6 +59,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override for the measurement (as auv-edge measure)")  # fmt: skip
+    p.add_argument(
+        "--rematch", action="store_true",
+        help="measure on the disparity computed again over the whole frame (as measure)",
+    )  # fmt: skip
     p.set_defaults(handler=_cmd_report)
 
     i = sub.add_parser("info", help="summarize a recording: files, topics, counts, duration")
@@ -132,14 +136,14 @@ def _measurement(rec: Any, args: argparse.Namespace) -> Any:
     from edge.log.report import MeasurementView
     from edge.runtime.measure import measure_recording, measurement_view, missing_topics
 
-    missing = missing_topics(rec.message_counts())
+    missing = missing_topics(rec.message_counts(), args.rematch)
     if missing:
         return MeasurementView(missing=f"the recording has no {', '.join(missing)} (a "
                                "target's size needs the disparity, the rectified calibration "
                                "and the left image)")  # fmt: skip
     try:
         result = measure_recording(
-            rec, parse_overrides(args.set),
+            rec, parse_overrides(args.set), rematch=args.rematch,
             say=lambda t: print(f"{args.input}: {t}", file=sys.stderr),
         )  # fmt: skip
     except EdgeError as exc:

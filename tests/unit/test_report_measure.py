@@ -103,6 +103,11 @@ def test_a_recording_without_what_a_measurement_needs_says_so(tmp_path: Path) ->
     page = (tmp_path / "rep" / "report.html").read_text()
     assert "not measured: the recording has no /stereo/disparity" in page
     assert "class='length-plot'" not in page
+    # --rematch computes the disparity again from the recorded pair: then it measures
+    assert cli.main(["report", str(path), "-o", str(tmp_path / "rep2"), "--rematch"]) == 0
+    page = (tmp_path / "rep2" / "report.html").read_text()
+    assert "not measured" not in page and "class='length-plot'" in page
+    assert "--rematch: the disparity over the whole frame" in page
 
 
 def test_batch_measure_skips_an_output_it_cannot_measure_and_names_it(
