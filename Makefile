@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test lint bench bench-quick clean
+.PHONY: setup peers demo test lint bench bench-quick clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,7 +18,21 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/auv-edge run --frames 60 --set camera.sim.clip=60 --set camera.fps=5
 
-test: $(STAMP)
+# the independent peers the integration tests talk to: Foxglove's TypeScript MCAP reader and
+# WebSocket client (npm), MAVProxy in a venv of its own. Without npm those tests skip, saying so
+PEERS := tests/integration/mcap_ts/node_modules/.package-lock.json \
+         tests/integration/live_ts/node_modules/.package-lock.json .venv-mavproxy/bin/mavproxy.py
+
+tests/integration/%/node_modules/.package-lock.json: tests/integration/%/package-lock.json
+	@if command -v npm >/dev/null; then npm ci --prefix tests/integration/$* --no-audit --no-fund --silent; \
+	else echo "npm absent: the tests of tests/integration/$* will skip"; fi
+
+.venv-mavproxy/bin/mavproxy.py: deploy/mavproxy-venv.sh
+	bash deploy/mavproxy-venv.sh
+
+peers: $(PEERS)
+
+test: $(STAMP) peers
 	$(PY) -m pytest
 
 # vermin: requires-python says >= 3.10, so no newer syntax or stdlib module goes unguarded
