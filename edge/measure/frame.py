@@ -186,8 +186,11 @@ def refine_component(
     keep, plane = _robust_plane(xs.astype(np.float64), ys.astype(np.float64), d)
     tol = cfg.refine_tol * float(np.median(d[keep]))
     h, w = disparity.shape
-    yy, xx = np.mgrid[0:h, 0:w]
-    expect = plane[0] * xx + plane[1] * yy + plane[2]
+    # the plane over the frame, by broadcasting (no (H, W) grids of coordinates)
+    expect = plane[0] * np.arange(w, dtype=np.float64)[None, :] + (
+        plane[1] * np.arange(h, dtype=np.float64)[:, None]
+    )
+    expect += plane[2]
     with np.errstate(invalid="ignore"):
         near = (np.abs(disparity - expect) <= tol).astype(np.uint8)
     near = cv2.morphologyEx(
@@ -208,9 +211,14 @@ def _measure_component(
     disparity: np.ndarray,
     cam: MeasureCamera,
     cfg: MeasureConfig,
+    origin: tuple[int, int] = (0, 0),
+    frame_shape: tuple[int, int] | None = None,
 ) -> FrameMeasurement | None:
-    h, w = disparity.shape
+    """One component (``box`` in the crop's pixels, the crop at ``origin`` of a frame of
+    ``frame_shape``; ``cam`` the crop's) -> its measurement, ``ends_px`` in the frame's."""
+    h, w = disparity.shape if frame_shape is None else frame_shape
     x0, y0, bw, bh = box
+    ox, oy = origin
     flags: list[str] = []
     sub = comp[y0 : y0 + bh, x0 : x0 + bw].astype(np.uint8)
     if cfg.erode_px > 0:
@@ -228,7 +236,8 @@ def _measure_component(
         return None
     # cut: at the border, or so far left that the right view misses it (x - d < 0)
     mg = cfg.edge_margin_px
-    if x0 - float(d.max()) < mg or y0 < mg or x0 + bw > w - mg or y0 + bh > h - mg:
+    fx0, fy0 = x0 + ox, y0 + oy  # the box in the frame's pixels
+    if fx0 - float(d.max()) < mg or fy0 < mg or fx0 + bw > w - mg or fy0 + bh > h - mg:
         flags.append(FLAG_EDGE)
     keep, plane = _robust_plane(xs_f, ys_f, d)
     xs_f, ys_f, d = xs_f[keep], ys_f[keep], d[keep]
@@ -313,7 +322,7 @@ def _measure_component(
         sigma_bearing_rad=sig_b,
         oblique_deg=oblique,
         ends_m=ends,
-        ends_px=ends_px,
+        ends_px=ends_px + np.array([ox, oy], np.float64),
         centroid_m=centroid,
         n_points=int(d.size),
         n_end=int(n_end),
@@ -323,11 +332,28 @@ def _measure_component(
 
 
 def measure_frame(
-    disparity: np.ndarray, mask: np.ndarray, cam: MeasureCamera, cfg: MeasureConfig
+    disparity: np.ndarray,
+    mask: np.ndarray,
+    cam: MeasureCamera,
+    cfg: MeasureConfig,
+    *,
+    origin: tuple[int, int] = (0, 0),
+    frame_shape: tuple[int, int] | None = None,
 ) -> list[FrameMeasurement]:
     """Every target of one frame (see the module docstring), largest first; a component
-    with fewer than 3 valid disparities gives none."""
+    with fewer than 3 valid disparities gives none.
+
+    A part of the frame: ``disparity`` and ``mask`` the views of a crop whose top-left pixel
+    is ``origin`` (x, y) of a frame of ``frame_shape`` (H, W); ``cam`` the whole frame's.
+    The result is the whole frame's (the border, the right view's edge and the area share
+    are the frame's; ``ends_px`` in its pixels) when no disparity is finite outside the crop
+    (the runtime's target window): the work and the temporaries are the crop's size."""
     _check(disparity, mask)
+    ox, oy = int(origin[0]), int(origin[1])
+    full = disparity.shape if frame_shape is None else (int(frame_shape[0]), int(frame_shape[1]))
+    if (ox, oy) != (0, 0):
+        cam = MeasureCamera(cam.focal_px, cam.cx - ox, cam.cy - oy, cam.baseline_m,
+                            cam.sigma_cal_px)  # fmt: skip
     n, labels, stats, _ = cv2.connectedComponentsWithStats(
         (mask > 0).astype(np.uint8), connectivity=8
     )
@@ -345,7 +371,7 @@ def measure_frame(
             comp = refined
             taken |= comp
         ys, xs = np.nonzero(comp)
-        if ys.size < cfg.min_area_px or ys.size > cfg.max_area_share * mask.size:
+        if ys.size < cfg.min_area_px or ys.size > cfg.max_area_share * full[0] * full[1]:
             continue  # too small, or the background's layer (a seed on the background)
         box = (
             int(xs.min()),
@@ -353,7 +379,7 @@ def measure_frame(
             int(xs.max() - xs.min() + 1),
             int(ys.max() - ys.min() + 1),
         )
-        found = _measure_component(comp, box, disparity, cam, cfg)
+        found = _measure_component(comp, box, disparity, cam, cfg, (ox, oy), full)
         if found is not None:
             out.append(found)
     return out
