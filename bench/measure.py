@@ -113,6 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ranges", type=float, nargs="+", default=[0.55, 0.75, 0.95])
     ap.add_argument("--tilts", type=float, nargs="+", default=[0.0, 20.0])
     ap.add_argument("--bubbles", choices=("both", "off", "on"), default="both")
+    ap.add_argument(
+        "--grow", type=float, default=None,
+        help="default pipeline: the mask grown by this share (default: measure.live's)",
+    )  # fmt: skip
+    ap.add_argument("--live", action="store_true", help="default pipeline with measure.live on")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args(argv)
     from edge.runtime.compose import build_pipeline
@@ -128,7 +133,9 @@ def main(argv: list[str] | None = None) -> int:
             load_model(cfg.stereo.seg_model), SIZE, SessionConfig(threads=cfg.stereo.threads)
         )
     else:
-        pipe = build_pipeline(cfg.stereo, SIZE)
+        pipe = build_pipeline(cfg.stereo, SIZE, measured=a.live)
+        if a.grow is not None:
+            pipe = dataclasses.replace(pipe, target_grow=a.grow)
     bubbles = {"both": (False, True), "off": (False,), "on": (True,)}[a.bubbles]
     rows = []
     print(

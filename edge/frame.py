@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from edge.camera import PinholeRig
-from edge.core.config import CalibrationConfig, PointsConfig, TextureConfig
+from edge.core.config import CalibrationConfig, MeasureConfig, PointsConfig, TextureConfig
 from edge.pipeline import FrameHint, StereoPipeline
 from edge.stereo.points import PointCloudBuilder
 from edge.stereo.postprocess import masked_median
@@ -43,6 +43,7 @@ from edge.stereo.postprocess import masked_median
 if TYPE_CHECKING:
     from edge.geometry.calibration import CalibrationSet
     from edge.geometry.rectify import BandRectifier, BandSelector
+    from edge.measure.frame import FrameMeasurement
     from edge.stereo.window import Window
 
 
@@ -110,7 +111,11 @@ class FrameResult:
     range (m; None: none, or uncalibrated); ``stats``: the frame's figures as JSON (``band``
     with a calibration set, ``window``, ``window_px``, ``window_disp``, ``timings_ms``,
     ``valid_ratio``, ``target_range_m``, ``points``); ``band_change``: the /stereo/band
-    message (without its ``seq``) when the depth band moves after this frame, else None."""
+    message (without its ``seq``) when the depth band moves after this frame, else None.
+    ``measurements``: with ``measure.live``, the targets measured in this frame
+    (edge.measure.measure_frame on the disparity and the target mask, in the rectified rig;
+    the largest first: its target id in /stereo/measurement is its place + 1); else, or
+    uncalibrated, or without a mask, empty."""
 
     hint: FrameHint
     left: np.ndarray
@@ -128,6 +133,7 @@ class FrameResult:
     target_m: float | None
     stats: dict[str, Any]
     band_change: dict[str, Any] | None
+    measurements: tuple[FrameMeasurement, ...] = ()
 
 
 class FramePipeline:
@@ -135,7 +141,9 @@ class FramePipeline:
     of the pipeline's shape; ``rig``: the source's rectified rig (used without a calibration
     set); ``calibrated``: is there a real calibration (metric output: points, ranges; True
     with ``calibration.file``). ``[calibration]``: the depth bands' maps and selector (every
-    band's maps built here); ``[points]``, ``[texture]``: their stages."""
+    band's maps built here); ``[points]``, ``[texture]``: their stages; ``[measure]``: with
+    ``live``, each frame's targets measured (``FrameResult.measurements``; build the
+    pipeline with ``target_grow``: edge.runtime.compose ``build_pipeline(measured=True)``)."""
 
     def __init__(
         self,
@@ -146,8 +154,10 @@ class FramePipeline:
         calibration: CalibrationConfig,
         points: PointsConfig,
         texture: TextureConfig,
+        measure: MeasureConfig | None = None,
     ) -> None:
         self.pipeline, self.source_rig, self.calibrated = pipeline, rig, calibrated
+        self.measure = measure if measure is not None and measure.live else None
         H, W = pipeline.shape
         shape = (H, W)
         self.rectifier: BandRectifier | None = None
@@ -249,6 +259,10 @@ class FramePipeline:
             image = colour if restored is None else restored  # the restored colours
             n = self.points.build(m.disparity, image, rig.focal_px, rig.cx, rig.cy, rig.baseline_m)
         t2 = time.perf_counter()
+        found: tuple[FrameMeasurement, ...] = ()
+        if self.measure is not None:
+            found = self._measure(m.disparity, m.mask, m.window, rig, band)
+        t3 = time.perf_counter() if self.measure is not None else t2
         # every field of the pipeline's StageTimes (its levels' parts too) between the frame's
         # own stages: a time the pipeline adds reaches the stats and the benchmark unedited
         tm = m.timings
@@ -256,7 +270,8 @@ class FramePipeline:
             "rectify": t_rect,
             **{f.name: getattr(tm, f.name) for f in fields(tm)},
             "points": t2 - t1,
-            "total": t2 - t0,
+            **({"measure": t3 - t2} if self.measure is not None else {}),
+            "total": t3 - t0,
         }
         valid_ratio, target_m = self._target(m.disparity, m.mask, rig)
         stats: dict[str, Any] = {}
@@ -272,8 +287,33 @@ class FramePipeline:
         return FrameResult(
             hint, left, right, colour, m.disparity, m.mask, m.window,
             rig if self.calibrated else None, self.points.xyz[:n], self.points.rgb[:n],
-            restored, timings, valid_ratio, target_m, stats, change,
+            restored, timings, valid_ratio, target_m, stats, change, found,
         )  # fmt: skip
+
+    def _measure(
+        self,
+        disp: np.ndarray,
+        mask: np.ndarray | None,
+        win: Window | None,
+        rig: PinholeRig,
+        band: int | None,
+    ) -> tuple[FrameMeasurement, ...]:
+        """``[measure]``'s targets of the frame (none uncalibrated or without a mask), in
+        the frame's rectified rig; the band's reprojection error is the calibration's sigma.
+        Only the window's pixels (the disparity is NaN outside it): the whole frame's
+        measurement at the window's cost (edge.measure ``measure_frame(origin=...)``)."""
+        if mask is None or not self.calibrated or self.measure is None:
+            return ()
+        from edge.measure.frame import MeasureCamera, measure_frame
+
+        cal = self.calibration_set
+        sigma_cal = 0.0 if cal is None or band is None else cal.bands[band].reprojection_error_px
+        cam = MeasureCamera(rig.focal_px, rig.cx, rig.cy, rig.baseline_m, float(sigma_cal))
+        if win is None:
+            return tuple(measure_frame(disp, mask, cam, self.measure))
+        ys, xs = slice(win.y0, win.y1), slice(win.x0, win.x1)
+        return tuple(measure_frame(disp[ys, xs], mask[ys, xs], cam, self.measure,
+                                   origin=(win.x0, win.y0), frame_shape=disp.shape))  # fmt: skip
 
     def _target(
         self, disp: np.ndarray, mask: np.ndarray | None, rig: PinholeRig

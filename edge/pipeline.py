@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+import cv2
 import numpy as np
 
 from edge.core.config import DEFAULT_CNN, DEFAULT_SEG, StereoConfig
@@ -74,6 +75,10 @@ FUSED_COST = FusedCost(lambda_census=160.0, lambda_cnn=4.0, weight=1.0)
 FUSED_PARAMS = SGMParams(p1=16, p2=160, p2_gamma=8.0, uniqueness=5)
 FUSED_GUIDED = SGMParams(p1=32, p2=160, penalties="guided", q1=4.0, q2=1.5, guide_thresh=10, v=1.0)
 COSTS = ("census", "cnn", "fused")
+# Issue 28: the share of the segmenter's mask's size (its box's longer side) the stereo's
+# search is grown by when the target is measured in the frame (``measure.live``):
+# bench.measure --pipeline default --grow G on the sim rig (BENCHMARKS.md, issue 28, live28).
+MEASURE_GROW = 0.1
 
 _DEFAULTS = {
     ("census", "uniform"): SGMParams(),
@@ -220,6 +225,12 @@ class StereoPipeline:
     edge_radius: int = _RUN.edge_radius
     range_max_width: int = _RUN.range_max_width
     range_mean_width: int = _RUN.range_mean_width
+    # with segment: where the stereo searches is the mask dilated by this share of its box's
+    # longer side (0: the mask as it is, the default). The U-Net's mask is coarse (IoU
+    # 0.25-0.46 with the fish) and a measured target (``measure.live``) needs its ends:
+    # MEASURE_GROW (BENCHMARKS.md, issue 28, live28). The band feedback, ``last_mask`` and
+    # the result's mask stay the segmenter's own.
+    target_grow: float = 0.0
     timings: StageTimes = field(default_factory=StageTimes)
 
     def __post_init__(self) -> None:
@@ -236,6 +247,9 @@ class StereoPipeline:
         # both paths: the target's mask (the segmenter) and the window's feedback
         self.segmenter = None
         self.last_mask: np.ndarray | None = None  # the target mask of the last frame
+        if not 0.0 <= self.target_grow <= 2.0:
+            raise ValueError(f"target_grow must be in 0 .. 2, got {self.target_grow!r}")
+        self._grown = np.zeros((H, W), np.uint8) if self.target_grow > 0 else None
         if self.segment:
             from edge.infer import SessionConfig
             from edge.infer.segment import Segmenter
@@ -331,13 +345,31 @@ class StereoPipeline:
     def _plan(self, mask: np.ndarray) -> Window | None:
         """The window of this frame's mask over the band the frames before measured, or
         None (an unsure mask: the whole frame at the full range; the band starts again)."""
-        win = plan_window(mask, self.band.current(), halo=self.halo, margin=MARGIN_PX)
+        # a grown target (measured) is searched over the full range: its grown rim is the
+        # background's, which the target's band would force onto the target's disparities
+        band = self.band.full if self._grown is not None else self.band.current()
+        win = plan_window(mask, band, halo=self.halo, margin=MARGIN_PX)
         if win is not None and self.extractor is not None:
             if self.extractor.tile_for(win.rows, win.cols) is None:
                 win = None
         if win is None:
             self.band.reset()
         return win
+
+    def _grow(self, mask: np.ndarray) -> np.ndarray:
+        """Where the stereo searches for the target: ``mask``, or with ``target_grow`` the
+        mask dilated (a square of side 2 k + 1, k = target_grow x its box's longer side)
+        into the pipeline's own buffer."""
+        if self._grown is None:
+            return mask
+        _, _, w, h = cv2.boundingRect(mask)
+        k = round(self.target_grow * max(w, h))
+        if k == 0:
+            np.copyto(self._grown, mask)
+            return self._grown
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * k + 1, 2 * k + 1))
+        cv2.dilate(mask, kernel, dst=self._grown)
+        return self._grown
 
     def check_hint(self, hint: FrameHint) -> None:
         """ValueError unless ``hint`` fits this pipeline (its band inside the range)."""
@@ -382,15 +414,14 @@ class StereoPipeline:
         mask: np.ndarray | None = None  # the target's, when segmented this frame
         if self.segmenter is not None and disp_range is None:
             mask = self.last_mask = self.segmenter(gl)
+            where = self._grow(mask)
             if self.window:
-                win = self._plan(self.last_mask)
+                win = self._plan(where)
                 if win is not None:
-                    disp_range = self._range_from_mask(
-                        self.last_mask, win.d_lo, win.d_hi, out=self._range
-                    )
+                    disp_range = self._range_from_mask(where, win.d_lo, win.d_hi, out=self._range)
             else:
                 lo, hi = self.target_disp or (self.min_disp, self.max_disp - 1)
-                disp_range = self._range_from_mask(self.last_mask, lo, hi, out=self._range)
+                disp_range = self._range_from_mask(where, lo, hi, out=self._range)
         self.last_window = win
         t1b = time.perf_counter()
         t.segment = t1b - t1
@@ -435,9 +466,9 @@ class StereoPipeline:
         unsure = False
         if self.segmenter is not None and disp_range is None:
             mask = self.last_mask = self.segmenter(gl)
-            target = self.last_mask
+            target = self._grow(mask)
             if self.window:
-                win = self._plan(self.last_mask)
+                win = self._plan(target)
                 if win is None:
                     target = None  # an unsure mask: the coarse level decides (below)
                     unsure = True
@@ -532,6 +563,7 @@ __all__ = [
     "FUSED_COST",
     "FUSED_GUIDED",
     "FUSED_PARAMS",
+    "MEASURE_GROW",
     "FrameHint",
     "Matched",
     "StageTimes",

@@ -480,8 +480,11 @@ class MeasureConfig:
     disparity's precision (px, measured on the rig, BENCHMARKS.md issue 28), one sample in
     ``corr_px`` independent, ``mask_edge_px`` the mask's edge (px, one sigma). Frames join a
     target when their centroids are within ``max_jump_m`` and their lengths within a ratio
-    of ``max_size_ratio``, at most ``max_gap_s`` apart."""
+    of ``max_size_ratio``, at most ``max_gap_s`` apart. ``live``: the runtime measures each
+    frame (edge.frame) and records ``/stereo/measurement``; its stereo then searches the
+    segmenter's mask grown (edge.pipeline ``MEASURE_GROW``), so the disparity changes."""
 
+    live: bool = False
     min_area_px: int = 400
     refine: bool = True
     refine_tol: float = 0.15

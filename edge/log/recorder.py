@@ -57,6 +57,7 @@ from edge.log.schemas import (
     LEFT_IMAGE,
     LEFT_RESTORED,
     LIBRARY,
+    MEASUREMENT,
     POINTS,
     PROFILE,
     RIGHT_CALIBRATION,
@@ -320,6 +321,8 @@ class Recorder:
             out.append((POINTS, t, self._packer.encode(f.points, f.colours, t, lid)))
         if f.hint is not None:
             out.append((STEREO_HINT, t, _json_bytes(f.hint)))
+        if f.measurement is not None:
+            out.append((MEASUREMENT, t, f.measurement))
         out.extend((TF, t, codec.encode_transform(tf, t)) for tf in f.tf)
         return out
 

@@ -60,7 +60,9 @@ class FrameRecord:
     uint8 of the left image's shape, or None; it is the image stereo matched (rectified when
     a calibration set rectifies the raw ``left``), the one the points' colours come from.
     ``hint``: what the frame's computation took from the frames before (a JSON object,
-    edge.pipeline.FrameHint.as_json), written to /stereo/hint, or None.
+    edge.pipeline.FrameHint.as_json), written to /stereo/hint, or None. ``measurement``: the
+    frame's serialized foxglove.SceneUpdate (edge.measure.scene), written to
+    /stereo/measurement, or None (the topic is registered with its first message).
     """
 
     seq: int
@@ -74,6 +76,7 @@ class FrameRecord:
     tf: tuple[TransformRecord, ...] = field(default_factory=tuple)
     restored: NDArray[np.uint8] | None = None
     hint: dict[str, Any] | None = None
+    measurement: bytes | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,6 +21,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.descriptor import FileDescriptor
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 
@@ -44,13 +45,13 @@ PROJECTOR_STATUS = "/projector/status"
 STEREO_BAND = "/stereo/band"
 CAMERA_CAPTURE = "/camera/capture"
 RUN_CONFIG = "/run/config"
-# the target's measured axis and length (foxglove.SceneUpdate, edge.measure.scene); issue 28:
-# built, not yet recorded (the recorder and the live view register it)
+# the target's measured axis and length (foxglove.SceneUpdate, edge.measure.scene), recorded
+# with the frame only when the runtime measures (``measure.live``)
 MEASUREMENT = "/stereo/measurement"
 
 FRAME_TOPICS = (
     LEFT_IMAGE, RIGHT_IMAGE, LEFT_CALIBRATION, RIGHT_CALIBRATION, DISPARITY, POINTS, LEFT_RESTORED,
-    STEREO_HINT,
+    STEREO_HINT, MEASUREMENT,
 )  # fmt: skip
 JSON_TOPICS = (VEHICLE_STATE, HEALTH, PROJECTOR_STATUS, STEREO_BAND, CAMERA_CAPTURE, RUN_CONFIG)
 
@@ -204,6 +205,7 @@ TOPICS: dict[str, TopicSpec] = {
         _proto(LEFT_RESTORED, RawImage),
         _proto(POINTS, PointCloud),
         _proto(TF, FrameTransform),
+        _proto(MEASUREMENT, SceneUpdate),
         _json(STEREO_HINT, "auv_edge.FrameHint", HINT_SCHEMA),
         _json(VEHICLE_STATE, "auv_edge.VehicleState", VEHICLE_STATE_SCHEMA),
         _json(HEALTH, "auv_edge.Health", HEALTH_SCHEMA),

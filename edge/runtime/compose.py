@@ -88,12 +88,18 @@ def open_source(cfg: Config, frames: int | None = None) -> StereoSource:
 
 
 def build_pipeline(
-    st: StereoConfig, shape: tuple[int, int], strips: int | None = None
+    st: StereoConfig,
+    shape: tuple[int, int],
+    strips: int | None = None,
+    *,
+    measured: bool = False,
 ) -> StereoPipeline:
     """The stereo stages of ``[stereo]`` for frames of ``shape`` (H, W): models read and
     checked, every buffer allocated (seconds with the CNN: build once, reuse). ``strips``:
-    the SGM strips (None: ``stereo.strips``, whose 0 is Numba's thread count)."""
-    from edge.pipeline import StereoPipeline
+    the SGM strips (None: ``stereo.strips``, whose 0 is Numba's thread count).
+    ``measured``: the target is measured in the frame (``measure.live``): the stereo
+    searches the segmenter's mask grown by ``edge.pipeline.MEASURE_GROW``."""
+    from edge.pipeline import MEASURE_GROW, StereoPipeline
 
     return StereoPipeline(
         shape,
@@ -117,6 +123,7 @@ def build_pipeline(
         edge_radius=st.edge_radius,
         range_max_width=st.range_max_width,
         range_mean_width=st.range_mean_width,
+        target_grow=MEASURE_GROW if measured else 0.0,
     )
 
 
@@ -152,7 +159,7 @@ def _pipeline_for(
         try:
             warm_kernels(cfg.stereo)
             release_library_pages()
-            pipeline = build_pipeline(cfg.stereo, (H, W))
+            pipeline = build_pipeline(cfg.stereo, (H, W), measured=cfg.measure.live)
         except ValueError as exc:  # the kernels' own check (a workspace too small): say so
             raise ConfigError("stereo", f"cannot match {W}x{H} frames: {exc}") from exc
     elif tuple(pipeline.shape) != (H, W):

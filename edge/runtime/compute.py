@@ -66,6 +66,7 @@ class FrameCompute:
         self.stage = FramePipeline(
             pipeline, source.calibration, calibrated=self.calibrated,
             calibration=cfg.calibration, points=cfg.points, texture=cfg.texture,
+            measure=cfg.measure,
         )  # fmt: skip
         self.points = self.stage.points  # [points]: the slots hold as many as it does
         if self.stage.feedback.selector is not None:
@@ -127,6 +128,7 @@ class FrameCompute:
                 slot.restored = np.empty_like(res.restored)
             np.copyto(slot.restored, res.restored)
         slot.stats = res.stats
+        slot.measurements = res.measurements  # small objects of their own, not buffers
 
     def rig_of(self, slot: FrameSlot) -> PinholeRig | None:
         """The rig ``slot`` is recorded with (its depth band's); None when uncalibrated."""

@@ -51,6 +51,8 @@ class FrameSlot:
     # slot's first restored frame and reused; valid for this frame only if has_restored
     restored: np.ndarray | None = None
     has_restored: bool = False
+    # measure.live: the frame's targets (edge.measure FrameMeasurement, the largest first)
+    measurements: tuple[Any, ...] = ()
 
     @property
     def nbytes(self) -> int:

@@ -65,6 +65,7 @@ class McapSink:
     Every frame carries /tf ``base_link -> stereo_left`` (the camera mount, ``[camera]
     mount_xyz_m`` / ``mount_rpy_deg``), ``stereo_left -> stereo_right`` (the baseline) and,
     with a vehicle pose, ``odom -> base_link``; frame conventions in :mod:`edge.log.tf`.
+    ``measured`` (``measure.live``): every frame carries /stereo/measurement too.
     """
 
     def __init__(
@@ -73,8 +74,9 @@ class McapSink:
         *,
         mount_xyz_m: Sequence[float],
         mount_rpy_deg: Sequence[float],
+        measured: bool = False,
     ) -> None:
-        self.recorder = recorder
+        self.recorder, self.measured = recorder, measured
         self._cal: tuple[PinholeRig, CalibrationRecord] | None = None
         self._mount = base_link_to_stereo_left(mount_xyz_m, mount_rpy_deg)
         self._tf: tuple[TransformRecord, ...] = (self._mount, stereo_left_to_right(0.0))
@@ -124,9 +126,22 @@ class McapSink:
                 tf=tf,
                 restored=slot.restored if slot.has_restored else None,
                 hint=None if slot.hint is None else slot.hint.as_json(),
+                measurement=self._scene(slot),
             ),
             durable=durable,
         )
+
+    def _scene(self, slot: FrameSlot) -> bytes | None:
+        """measure.live: the frame's /stereo/measurement (a SceneUpdate, one entity per
+        target, ids 1.. in the frame's order; an empty update for a frame without one, so the
+        3-D panel clears), else None (the topic is not recorded)."""
+        if not self.measured:
+            return None
+        from edge.measure.scene import measurement_scene
+
+        assert slot.info is not None
+        found = enumerate(slot.measurements, start=1)
+        return measurement_scene(slot.info.stamp_ns, found).SerializeToString()
 
     def write_json(self, topic: str, stamp_ns: int, obj: dict[str, Any]) -> None:
         self.recorder.write_json(topic, stamp_ns, obj)
@@ -165,6 +180,7 @@ def open_sink(cfg: Config, output: Path | None, **seams: Any) -> McapSink:
         Recorder(cfg.recorder, directory, stem, **seams),
         mount_xyz_m=cfg.camera.mount_xyz_m,
         mount_rpy_deg=cfg.camera.mount_rpy_deg,
+        measured=cfg.measure.live,
     )
 
 
