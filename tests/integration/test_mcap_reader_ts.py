@@ -166,6 +166,7 @@ def test_typescript_reader_opens_a_run_recording(
         assert out["messages"][topic] == 3
     assert out["messages"][schemas.HEALTH] >= 1 and out["messages"][schemas.RUN_CONFIG] == 1
     assert out["messages"][schemas.PROJECTOR_STATUS] >= 1  # the sim rig's projector emulator
+    assert schemas.MEASUREMENT not in out["messages"]  # measure.live off: not recorded
     names = {s["name"] for s in out["schemas"]}
     assert {"foxglove.RawImage", "foxglove.PointCloud", "foxglove.CameraCalibration",
             "foxglove.FrameTransform"} <= names  # fmt: skip

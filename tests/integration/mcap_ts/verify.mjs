@@ -2,7 +2,10 @@
 // with the schema embedded in the file (protobufjs from the FileDescriptorSet, JSON.parse
 // for json). Prints one JSON summary on stdout; exit status 1 when anything fails to decode.
 //
-//   node verify.mjs FILE.mcap
+//   node verify.mjs FILE.mcap [--keep TOPIC]...
+//
+// --keep TOPIC: every decoded message of TOPIC in "all:TOPIC" (its log time in ns as a
+// string, and the whole decoded object), not only the first one's summary.
 import { open } from "node:fs/promises";
 import { McapIndexedReader } from "@mcap/core";
 import { decompress } from "fzstd";
@@ -11,8 +14,16 @@ import descriptor from "protobufjs/ext/descriptor/index.js";
 
 const path = process.argv[2];
 if (!path) {
-  console.error("usage: node verify.mjs FILE.mcap");
+  console.error("usage: node verify.mjs FILE.mcap [--keep TOPIC]...");
   process.exit(2);
+}
+const keep = new Set();
+for (let i = 3; i < process.argv.length; i += 2) {
+  if (process.argv[i] !== "--keep" || i + 1 >= process.argv.length) {
+    console.error(`unknown argument ${process.argv[i]}`);
+    process.exit(2);
+  }
+  keep.add(process.argv[i + 1]);
 }
 
 const handle = await open(path, "r");
@@ -67,6 +78,9 @@ try {
       const obj = decode(msg.data);
       summary.decoded[topic] = (summary.decoded[topic] ?? 0) + 1;
       if (!summary[`first:${topic}`]) summary[`first:${topic}`] = describe(obj);
+      if (keep.has(topic)) {
+        (summary[`all:${topic}`] ??= []).push({ logTime: String(msg.logTime), message: obj });
+      }
     } catch (err) {
       summary.errors.push(`${topic}: ${err.message}`);
     }
