@@ -14,12 +14,18 @@ false`` (the disparity over the whole frame) and the U-Net run beside it for the
 ``auv-edge measure --rematch`` does. The truth is the rendered fish's total length in each
 frame (``SimRig.true_length_m``: its axis's end points back-projected at the rendered depth).
 
+``--live``: the default pipeline as ``measure.live = true`` builds it (the U-Net's mask grown
+by ``edge.pipeline.MEASURE_GROW``, searched over the full range); ``--grow G``: that with
+the share G instead.
+
 Reported per cell: targets with at least one unflagged frame; the median over those of the
 absolute error of the target's estimate (edge.measure.track.combine over its unflagged
 frames) against its mean true length over the same frames; the share of targets whose 95 %
 interval holds that length; the share of measured frames flagged; frames where nothing was
 found; and the disparity's robust sigma on the target (1.4826 MAD of disp - GT over the
-true mask, where valid), the figure behind ``measure.sigma_d_px``.
+true mask, where valid), the figure behind ``measure.sigma_d_px``. Pooled per bubbles
+setting: the share of the fish's true pixels with a disparity, and the median time of the
+stereo (its ``timings.total``) plus the measurement per frame (ms; on a loaded machine).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +51,7 @@ def run_cell(
 ) -> dict:
     h, w = SIZE
     errs, cover, n_flag, n_meas, n_none, dres = [], [], 0, 0, 0, []
+    seen, times = [], []  # the fish's pixels with a disparity; the stereo's seconds a frame
     for t in range(targets):
         seed = 1000 + t
         view = rng_m * w / (0.9 * w)
@@ -59,6 +67,8 @@ def run_cell(
             i = 2 * k  # 2 fps: 1 s apart
             fr = rig.frame(i)
             disp = pipe.process(fr.left, fr.right)
+            times.append(pipe.timings.total)
+            seen.append(float(np.isfinite(disp[fr.mask > 0]).mean()))
             grey = fr.left if fr.left.ndim == 2 else None
             mask = (
                 pipe.last_mask if seg is None else seg(grey if grey is not None else _grey(fr.left))
@@ -67,7 +77,15 @@ def run_cell(
             if on.sum() > 50:
                 e = disp[on] - fr.disparity[on]
                 dres.append(1.4826 * float(np.median(np.abs(e - np.median(e)))))
-            found = measure_frame(disp, mask, cam, cfg.measure)
+            t0 = time.perf_counter()
+            win = pipe.last_window if seg is None else None
+            if win is None:
+                found = measure_frame(disp, mask, cam, cfg.measure)
+            else:  # as the runtime measures: the window's crop (the same result)
+                ys, xs = slice(win.y0, win.y1), slice(win.x0, win.x1)
+                found = measure_frame(disp[ys, xs], mask[ys, xs], cam, cfg.measure,
+                                      origin=(win.x0, win.y0), frame_shape=SIZE)  # fmt: skip
+            times[-1] += time.perf_counter() - t0
             if not found:
                 n_none += 1
                 continue
@@ -94,6 +112,7 @@ def run_cell(
         "frames_none": n_none, "frames": targets * frames,
         "sigma_d_px": float(np.median(dres)) if dres else float("nan"),
         "errors_pct": [round(e, 2) for e in errs],
+        "fish_seen": float(np.mean(seen)), "frame_ms": 1e3 * float(np.median(times)),
     }  # fmt: skip
 
 
@@ -161,9 +180,13 @@ def main(argv: list[str] | None = None) -> int:
         errs = [abs(e) for r in sel for e in r["errors_pct"]]
         cov = [r["coverage"] * r["measured_targets"] for r in sel]
         n = sum(r["measured_targets"] for r in sel)
+        seen = np.mean([r["fish_seen"] for r in sel])
+        ms = np.median([r["frame_ms"] for r in sel])
         print(f"bubbles {'on' if b else 'off'}: {n} targets measured, median abs error "
               f"{np.median(errs) if errs else float('nan'):.2f} %, interval holds "
-              f"{100 * sum(cov) / max(n, 1):.0f} %")  # fmt: skip
+              f"{100 * sum(cov) / max(n, 1):.0f} %; the fish's pixels with a disparity "
+              f"{100 * seen:.0f} %, stereo + measurement {ms:.0f} ms a frame (median of "
+              "the cells' medians)")  # fmt: skip
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
     return 0

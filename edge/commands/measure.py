@@ -19,6 +19,12 @@ segmenter's mask, which is coarse (a rendered frame's IoU about 0.4): the target
 cut off. With --rematch the disparity is computed again from the recorded pair over the
 whole frame (the run's ``[stereo]`` with ``segment = false``), which the measurement
 needs (BENCHMARKS.md, issue 28). Slower: a second or so per frame.
+
+A recording made with ``measure.live = true``: its disparity is the one the runtime measured
+(the U-Net's mask grown, edge.pipeline ``MEASURE_GROW``: within 2 % on the rig, no
+--rematch needed), and /stereo/measurement holds only each target's axis and label, so the
+command recomputes from the recorded disparity, which gives the recorded values (the ids
+are this command's tracker's: the live scene numbers the targets of each frame 1..).
 """
 
 from __future__ import annotations
@@ -129,7 +135,14 @@ class _Rectify:
 def cmd_measure(args: argparse.Namespace) -> int:
     from edge.core.overrides import parse_overrides
     from edge.log.reader import open_recording
-    from edge.log.schemas import DISPARITY, LEFT_CALIBRATION, LEFT_IMAGE, RIGHT_IMAGE, STEREO_HINT
+    from edge.log.schemas import (
+        DISPARITY,
+        LEFT_CALIBRATION,
+        LEFT_IMAGE,
+        MEASUREMENT,
+        RIGHT_IMAGE,
+        STEREO_HINT,
+    )
     from edge.measure.frame import MeasureCamera, measure_frame
     from edge.measure.table import FRAME_COLUMNS, TARGET_COLUMNS, frame_row, target_row
     from edge.measure.track import TargetTracker, summarise
@@ -163,6 +176,9 @@ def cmd_measure(args: argparse.Namespace) -> int:
         + (" (rectified with the frame's band)" if rect.rectifier is not None else ""),
         file=sys.stderr,
     )
+    if counts.get(MEASUREMENT) and not args.rematch:
+        print(f"{args.input}: recorded with measure.live; measuring its disparity again "
+              f"gives the {MEASUREMENT} values", file=sys.stderr)  # fmt: skip
     pipe = None
     seg = None
     tracker = TargetTracker(mcfg)

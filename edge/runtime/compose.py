@@ -164,6 +164,14 @@ def _pipeline_for(
             raise ConfigError("stereo", f"cannot match {W}x{H} frames: {exc}") from exc
     elif tuple(pipeline.shape) != (H, W):
         raise ShapeMismatchError("the given pipeline vs the source", pipeline.shape, (H, W))
+    elif (pipeline.target_grow > 0) != cfg.measure.live:
+        # a kept pipeline (a fleet worker's) built for the other setting: its disparity
+        # would not be this config's (the measured search is grown)
+        raise ConfigError(
+            "measure.live",
+            f"is {str(cfg.measure.live).lower()} but the given pipeline was built with "
+            f"target_grow {pipeline.target_grow} (build it with measured={cfg.measure.live})",
+        )
     pipeline.reset_feedback()  # a kept pipeline (a fleet worker's) starts as a new one
     if st.levels == 0:
         log.info("stereo: %d levels for %dx%d x %d (stereo.levels = 0: by the frame)",

@@ -7,6 +7,7 @@ fish); off, nothing changes and nothing is measured."""
 from __future__ import annotations
 
 import dataclasses
+import threading
 import tracemalloc
 
 import numpy as np
@@ -153,3 +154,22 @@ def test_a_measured_steady_state_frame_allocates_nothing_large(pairs) -> None:
         assert peak - base < 64 * win_px + 256 * 1024, (peak - base, win_px)
         assert current - base < 64 * 1024
     assert n >= len(pairs)
+
+
+def test_a_kept_pipeline_built_for_the_other_setting_is_refused() -> None:
+    """A fleet worker's kept pipeline must search as the config says: one built without
+    the grown search does not run a measure.live config (its disparity would differ from
+    the recording's), and one built with it runs it."""
+    from edge.core.config import with_overrides
+    from edge.core.errors import ConfigError
+    from edge.runtime.compose import build_pipeline, build_runtime
+
+    small = {"camera.width": 160, "camera.height": 120, "stereo.max_disp": 48,
+             "camera.sim.realtime": False, "stereo.cost": "census", "recorder.enabled": False,
+             "measure.live": True}  # fmt: skip
+    cfg = with_overrides(Config(), small)
+    shape = (cfg.camera.height, cfg.camera.width)
+    with pytest.raises(ConfigError, match=r"measure\.live"):
+        build_runtime(cfg, frames=1, pipeline=build_pipeline(cfg.stereo, shape))
+    rt = build_runtime(cfg, frames=1, pipeline=build_pipeline(cfg.stereo, shape, measured=True))
+    assert rt.run(threading.Event()).frames_processed == 1
