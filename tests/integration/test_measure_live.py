@@ -36,8 +36,10 @@ def node() -> str:
     return exe
 
 
-def _python_measurements(path: Path) -> list[tuple[int, list[tuple[str, np.ndarray]]]]:
-    """Per frame (stamp, [(label, ends (2, 3))]) from the recording, as auv-edge measure
+def _python_measurements(
+    path: Path,
+) -> list[tuple[int, list[tuple[str, np.ndarray, float]]]]:
+    """Per frame (stamp, [(label, ends (2, 3), length)]) from the recording, as auv-edge measure
     computes them: the recorded disparity, the U-Net on the recorded left image, the
     recorded calibration's pinhole."""
     from edge.infer import SessionConfig, load_model
@@ -61,7 +63,9 @@ def _python_measurements(path: Path) -> list[tuple[int, list[tuple[str, np.ndarr
                             float(fr.calibration.baseline_m))  # fmt: skip
         disp = np.ascontiguousarray(fr.disparity, np.float32)
         found = measure_frame(disp, seg(grey), cam, cfg.measure)
-        out.append((fr.stamp_ns, [(label(m, i), m.ends_m) for i, m in enumerate(found, 1)]))
+        out.append(
+            (fr.stamp_ns, [(label(m, i), m.ends_m, m.length_m) for i, m in enumerate(found, 1)])
+        )
     return out
 
 
@@ -93,7 +97,7 @@ def test_a_live_measurement_decodes_in_foxglove_reader(
         assert int(msg["logTime"]) == stamp
         ents = msg["message"].get("entities", [])
         assert len(ents) == len(targets)
-        for i, (ent, (text, ends)) in enumerate(zip(ents, targets, strict=True), 1):
+        for i, (ent, (text, ends, _)) in enumerate(zip(ents, targets, strict=True), 1):
             n_targets += 1
             assert ent["id"] == f"target-{i}" and ent["frame_id"] == schemas.LEFT_FRAME_ID
             t = ent["timestamp"]
@@ -113,7 +117,6 @@ def test_a_live_measurement_decodes_in_foxglove_reader(
     with open(tmp_path / "m.csv", newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     lengths = [float(r["length_m"]) for r in rows]
-    texts = [t for _, targets in want for t, _ in targets]
-    assert len(lengths) == len(texts)
-    for ln, text in zip(lengths, texts, strict=True):
-        assert text.split()[1] == f"{ln:.3f}"
+    computed = [ln for _, targets in want for _, _, ln in targets]
+    assert len(lengths) == len(computed)
+    np.testing.assert_allclose(lengths, computed, rtol=0, atol=5e-6)  # the CSV's 5 decimals
