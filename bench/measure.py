@@ -79,12 +79,9 @@ def run_cell(
                 dres.append(1.4826 * float(np.median(np.abs(e - np.median(e)))))
             t0 = time.perf_counter()
             win = pipe.last_window if seg is None else None
-            if win is None:
-                found = measure_frame(disp, mask, cam, cfg.measure)
-            else:  # as the runtime measures: the window's crop (the same result)
-                ys, xs = slice(win.y0, win.y1), slice(win.x0, win.x1)
-                found = measure_frame(disp[ys, xs], mask[ys, xs], cam, cfg.measure,
-                                      origin=(win.x0, win.y0), frame_shape=SIZE)  # fmt: skip
+            box = None if win is None else (win.y0, win.y1, win.x0, win.x1)
+            # as the runtime measures: over the window (the same result as the whole frame)
+            found = measure_frame(disp, mask, cam, cfg.measure, window=box)
             times[-1] += time.perf_counter() - t0
             if not found:
                 n_none += 1

@@ -301,7 +301,7 @@ class FramePipeline:
         """``[measure]``'s targets of the frame (none uncalibrated or without a mask), in
         the frame's rectified rig; the band's reprojection error is the calibration's sigma.
         Only the window's pixels (the disparity is NaN outside it): the whole frame's
-        measurement at the window's cost (edge.measure ``measure_frame(origin=...)``)."""
+        measurement at the window's cost (edge.measure ``measure_frame(window=...)``)."""
         if mask is None or not self.calibrated or self.measure is None:
             return ()
         from edge.measure.frame import MeasureCamera, measure_frame
@@ -309,11 +309,8 @@ class FramePipeline:
         cal = self.calibration_set
         sigma_cal = 0.0 if cal is None or band is None else cal.bands[band].reprojection_error_px
         cam = MeasureCamera(rig.focal_px, rig.cx, rig.cy, rig.baseline_m, float(sigma_cal))
-        if win is None:
-            return tuple(measure_frame(disp, mask, cam, self.measure))
-        ys, xs = slice(win.y0, win.y1), slice(win.x0, win.x1)
-        return tuple(measure_frame(disp[ys, xs], mask[ys, xs], cam, self.measure,
-                                   origin=(win.x0, win.y0), frame_shape=disp.shape))  # fmt: skip
+        box = None if win is None else (win.y0, win.y1, win.x0, win.x1)
+        return tuple(measure_frame(disp, mask, cam, self.measure, window=box))
 
     def _target(
         self, disp: np.ndarray, mask: np.ndarray | None, rig: PinholeRig

@@ -331,39 +331,48 @@ def _measure_component(
     )
 
 
+# a window is grown by this before cropping: the refined silhouette's closing (7 px) then
+# sees the frame's NaN around the target, not the crop's border
+_WINDOW_PAD_PX = 8
+
+
 def measure_frame(
     disparity: np.ndarray,
     mask: np.ndarray,
     cam: MeasureCamera,
     cfg: MeasureConfig,
     *,
-    origin: tuple[int, int] = (0, 0),
-    frame_shape: tuple[int, int] | None = None,
+    window: tuple[int, int, int, int] | None = None,
 ) -> list[FrameMeasurement]:
     """Every target of one frame (see the module docstring), largest first; a component
     with fewer than 3 valid disparities gives none.
 
-    A part of the frame: ``disparity`` and ``mask`` the views of a crop whose top-left pixel
-    is ``origin`` (x, y) of a frame of ``frame_shape`` (H, W); ``cam`` the whole frame's.
-    The result is the whole frame's (the border, the right view's edge and the area share
-    are the frame's; ``ends_px`` in its pixels) when no disparity is finite outside the crop
-    (the runtime's target window): the work and the temporaries are the crop's size."""
+    ``window``: (y0, y1, x0, x1), the frame's part where the disparity may be finite (NaN
+    outside it: the runtime's target window). With ``refine`` (the default) the result is
+    the whole frame's, and only the mask's components are found over the whole frame: the
+    silhouettes, the planes and their temporaries are the window's size."""
     _check(disparity, mask)
-    ox, oy = int(origin[0]), int(origin[1])
-    full = disparity.shape if frame_shape is None else (int(frame_shape[0]), int(frame_shape[1]))
-    if (ox, oy) != (0, 0):
-        cam = MeasureCamera(cam.focal_px, cam.cx - ox, cam.cy - oy, cam.baseline_m,
-                            cam.sigma_cal_px)  # fmt: skip
+    H, W = disparity.shape
     n, labels, stats, _ = cv2.connectedComponentsWithStats(
         (mask > 0).astype(np.uint8), connectivity=8
     )
+    y0, y1, x0, x1 = 0, H, 0, W
+    if window is not None and cfg.refine:
+        p = _WINDOW_PAD_PX
+        y0, y1 = max(int(window[0]) - p, 0), min(int(window[1]) + p, H)
+        x0, x1 = max(int(window[2]) - p, 0), min(int(window[3]) + p, W)
+    crop = (y0, y1, x0, x1) != (0, H, 0, W)
+    if crop:
+        disparity, labels = disparity[y0:y1, x0:x1], labels[y0:y1, x0:x1]
+        cam = MeasureCamera(cam.focal_px, cam.cx - x0, cam.cy - y0, cam.baseline_m,
+                            cam.sigma_cal_px)  # fmt: skip
     order = sorted(range(1, n), key=lambda i: -int(stats[i, cv2.CC_STAT_AREA]))
     out = []
-    taken = np.zeros(mask.shape, bool)  # refined silhouettes already measured
+    taken = np.zeros(disparity.shape, bool)  # refined silhouettes already measured
     for i in order:
         if stats[i, cv2.CC_STAT_AREA] < cfg.min_area_px:
             break
-        comp = labels == i
+        comp = labels == i  # the window's part of it: its depth is all inside
         if cfg.refine:
             refined = refine_component(comp, disparity, cfg)
             if refined is None or np.any(refined & taken):
@@ -371,7 +380,7 @@ def measure_frame(
             comp = refined
             taken |= comp
         ys, xs = np.nonzero(comp)
-        if ys.size < cfg.min_area_px or ys.size > cfg.max_area_share * full[0] * full[1]:
+        if ys.size < cfg.min_area_px or ys.size > cfg.max_area_share * H * W:
             continue  # too small, or the background's layer (a seed on the background)
         box = (
             int(xs.min()),
@@ -379,7 +388,7 @@ def measure_frame(
             int(xs.max() - xs.min() + 1),
             int(ys.max() - ys.min() + 1),
         )
-        found = _measure_component(comp, box, disparity, cam, cfg, (ox, oy), full)
+        found = _measure_component(comp, box, disparity, cam, cfg, (x0, y0), (H, W))
         if found is not None:
             out.append(found)
     return out

@@ -1,6 +1,6 @@
 """Issue 28, the measurement in the runtime: with ``measure.live`` the frame pipeline measures
 each frame's targets (FrameResult.measurements, the same as edge.measure on the frame's
-disparity and mask), over the target window only (a crop measures as the whole frame), with
+disparity and mask), over the target window only (it measures as the whole frame), with
 its stereo searching the segmenter's mask grown (``target_grow``, which finds more of the
 fish); off, nothing changes and nothing is measured."""
 
@@ -104,10 +104,11 @@ def test_a_measured_frame_carries_what_edge_measure_finds(pairs) -> None:
     assert np.mean(cover["grown"]) > 0.9 and np.mean(cover["mask"]) < 0.6, cover
 
 
-def test_a_crop_measures_as_the_whole_frame() -> None:
-    """measure_frame on a crop (origin, frame_shape) = on the frame when the disparity is
-    NaN outside the crop: the same ends (in the frame's pixels), flags and sigmas; a target
-    the frame's edge cuts is flagged in the crop as in the frame."""
+def test_a_window_measures_as_the_whole_frame() -> None:
+    """measure_frame over a window = over the frame when the disparity is NaN outside it:
+    the same ends (in the frame's pixels), flags and sigmas, even for a seed mostly outside
+    the window (its area is the frame's) and a window tight on the target; a target the
+    frame's edge cuts is flagged over the window as over the frame."""
     small = (240, 320)
     rig = SimRig(small, seed=1002, bubbles=False, depth_range_m=(0.45, 0.55),
                  target_length_m=0.16)  # fmt: skip
@@ -119,23 +120,30 @@ def test_a_crop_measures_as_the_whole_frame() -> None:
         on = f.mask > 0
         disp[on] = f.disparity[on]
         ys, xs = np.nonzero(on)
-        y0, y1, x0, x1 = max(ys.min() - 6, 0), ys.max() + 7, max(xs.min() - 6, 0), xs.max() + 7
-        whole = measure_frame(disp, f.mask, cam, LIVE)
-        crop = measure_frame(disp[y0:y1, x0:x1], f.mask[y0:y1, x0:x1], cam, LIVE,
-                             origin=(int(x0), int(y0)), frame_shape=small)  # fmt: skip
-        assert len(whole) == len(crop) >= 1
-        for a, b in zip(whole, crop, strict=True):
-            assert a.flags == b.flags and a.area_px == b.area_px
-            np.testing.assert_allclose(b.ends_px, a.ends_px, atol=1e-9)
-            np.testing.assert_allclose(b.ends_m, a.ends_m, atol=1e-12)
-            assert b.sigma_length_m == pytest.approx(a.sigma_length_m, rel=1e-12)
-        assert ("edge" in whole[0].flags) == (i == 14)
+        box = (int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1)
+        # a seed of the fish's middle and one mostly outside the window, larger than the
+        # fish's part of the window
+        seed = np.zeros(small, np.uint8)
+        seed[box[0] : box[1], (box[2] + box[3]) // 2 - 8 : (box[2] + box[3]) // 2 + 8] = 1
+        seed &= f.mask
+        seed[max(box[0] - 60, 0) : box[0] + 2, box[2] : box[3]] = 1
+        for mask in (f.mask, seed):
+            whole = measure_frame(disp, mask, cam, LIVE)
+            part = measure_frame(disp, mask, cam, LIVE, window=box)
+            assert len(whole) == len(part) >= 1
+            for a, b in zip(whole, part, strict=True):
+                assert a.flags == b.flags and a.area_px == b.area_px
+                np.testing.assert_allclose(b.ends_px, a.ends_px, atol=1e-9)
+                np.testing.assert_allclose(b.ends_m, a.ends_m, atol=1e-12)
+                assert b.sigma_length_m == pytest.approx(a.sigma_length_m, rel=1e-12)
+            assert ("edge" in whole[0].flags) == (i == 14)
 
 
 def test_a_measured_steady_state_frame_allocates_nothing_large(pairs) -> None:
     """The measurement works on the window's crop: after the first frames, a measured frame
-    keeps nothing, and its transient peak is the crop's temporaries (about 50 bytes a
-    window pixel: labels, the plane, the silhouette), not the whole frame's."""
+    keeps nothing, and its transient peak is the window's temporaries (about 50 bytes a
+    window pixel: the plane, the silhouette, its labels) and the mask's components over the
+    frame (6 bytes a pixel: int32 labels), not the whole frame's 30 bytes a pixel and more."""
     frames = _frames(MEASURE_GROW, LIVE)
     for p in pairs:
         frames.process(*p[:3])
@@ -151,7 +159,8 @@ def test_a_measured_steady_state_frame_allocates_nothing_large(pairs) -> None:
         win_px = res.window.rows * res.window.cols
         assert win_px < 0.25 * SHAPE[0] * SHAPE[1]
         peaks.append(peak - base)
-        assert peak - base < 64 * win_px + 256 * 1024, (peak - base, win_px)
+        frame_px = SHAPE[0] * SHAPE[1]
+        assert peak - base < 64 * win_px + 8 * frame_px + 256 * 1024, (peak - base, win_px)
         assert current - base < 64 * 1024
     assert n >= len(pairs)
 
