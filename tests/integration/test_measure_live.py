@@ -120,3 +120,15 @@ def test_a_live_measurement_decodes_in_foxglove_reader(
     computed = [ln for _, targets in want for _, _, ln in targets]
     assert len(lengths) == len(computed)
     np.testing.assert_allclose(lengths, computed, rtol=0, atol=5e-6)  # the CSV's 5 decimals
+    # a replay of the live recording computes the same frames: the disparity and the scene
+    # bit for bit (the grown search and the measurement are pure given the frame and hint)
+    again = tmp_path / "again.mcap"
+    assert main(["replay", path, "-o", str(again), "--quiet", "--json"]) == 0
+    capsys.readouterr()
+    from edge.log.reader import open_recording
+
+    recorded, replayed = open_recording(Path(path)), open_recording(again)
+    topics = (schemas.DISPARITY, schemas.MEASUREMENT)
+    a = [(t, bytes(m.data)) for t, _, m in recorded.messages(topics)]
+    b = [(t, bytes(m.data)) for t, _, m in replayed.messages(topics)]
+    assert len(a) == 2 * N_FRAMES and a == b
