@@ -9,7 +9,8 @@ and the left colour image alike) -> :meth:`StereoPipeline.match` (edge.pipeline:
 target mask, window, stage timings) [-> texture recovery (``[texture]``: edge.infer.texture,
 the left image as stereo saw it)] -> points (``[points]``: edge.stereo.points, coloured from
 the restored image when there is one; metric output only from a real calibration) -> the
-target's median disparity (its range) -> the depth band for the frames after.
+target's median disparity (its range) -> the depth band for the frames after [-> the
+targets' measurement (``[measure] live``: edge.measure over the target window)].
 
 Feedback: what a frame takes from the frames before it, the target band (the window's
 disparities, measured by the pipeline in its frame) and the depth band (the calibration
