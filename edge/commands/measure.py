@@ -19,6 +19,12 @@ segmenter's mask, which is coarse (a rendered frame's IoU about 0.4): the target
 cut off. With --rematch the disparity is computed again from the recorded pair over the
 whole frame (the run's ``[stereo]`` with ``segment = false``), which the measurement
 needs (BENCHMARKS.md, issue 28). Slower: a second or so per frame.
+
+A recording made with ``measure.live = true``: its disparity is the one the runtime measured
+(the U-Net's mask grown, edge.pipeline ``MEASURE_GROW``: within 2 % on the rig, no
+--rematch needed), and /stereo/measurement holds only each target's axis and label, so the
+command recomputes from the recorded disparity, which gives the recorded values (the ids
+are this command's tracker's: the live scene numbers the targets of each frame 1..).
 """
 
 from __future__ import annotations

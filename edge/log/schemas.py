@@ -45,13 +45,13 @@ PROJECTOR_STATUS = "/projector/status"
 STEREO_BAND = "/stereo/band"
 CAMERA_CAPTURE = "/camera/capture"
 RUN_CONFIG = "/run/config"
-# the target's measured axis and length (foxglove.SceneUpdate, edge.measure.scene); issue 28:
-# built, not yet recorded (the recorder and the live view register it)
+# the target's measured axis and length (foxglove.SceneUpdate, edge.measure.scene), recorded
+# with the frame only when the runtime measures (``measure.live``)
 MEASUREMENT = "/stereo/measurement"
 
 FRAME_TOPICS = (
     LEFT_IMAGE, RIGHT_IMAGE, LEFT_CALIBRATION, RIGHT_CALIBRATION, DISPARITY, POINTS, LEFT_RESTORED,
-    STEREO_HINT,
+    STEREO_HINT, MEASUREMENT,
 )  # fmt: skip
 JSON_TOPICS = (VEHICLE_STATE, HEALTH, PROJECTOR_STATUS, STEREO_BAND, CAMERA_CAPTURE, RUN_CONFIG)
 

@@ -28,7 +28,14 @@ import numpy as np
 from edge.core.config import Config, from_recorded, with_overrides
 from edge.core.errors import InputError
 from edge.log.reader import Recording
-from edge.log.schemas import DISPARITY, LEFT_CALIBRATION, LEFT_IMAGE, RIGHT_IMAGE, STEREO_HINT
+from edge.log.schemas import (
+    DISPARITY,
+    LEFT_CALIBRATION,
+    LEFT_IMAGE,
+    MEASUREMENT,
+    RIGHT_IMAGE,
+    STEREO_HINT,
+)
 from edge.measure.frame import FrameMeasurement, MeasureCamera, measure_frame
 from edge.measure.table import FRAME_COLUMNS, TARGET_COLUMNS, frame_row, target_row
 from edge.measure.track import TargetSummary, TargetTracker, summarise
@@ -148,7 +155,8 @@ def measure_recording(
     """Measure every frame of ``rec`` (module docstring) under its recorded config with
     ``overrides`` (dotted keys, as ``--set``); ``say`` gets the notes for a reader (stderr).
     InputError when the recording lacks what a measurement needs (:func:`missing_topics`)."""
-    missing = missing_topics(rec.message_counts(), rematch)
+    counts = rec.message_counts()
+    missing = missing_topics(counts, rematch)
     if missing:
         raise InputError(
             f"{rec.paths[0] if rec.paths else 'recording'}: cannot measure, the recording has "
@@ -174,6 +182,10 @@ def measure_recording(
         f"({cfg.stereo.seg_model}) on the recorded left image"
         + (" (rectified with the frame's band)" if rect.rectifier is not None else "")
     )
+    if counts.get(MEASUREMENT) and not rematch:
+        note(
+            f"recorded with measure.live; measuring its disparity again gives the {MEASUREMENT} values"
+        )
     pipe = None
     seg = None
     tracker = TargetTracker(cfg.measure)
