@@ -48,7 +48,7 @@ def _colour(img: np.ndarray) -> np.ndarray:
 
 
 def cmd_live(args: argparse.Namespace) -> int:
-    from edge.live.encode import JSON_TOPICS
+    from edge.live.encode import JSON_TOPICS, MESSAGE_TOPICS
     from edge.log import codec, schemas
     from edge.log.reader import open_recording
     from edge.runtime.compose import live_server
@@ -65,7 +65,8 @@ def cmd_live(args: argparse.Namespace) -> int:
     max_disp = float((rec.config or {}).get("stereo", {}).get("max_disp", cfg.stereo.max_disp))
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in _SIGNALS}
-    topics = (schemas.LEFT_IMAGE, schemas.DISPARITY, schemas.POINTS, *JSON_TOPICS)
+    topics = (schemas.LEFT_IMAGE, schemas.DISPARITY, schemas.POINTS, *JSON_TOPICS,
+              *MESSAGE_TOPICS)  # fmt: skip
     sent = 0
     try:
         with live_server(cfg, shape, max_disp) as live:
@@ -119,7 +120,10 @@ def _play(rec: Any, topics: tuple[str, ...], live: Any, speed: float, stop: thre
         wait = t0_wall + (msg.log_time - t0_log) / 1e9 / speed - time.monotonic()
         if wait > 0 and stop.wait(wait):
             break
-        if topic.startswith("/stereo/") and topic != schemas.STEREO_BAND:
+        if topic == schemas.MEASUREMENT:  # encoded already: sent as recorded
+            box.put_message(topic, msg.log_time, bytes(msg.data))
+            live.notify()
+        elif topic.startswith("/stereo/") and topic != schemas.STEREO_BAND:
             k = (msg.sequence, msg.log_time)
             if k != key:
                 flush()

@@ -74,12 +74,15 @@ class RangeWorker:
     ) -> tuple[Any, bool]:
         from edge.runtime.compose import build_pipeline
 
-        key = (cfg.stereo, tuple(shape), strips)
+        key = (cfg.stereo, tuple(shape), strips, cfg.measure.live)
         if self._key != key:
             self._pipeline = None  # free the old buffers before the new ones are taken
             # a recording's own strips (stereo.strips, recorded since it exists) win: the
-            # driver's count stands in only for older recordings, as a replay there does
-            self._pipeline = build_pipeline(cfg.stereo, shape, cfg.stereo.strips or strips)
+            # driver's count stands in only for older recordings, as a replay there does;
+            # a measured recording (measure.live) searches as it did (the grown mask)
+            self._pipeline = build_pipeline(
+                cfg.stereo, shape, cfg.stereo.strips or strips, measured=cfg.measure.live
+            )
             self._key = key
             return self._pipeline, True
         return self._pipeline, False

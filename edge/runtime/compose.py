@@ -265,13 +265,19 @@ def attach_live(rt: Runtime, cfg: Config) -> LiveServer:
     """A started :class:`edge.live.server.LiveServer` fed by the runtime ``rt``'s record
     thread (frames, JSON) and reporting into its health; commands (with ``[live]
     allow_commands``) reach only ``rt.set_recording``. The caller closes it."""
+    from edge.log.schemas import MEASUREMENT
+    from edge.runtime.sink import measurement_bytes
+
     live = live_server(cfg, rt.source.size, cfg.stereo.max_disp, _Recording(rt.set_recording))
     box = live.mailbox
+    measured = cfg.measure.live
 
     def frame(slot: Any) -> None:
         n = slot.n_points
         stamp = slot.info.stamp_ns if slot.info is not None else slot.captured_ns
         box.put_frame(slot.colour, slot.disparity, slot.xyz[:n], slot.rgb[:n], slot.seq, stamp)
+        if measured:  # the frame's axes and lengths, as the recording's /stereo/measurement
+            box.put_message(MEASUREMENT, stamp, measurement_bytes(slot, stamp))
         live.notify()
 
     def message(topic: str, stamp_ns: int, obj: dict[str, Any]) -> None:

@@ -137,11 +137,8 @@ class McapSink:
         3-D panel clears), else None (the topic is not recorded)."""
         if not self.measured:
             return None
-        from edge.measure.scene import measurement_scene
-
         assert slot.info is not None
-        found = enumerate(slot.measurements, start=1)
-        return measurement_scene(slot.info.stamp_ns, found).SerializeToString()
+        return measurement_bytes(slot, slot.info.stamp_ns)
 
     def write_json(self, topic: str, stamp_ns: int, obj: dict[str, Any]) -> None:
         self.recorder.write_json(topic, stamp_ns, obj)
@@ -184,4 +181,13 @@ def open_sink(cfg: Config, output: Path | None, **seams: Any) -> McapSink:
     )
 
 
-__all__ = ["McapSink", "open_sink", "recording_target"]
+
+def measurement_bytes(slot: FrameSlot, stamp_ns: int) -> bytes:
+    """A measured frame's /stereo/measurement, encoded (a SceneUpdate, one entity per target,
+    ids 1.. in the frame's order; an empty update for a frame without one): the recording's
+    and the live view's."""
+    from edge.measure.scene import measurement_scene
+
+    return measurement_scene(stamp_ns, enumerate(slot.measurements, start=1)).SerializeToString()
+
+__all__ = ["McapSink", "measurement_bytes", "open_sink", "recording_target"]

@@ -226,6 +226,26 @@ def test_batch_of_windowed_recordings_equals_their_replays(
     assert all(e["identical"] == e["frames"] and not e["different"] for e in ranges.values())
 
 
+def test_batch_of_a_measured_recording_equals_its_replay(cluster: None, tmp_path: Path) -> None:
+    """A recording made with ``measure.live`` (its stereo searched the grown mask): the
+    worker's kept pipeline is built for it, so the batch output is its replay message for
+    message, /stereo/measurement included (a pipeline of the other kind is refused)."""
+    from edge.log.schemas import MEASUREMENT
+
+    inp, ref = tmp_path / "in", tmp_path / "ref"
+    inp.mkdir()
+    ref.mkdir()
+    rec = inp / "fish.mcap"
+    over = {**SMALL, "stereo.segment": "true", "measure.live": "true"}
+    assert main(["run", "--frames", str(FRAMES), "-o", str(rec), "--quiet", *_sets(over)]) == 0
+    assert main(["replay", str(rec), "-o", str(ref / rec.name), "--quiet"]) == 0
+    out = tmp_path / "out"
+    assert main(["batch", str(inp), "-o", str(out), "--workers", "1", "--quiet"]) == 0
+    _assert_equal_to_replay(out, {rec.stem: ref / rec.name})
+    counts = open_recording(out / rec.name).message_counts()
+    assert counts.get(MEASUREMENT) == FRAMES
+
+
 def test_batch_measure_writes_each_recordings_csvs_and_a_fleet_summary(
     recordings: tuple[Path, dict[str, Path]],
     cluster: None,

@@ -398,3 +398,40 @@ def test_the_measurement_is_forwarded_as_recorded() -> None:
         "#1 0.301 m"
     )
     assert srv.stats()["live"]["topics"][schemas.MEASUREMENT]["sent"] >= 1
+
+
+def test_a_measuring_run_sends_its_measurement_live() -> None:
+    """``auv-edge run`` with ``measure.live`` and the live view: a client subscribed to
+    /stereo/measurement gets the frames' SceneUpdates, a target's axis (two end points in
+    metres, in front of the camera) and its length as text."""
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    port = _free_port()
+    proc = _run(port, "--set", "stereo.segment=true", "--set", "measure.live=true",
+                "--set", "camera.width=320", "--set", "camera.height=240")  # fmt: skip
+    scene = None
+    try:
+        _wait_port(port, proc)
+        c = WsClient(port)
+        try:
+            adv = c.json_until("advertise")
+            ch = next(ch for ch in adv["channels"] if ch["topic"] == schemas.MEASUREMENT)
+            c.send_json({"op": "subscribe", "subscriptions": [{"id": 3, "channelId": ch["id"]}]})
+            t0 = time.monotonic()
+            while scene is None and time.monotonic() - t0 < 300:  # the first run compiles
+                opcode, msg = c.frame()
+                if opcode == 2 and msg[0] == 1 and int.from_bytes(msg[1:5], "little") == 3:
+                    got = SceneUpdate.FromString(msg[13:])
+                    if got.entities:
+                        scene = got
+        finally:
+            c.close()
+    finally:
+        _stop(proc)
+    assert scene is not None, "no measured target reached the client"
+    e = scene.entities[0]
+    assert e.id == "target-1" and e.frame_id
+    ends = [(p.x, p.y, p.z) for p in e.lines[0].points]
+    assert len(ends) == 2 and all(0.1 < z < 10.0 for _, _, z in ends)
+    length = float(np.linalg.norm(np.subtract(ends[0], ends[1])))
+    assert e.texts[0].text.startswith(f"#1 {length:.3f} m"), (e.texts[0].text, length)
