@@ -473,7 +473,9 @@ class MeasureConfig:
     ``max_area_share`` of the frame is the background's (not a target). Flags: the mask
     within ``edge_margin_px`` of the border or out of the right view (cut), fewer than
     ``min_points`` depth samples or ``min_end_points`` at an end (sparse), the axis more
-    than ``max_oblique_deg`` off the image plane (oblique).
+    than ``max_oblique_deg`` off the image plane (oblique), more of the seed on the target's
+    layer beyond the silhouette's ends, ``split_share`` of its area or more (split: bubbles
+    cut it, the silhouette is part of the target).
     ``erode_px``: the mask's rim left out of the depth samples; ``end_zone``: the share of
     the length at each end whose ``end_quantile`` of disparity (towards its rim: the body
     bulges towards the camera) is the end's depth. Uncertainty: ``sigma_d_px`` the
@@ -490,6 +492,7 @@ class MeasureConfig:
     min_points: int = 200
     min_end_points: int = 10
     max_oblique_deg: float = 35.0
+    split_share: float = 0.05
     erode_px: int = 1
     end_zone: float = 0.05
     end_quantile: float = 0.1
@@ -509,6 +512,7 @@ class MeasureConfig:
         _range("measure.min_points", self.min_points, 3, 10_000_000)
         _range("measure.min_end_points", self.min_end_points, 1, 100_000)
         _range("measure.max_oblique_deg", self.max_oblique_deg, 0.0, 90.0)
+        _range("measure.split_share", self.split_share, 0.001, 100.0)
         _range("measure.erode_px", self.erode_px, 0, 50)
         _check("measure.end_zone", 0.0 < self.end_zone <= 0.5,
                f"must be > 0 and <= 0.5; got {self.end_zone!r}")  # fmt: skip

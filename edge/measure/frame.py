@@ -39,6 +39,14 @@ Method (a stereo-video length, as a person clicks snout and tail):
    right view misses it (x - d < 0): flag ``edge``. Fewer than ``min_points`` depth samples
    or ``min_end_points`` in an end zone: ``sparse``. The axis more than ``max_oblique_deg``
    off the image plane: ``oblique``. A flagged frame is measured, not averaged.
+5c. Split (``refine`` only): bubbles in front of the target leave holes in its disparity
+   that can cut the silhouette in two, so the component measured holds only part of the
+   fish. When other parts of the seed on the target's disparity layer (the components of
+   step 0's layer besides the silhouette) lie beyond the silhouette's ends along its axis,
+   within its extent across it, and cover at least ``split_share`` of its area: ``split``.
+   (On the rig with bubbles, 0.5-1.0 m: 11 of the 15 unflagged frames more than 7 % short
+   had 0.05-0.18 there; the unflagged frames within 7 % at most 0.034; BENCHMARKS.md
+   issue 28, helper sizes28.)
 
 Uncertainty (one sigma). The disparity's precision ``sigma_d_px`` (a setting, estimated from
 the data: the matcher's disparity on the rig against its ground truth, 0.12-0.21 px robust
@@ -55,6 +63,7 @@ the length's derivatives (independent terms in quadrature). Range and height lik
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -66,7 +75,8 @@ from edge.core.config import MeasureConfig
 FLAG_EDGE = "edge"  # the mask touches the image border: the target is cut
 FLAG_SPARSE = "sparse"  # too few valid points (or at an end)
 FLAG_OBLIQUE = "oblique"  # the axis's angle to the image plane is beyond the limit
-FLAGS = (FLAG_EDGE, FLAG_SPARSE, FLAG_OBLIQUE)
+FLAG_SPLIT = "split"  # more of the target on its layer beyond the silhouette's ends: a part
+FLAGS = (FLAG_EDGE, FLAG_SPARSE, FLAG_OBLIQUE, FLAG_SPLIT)
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,12 +175,21 @@ def _zone_disparity(
 def refine_component(
     comp: np.ndarray, disparity: np.ndarray, cfg: MeasureConfig
 ) -> np.ndarray | None:
+    """The target's silhouette (bool (H, W)) from a seed: :func:`refine_layer`'s chosen part."""
+    found = refine_layer(comp, disparity, cfg)
+    return None if found is None else found[0] == found[1]
+
+
+def refine_layer(
+    comp: np.ndarray, disparity: np.ndarray, cfg: MeasureConfig
+) -> tuple[np.ndarray, int] | None:
     """The target's silhouette from the disparity, seeded by a mask component (bool (H, W)):
     the pixels whose disparity is within ``refine_tol`` (a share of the target's disparity)
     of the robust disparity plane of the seed's near layer (its disparities within twice
     that of their 75th percentile: a coarse seed spills onto the background), closed over
     small holes (3 px), the connected part that overlaps the seed most. None when the seed
-    has fewer than 3 valid disparities. The U-Net's mask is coarse (rendered frames' IoU
+    has fewer than 3 valid disparities. Returns (labels int32 (H, W): the layer's connected
+    parts, 0 off it; the silhouette's label). The U-Net's mask is coarse (rendered frames' IoU
     about 0.4, BENCHMARKS.md issue 16); the disparity's silhouette follows the target's
     edge to a pixel or two, except thin fin tips beside the occluded band (4-8 px lost)."""
     ys, xs = np.nonzero(comp & (disparity > 0))
@@ -199,7 +218,34 @@ def refine_component(
     overlap = np.bincount(labels[comp], minlength=n)
     overlap[0] = 0
     best = int(np.argmax(overlap))
-    return None if overlap[best] == 0 else labels == best
+    return None if overlap[best] == 0 else (labels, best)
+
+
+def split_share(comp: np.ndarray, labels: np.ndarray, best: int, ends_px: np.ndarray) -> float:
+    """The seed's (``comp``, bool (H, W)) pixels on its layer's other parts (``labels`` !=
+    ``best``, nonzero) beyond the silhouette's ends along the axis through ``ends_px``
+    ((2, 2) x, y) and within its extent across it, as a share of the silhouette's area
+    (step 5c of the module docstring)."""
+    sil = labels == best
+    other = comp & (labels > 0) & ~sil
+    area = int(sil.sum())
+    if area == 0 or not other.any():
+        return 0.0
+    u = ends_px[1] - ends_px[0]
+    nu = float(np.hypot(*u))
+    u = np.array([1.0, 0.0]) if nu == 0 else u / nu
+    c = ends_px.mean(axis=0)
+
+    def along_across(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ys, xs = np.nonzero(mask)
+        x, y = xs - c[0], ys - c[1]
+        return x * u[0] + y * u[1], -x * u[1] + y * u[0]
+
+    t, s = along_across(sil)
+    to, so = along_across(other)
+    band = (so >= s.min()) & (so <= s.max())
+    beyond = band & ((to < t.min()) | (to > t.max()))
+    return float(beyond.sum()) / area
 
 
 def _measure_component(
@@ -337,12 +383,13 @@ def measure_frame(
     for i in order:
         if stats[i, cv2.CC_STAT_AREA] < cfg.min_area_px:
             break
-        comp = labels == i
+        seed = comp = labels == i
+        layer = None
         if cfg.refine:
-            refined = refine_component(comp, disparity, cfg)
-            if refined is None or np.any(refined & taken):
+            layer = refine_layer(comp, disparity, cfg)
+            if layer is None or np.any((layer[0] == layer[1]) & taken):
                 continue  # no depth, or the same target as a larger seed's
-            comp = refined
+            comp = layer[0] == layer[1]
             taken |= comp
         ys, xs = np.nonzero(comp)
         if ys.size < cfg.min_area_px or ys.size > cfg.max_area_share * mask.size:
@@ -354,10 +401,15 @@ def measure_frame(
             int(ys.max() - ys.min() + 1),
         )
         found = _measure_component(comp, box, disparity, cam, cfg)
-        if found is not None:
-            out.append(found)
+        if found is None:
+            continue
+        if layer is not None and split_share(seed, *layer, found.ends_px) >= cfg.split_share:
+            flags = (*found.flags, FLAG_SPLIT)
+            found = dataclasses.replace(found, flags=tuple(f for f in FLAGS if f in flags))
+        out.append(found)
     return out
 
 
-__all__ = ["FLAGS", "FLAG_EDGE", "FLAG_OBLIQUE", "FLAG_SPARSE", "FrameMeasurement",
-           "MeasureCamera", "measure_frame"]  # fmt: skip
+__all__ = ["FLAGS", "FLAG_EDGE", "FLAG_OBLIQUE", "FLAG_SPARSE", "FLAG_SPLIT",
+           "FrameMeasurement", "MeasureCamera", "measure_frame", "refine_layer",
+           "split_share"]  # fmt: skip
