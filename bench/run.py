@@ -96,6 +96,9 @@ BENCHES: dict[str, Bench] = {
         "measure", "Issue 28: the target's length against known sizes (simulated rig)",
         ("--targets", "1", "--frames", "2", "--ranges", "0.75", "--tilts", "0",
          "--bubbles", "off", "--json", OUT)),
+    "sizes": Bench(
+        "sizes", "Issue 28: known sizes beyond the plain rig (helper sizes28)",
+        ("gt", "--scenes", "middlebury2014/Shelves", "--json", OUT)),
     "fsync": Bench(
         "fsync", "Recorder fsync: the cost of a chunk's fsync",
         ("--frames", "2", "--rounds", "1", "--json", OUT)),
