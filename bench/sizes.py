@@ -363,7 +363,8 @@ def render_gt(doc: dict[str, Any]) -> str:
     for r in doc["rows"]:
         g, o = r.get("gt"), r.get("ours")
         if g is None or o is None:
-            body.append([r["scene"], "no object", *["–"] * 8])
+            what = "no object" if "object_share" not in r else "not measured"
+            body.append([r["scene"], what, *["–"] * 8])
             continue
         diff = o["length_m"] - g["length_m"]
         body.append([

@@ -498,7 +498,9 @@ class MeasureConfig:
     end_quantile: float = 0.1
     sigma_d_px: float = 0.2
     corr_px: float = 25.0
-    mask_edge_px: float = 2.0
+    # 3, not 2 (the silhouette's edge alone): the thin tips lose their disparity, a bias the
+    # frames share; with `split` 2 px held 84 % of the bubbles' targets, 3 px 93 % (issue 28)
+    mask_edge_px: float = 3.0
     max_jump_m: float = 0.3
     max_size_ratio: float = 1.5
     max_gap_s: float = 2.0

@@ -56,7 +56,8 @@ median (the quantile's sigma taken as the median's) over the zone's n points of 
 sigma_d_end = 1.2533 s / sqrt(n / corr_px); then sigma_Z = Z^2 sigma_d / (f B) at each end.
 The calibration's band error ``sigma_cal_px`` (its reprojection RMS) is a disparity offset
 common to both ends (it scales the target, it does not average out). The silhouette's edge
-(``mask_edge_px``, 2 px: the disparity's silhouette against the true one on the rig) moves
+(``mask_edge_px``, 3 px: the disparity's silhouette against the true one on the rig, 2 px,
+and the thin tips' lost disparity, a bias the frames share; BENCHMARKS.md issue 28) moves
 each end along the axis by Z / f x that. They are combined through
 the length's derivatives (independent terms in quadrature). Range and height likewise.
 """

@@ -73,7 +73,7 @@ def test_fronto_parallel_target_of_known_size() -> None:
     assert abs(m.azimuth_rad) < 1e-3 and abs(m.elevation_rad) < 1e-3
     assert m.oblique_deg < 1.0
     # the uncertainty: positive and small for a dense, exact disparity at 1 m
-    assert 0 < m.sigma_length_m < 0.01 * m.length_m
+    assert 0 < m.sigma_length_m < 0.015 * m.length_m  # mask_edge_px 3 at both ends of 300 px
     assert m.n_points > 10_000 and m.n_end >= CFG.min_end_points
 
 
