@@ -184,7 +184,8 @@ def measure_recording(
     )
     if counts.get(MEASUREMENT) and not rematch:
         note(
-            f"recorded with measure.live; measuring its disparity again gives the {MEASUREMENT} values"
+            "recorded with measure.live; measuring its disparity again gives the "
+            f"{MEASUREMENT} values"
         )
     pipe = None
     seg = None

@@ -181,7 +181,6 @@ def open_sink(cfg: Config, output: Path | None, **seams: Any) -> McapSink:
     )
 
 
-
 def measurement_bytes(slot: FrameSlot, stamp_ns: int) -> bytes:
     """A measured frame's /stereo/measurement, encoded (a SceneUpdate, one entity per target,
     ids 1.. in the frame's order; an empty update for a frame without one): the recording's
@@ -189,5 +188,6 @@ def measurement_bytes(slot: FrameSlot, stamp_ns: int) -> bytes:
     from edge.measure.scene import measurement_scene
 
     return measurement_scene(stamp_ns, enumerate(slot.measurements, start=1)).SerializeToString()
+
 
 __all__ = ["McapSink", "measurement_bytes", "open_sink", "recording_target"]
