@@ -19,6 +19,9 @@ def _rss_anon_kib() -> int:
 
 def test_commit_makes_a_fresh_buffer_resident_and_zero() -> None:
     pin_malloc()  # a fresh mmap, as in the runtime
+    # ... or a free chunk of the heap the tests before left (malloc reuses one that fits
+    # before it maps new pages): trimmed, its pages are fresh too
+    trim()
     before = _rss_anon_kib()
     a = np.empty((32, 2**20), np.uint8)  # 32 MiB of fresh pages, none written
     assert _rss_anon_kib() - before < 8 * 1024
