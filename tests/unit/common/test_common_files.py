@@ -230,6 +230,7 @@ def test_no_hand_written_atomic_write_is_left() -> None:
         "edge/fleet/work.py",  # a folder renamed into place (a range's part), then fsync_dir
         "firmware_interface/projector/emulator.py",  # a symlink swapped, not a file written
         "bench/calibration.py",  # a cache folder renamed into place (Path.rename)
+        "bench/sizes.py",  # the same: its board sets' cache folders
     }
     found = set()
     for top in ("edge", "firmware_interface", "bench", "models"):
