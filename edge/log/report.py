@@ -336,16 +336,31 @@ def _measurement_section(view: MeasurementView | None) -> str:
     notes = "".join(f"<li>{html.escape(n)}</li>" for n in view.notes)
     out = head + (f"<ul class='notes'>{notes}</ul>" if notes else "")
     out += svg_length_plot(view)
-    if view.table:
-        cols = list(view.table[0])
+    # a candidate with every frame flagged (a piece of the mask on the background, a fish
+    # only ever cut by the edge) has no value: named on one line, not given a row
+    measured = [r for r in view.table if r.get("length (m)", "-") != "-"]
+    others = [r for r in view.table if r.get("length (m)", "-") == "-"]
+    if measured:
+        cols = list(measured[0])
         th = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
         body = "".join(
             "<tr>" + "".join(f"<td>{html.escape(r.get(c, ''))}</td>" for c in cols) + "</tr>"
-            for r in view.table
+            for r in measured
         )
         out += f"<table class='targets'><tr>{th}</tr>{body}</table>"
-    else:
+    elif not others:
         out += "<p class='nodata'>no target found in any frame</p>"
+    else:
+        out += "<p class='nodata'>no target with an unflagged frame</p>"
+    if others:
+        named = "; ".join(
+            f"{r.get('target', '?')}: {r.get('frames flagged (why)', '')}" for r in others
+        )
+        out += (
+            f"<p class='candidates'>{len(others)} other candidate"
+            f"{'s' if len(others) != 1 else ''}, every frame flagged (target: frames, why): "
+            f"{html.escape(named)}</p>"
+        )
     return out
 
 

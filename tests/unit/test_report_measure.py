@@ -60,8 +60,15 @@ def test_the_report_shows_the_measurement(tmp_path: Path) -> None:
     assert table is not None
     cells = [re.findall(r"<td>([^<]*)</td>", r) for r in re.findall(r"<tr>(.*?)</tr>", table[1])]
     cells = [c for c in cells if c]
-    assert [c[0] for c in cells] == [t["target_id"] for t in targets]
-    for c, t in zip(cells, targets, strict=True):
+    measured = [t for t in targets if t["n_used"] != "0"]
+    assert [c[0] for c in cells] == [t["target_id"] for t in measured]
+    # the candidates with every frame flagged: named on one line, with their flags
+    others = [t for t in targets if t["n_used"] == "0"]
+    line = re.search(r"<p class='candidates'>([^<]*)</p>", page)
+    assert (line is not None) == bool(others)
+    for t in others:
+        assert f"{t['target_id']}: {t['n_frames']} (" in html.unescape(line[1])  # type: ignore[index]
+    for c, t in zip(cells, measured, strict=True):
         n_flagged = int(t["n_frames"]) - int(t["n_used"])
         assert c[2] == f"{t['n_used']} of {t['n_frames']}"
         assert c[3].split()[0] == str(n_flagged)
@@ -70,9 +77,10 @@ def test_the_report_shows_the_measurement(tmp_path: Path) -> None:
             assert c[5] == f"{float(t['length_lo95_m']):.3f} - {float(t['length_hi95_m']):.3f}"
             assert c[6].startswith(f"{float(t['height_m']):.3f} +- ")
             assert c[7] == f"{float(t['range_m']):.3f}"
-    for r in rows:  # the flags named in the table are the CSV's
+    shown = table[1] + (line[1] if line is not None else "")
+    for r in rows:  # the flags named in the table (or the candidates' line) are the CSV's
         for fl in filter(None, r["flags"].split(";")):
-            assert fl in table[1]
+            assert fl in shown
 
     # the thumbnails: each left image beside its disparity, the axis drawn on the left
     images = _images(page)
@@ -132,3 +140,26 @@ def test_batch_measure_skips_an_output_it_cannot_measure_and_names_it(
     assert not (out / "bad-measure.csv").exists()
     with open(out / MEASURE_SUMMARY, newline="") as f:
         assert list(csv.DictReader(f)) == rows
+
+
+def test_candidates_with_every_frame_flagged_are_named_not_tabled() -> None:
+    """A target with no unflagged frame (a piece of the mask on the background) has no value:
+    the table holds the measured ones; the others are named on one line with their frames
+    and flags; with none measured the report says so."""
+    from edge.log.report import MeasurementView, _measurement_section
+
+    def row(tid: str, used: str, n: str, why: str, length: str) -> dict[str, str]:
+        return {"target": tid, "frames used": f"{used} of {n}", "frames flagged (why)": why,
+                "length (m)": length}  # fmt: skip
+
+    fish = row("1", "5", "6", "1 (edge 1)", "0.301 +- 0.004")
+    rock = row("2", "0", "3", "3 (sparse 3)", "-")
+    page = _measurement_section(MeasurementView(table=[fish, rock]))
+    table = re.search(r"<table class='targets'>(.*?)</table>", page, re.S)
+    assert table is not None and "0.301 +- 0.004" in table[1] and "sparse" not in table[1]
+    line = re.search(r"<p class='candidates'>([^<]*)</p>", page)
+    assert line is not None and "1 other candidate," in line[1] and "2: 3 (sparse 3)" in line[1]
+    alone = _measurement_section(MeasurementView(table=[rock]))
+    assert "<table" not in alone and "no target with an unflagged frame" in alone
+    assert "2: 3 (sparse 3)" in alone
+    assert "no target found in any frame" in _measurement_section(MeasurementView())
